@@ -1,0 +1,585 @@
+"""Hydraulic cylinder forces: pressures, seal loads, friction, line pressure drop.
+
+Pure functions (scalars and NumPy arrays alike) for thesis section 4.1 (eqs. 4.1–4.11),
+the friction background of 2.9, the line pressure drop of 1.2.4 and appendix A.8
+(eqs. A.17–A.26), and the sample validation that turns bad input into flags.
+
+Sign conventions
+----------------
+* Pressures are **gauge** pressures [Pa] (relative to atmosphere). With gauge pressures the
+  atmosphere acting on the rod end drops out and eq. 4.3 holds as written.
+* The stroke velocity ``v`` [m/s] is positive when the cylinder **extends** (for the boom of a
+  front loader: boom up).
+* A force is positive when the cylinder **pushes** (extends).
+* Friction acts against the motion (thesis 4.1.2.2: "if the cylinder speed is positive the
+  measured cylinder force F_cyl_raw is higher than F_load"). The friction force returned by
+  :func:`friction_force` carries the sign of ``v`` (eq. 4.11) and the force the structure
+  sees is
+
+      F_cyl = F_raw − F_friction(v)                        (eqs. 4.1, 4.2)
+
+  i.e. when extending the pressures must overcome friction in addition to the load.
+* Line pressure drop (eqs. 1.4, A.22): while extending, oil flows *into* chamber A through its
+  line (the sensor reads more than the chamber) and *out of* chamber B (the sensor reads less):
+  p_A = p_A,meas − Δp_A, p_B = p_B,meas + Δp_B with Δp signed by the flow, so the same formula
+  holds for retraction.
+
+Multiple cylinders of one hydraulic function share their pressures p_A and p_B (Table A.5:
+two cylinders per function); the function's force and friction are sums over its cylinders.
+The line drop of a function is a property of its line, carrying the flow of all its cylinders.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from dynweisys.flags import SampleFlag
+from dynweisys.machine import CylinderSpec
+
+__all__ = [
+    "FrictionCoefficients",
+    "THESIS_FRICTION",
+    "K_TANH_DEFAULT",
+    "LineDrop",
+    "DEFAULT_PRESSURE_RANGE",
+    "DEFAULT_END_STROKE_MARGIN",
+    "raw_force",
+    "function_raw_force",
+    "seal_load_rod",
+    "seal_load_piston",
+    "friction_magnitude",
+    "friction_force",
+    "function_friction_force",
+    "line_pressure_drop",
+    "chamber_pressures",
+    "identify_line_drop",
+    "end_stroke",
+    "pressure_flags",
+    "velocity_flags",
+]
+
+# ---------------------------------------------------------------------------------------------
+# documented defaults
+# ---------------------------------------------------------------------------------------------
+
+#: tanh transition gain k_tanh of eq. 4.11 [s/m]. Not given in the thesis. Chosen so that the
+#: friction reaches 96 % of its sliding value at 5 mm/s (tanh(400 · 0.005) = tanh(2) = 0.964),
+#: well below the slowest calibration movement of the thesis (≈ 0.015 m/s, 4.1.2.2, where
+#: tanh(6) = 1 − 1.2e-5) and above the drift at standstill that must not count as sliding (A.6).
+K_TANH_DEFAULT = 400.0
+
+#: Sensor range for validation, gauge [Pa]: −2 bar … +300 bar. The lower limit lets sensor noise
+#: around zero through (a gauge pressure cannot fall much below 0); 300 bar is a common
+#: full-scale value for mobile hydraulic pressure transmitters above the ≈ 200 bar relief
+#: setting of tractor loader circuits (our choice, not from the thesis).
+DEFAULT_PRESSURE_RANGE = (-2.0e5, 300.0e5)
+
+#: Distance to an end stop below which a cylinder counts as "at the end stroke" [m]
+#: (thesis 4.1.1, fig. 4.4: at and near the end stops — end-stroke damping — the force is not
+#: measurable by pressures). 10 mm: our choice, of the order of an end-stroke damping length.
+DEFAULT_END_STROKE_MARGIN = 0.010
+
+
+@dataclass(frozen=True)
+class FrictionCoefficients:
+    """Coefficients of the seal-load friction model, eqs. 4.8 and 4.11.
+
+    F_friction = tanh(k_tanh · v) · (k1 · F_sealPiston + k2 · F_sealRod + k3), per cylinder.
+
+    Parameters
+    ----------
+    k1 : float
+        Factor on the piston-seal load [-].
+    k2 : float
+        Factor on the rod-seal load [-].
+    k3 : float
+        Constant share from the seal mounting preload [N] (per cylinder).
+    k_tanh : float
+        Gain of the tanh transition around v = 0 [s/m]; must be positive.
+    """
+
+    k1: float
+    k2: float
+    k3: float
+    k_tanh: float = K_TANH_DEFAULT
+
+    def __post_init__(self) -> None:
+        for name in ("k1", "k2", "k3", "k_tanh"):
+            val = getattr(self, name)
+            if not isinstance(val, (int, float)) or not math.isfinite(val):
+                raise ValueError(f"friction coefficient {name}={val!r} must be a finite number")
+        if self.k_tanh <= 0:
+            raise ValueError(f"friction coefficient k_tanh={self.k_tanh} must be positive")
+
+    def to_dict(self) -> dict[str, float]:
+        """Plain dict for a calibration record (TOML table)."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, float]) -> FrictionCoefficients:
+        """Read from a calibration record; ``k_tanh`` may be omitted (default used).
+
+        Raises
+        ------
+        ValueError
+            On unknown or missing keys, non-numeric or non-finite values.
+        """
+        known = {"k1", "k2", "k3", "k_tanh"}
+        unknown = set(data) - known
+        if unknown:
+            raise ValueError(f"unknown friction coefficient(s) {sorted(unknown)}; expected {sorted(known)}")
+        missing = {"k1", "k2", "k3"} - set(data)
+        if missing:
+            raise ValueError(f"missing friction coefficient(s) {sorted(missing)}")
+        try:
+            vals = {k: float(v) for k, v in data.items()}
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"friction coefficients must be numbers: {dict(data)!r}") from exc
+        return cls(**vals)
+
+
+#: Published friction fit of the thesis, eq. 4.10: F = 0.12 F_sealPiston + 0.07 F_sealRod + 700 N
+#: (per cylinder, fitted on the boom and bucket cylinders of the JD 683 NSL), with the tanh
+#: transition of eq. 4.11 (k_tanh: :data:`K_TANH_DEFAULT`, our choice).
+THESIS_FRICTION = FrictionCoefficients(k1=0.12, k2=0.07, k3=700.0, k_tanh=K_TANH_DEFAULT)
+
+
+@dataclass(frozen=True)
+class LineDrop:
+    """Pressure drop in the lines between pressure sensor and cylinder (1.2.4, A.8).
+
+    Per hydraulic function, Δp = R_lam · Q + R_quad · Q·|Q| for the flow Q [m³/s] through the
+    line. R_lam = 1/k_D is the laminar throttle of eq. A.19 (Hagen–Poiseuille,
+    k_D = π r⁴ / (8 η l)); the quadratic (turbulent / orifice) term is not in the thesis, which
+    only states Δp = f(V̇) (1.2.4); it is offered for fittings and valves. The A and B lines of
+    a function are assumed equal (l_A = l_B, eq. A.20), so for the laminar term Δp_A = α Δp_B.
+
+    A function missing from both mappings has no line drop (the default: off). Note that the
+    parameter is the *resistance* 1/k_D, so that 0 means "off"; use :meth:`from_conductance`
+    for k_D values as returned by :func:`identify_line_drop`.
+
+    Parameters
+    ----------
+    laminar : mapping of str to float
+        R_lam per function [Pa s/m³].
+    quadratic : mapping of str to float
+        R_quad per function [Pa s²/m⁶].
+    """
+
+    laminar: Mapping[str, float] = field(default_factory=dict)
+    quadratic: Mapping[str, float] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for what, mp in (("laminar", self.laminar), ("quadratic", self.quadratic)):
+            for fn, val in mp.items():
+                if not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0:
+                    raise ValueError(f"line drop {what}[{fn!r}]={val!r} must be a finite number ≥ 0")
+        object.__setattr__(self, "laminar", {k: float(v) for k, v in self.laminar.items()})
+        object.__setattr__(self, "quadratic", {k: float(v) for k, v in self.quadratic.items()})
+
+    @classmethod
+    def from_conductance(cls, k_d: Mapping[str, float]) -> LineDrop:
+        """Laminar line drop from k_D per function [m³/(s Pa)] (eq. A.19); k_D = inf means off.
+
+        Raises
+        ------
+        ValueError
+            If a k_D is not positive.
+        """
+        lam = {}
+        for fn, k in k_d.items():
+            k = float(k)
+            if not k > 0:
+                raise ValueError(f"k_D[{fn!r}]={k} must be positive (inf = no line drop)")
+            lam[fn] = 0.0 if math.isinf(k) else 1.0 / k
+        return cls(laminar=lam)
+
+    def is_off(self, function: str) -> bool:
+        """True if the function has no line drop."""
+        return self.laminar.get(function, 0.0) == 0.0 and self.quadratic.get(function, 0.0) == 0.0
+
+    def drop(self, function: str, flow):
+        """Signed Δp [Pa] for a flow [m³/s] through the function's line."""
+        return line_pressure_drop(flow, self.laminar.get(function, 0.0), self.quadratic.get(function, 0.0))
+
+    def to_dict(self) -> dict[str, dict[str, float]]:
+        """Plain dict for a calibration record (TOML table)."""
+        return {"laminar": dict(self.laminar), "quadratic": dict(self.quadratic)}
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Mapping[str, float]]) -> LineDrop:
+        """Read from a calibration record (keys ``laminar`` and/or ``quadratic``).
+
+        Raises
+        ------
+        ValueError
+            On unknown keys or invalid values.
+        """
+        unknown = set(data) - {"laminar", "quadratic"}
+        if unknown:
+            raise ValueError(f"unknown line drop key(s) {sorted(unknown)}; expected laminar, quadratic")
+        try:
+            lam = {k: float(v) for k, v in dict(data.get("laminar", {})).items()}
+            quad = {k: float(v) for k, v in dict(data.get("quadratic", {})).items()}
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"line drop values must be numbers: {dict(data)!r}") from exc
+        return cls(laminar=lam, quadratic=quad)
+
+
+# ---------------------------------------------------------------------------------------------
+# forces
+# ---------------------------------------------------------------------------------------------
+
+
+def raw_force(p_a, p_b, area_a: float, area_b: float):
+    """Raw cylinder force from the chamber pressures, eq. 4.3.
+
+    Parameters
+    ----------
+    p_a, p_b : float or ndarray
+        Piston-side and rod-side gauge pressure [Pa].
+    area_a, area_b : float
+        Piston area A_A and rod-side annulus A_B [m²].
+
+    Returns
+    -------
+    float or ndarray
+        F_raw = p_A A_A − p_B A_B [N], positive pushing.
+
+    Notes
+    -----
+    Eq. 4.3. It equals F_cyl + F_friction (eq. 4.2 with the sign convention of the module
+    docstring); the cylinder's own inertia (m a_cyl of eq. 4.1) belongs to the multi-body model.
+    """
+    return np.asarray(p_a, dtype=float) * area_a - np.asarray(p_b, dtype=float) * area_b + 0.0
+
+
+def function_raw_force(p_a, p_b, cylinders: Iterable[CylinderSpec]):
+    """Raw force of a hydraulic function: eq. 4.3 summed over its cylinders [N].
+
+    Parameters
+    ----------
+    p_a, p_b : float or ndarray
+        Shared piston-side and rod-side gauge pressures of the function [Pa].
+    cylinders : iterable of CylinderSpec
+        The cylinders of the function (``spec.cylinders_of(function)``).
+    """
+    cyl = list(cylinders)
+    if not cyl:
+        raise ValueError("a hydraulic function needs at least one cylinder")
+    a_a = sum(c.area_a for c in cyl)
+    a_b = sum(c.area_b for c in cyl)
+    return raw_force(p_a, p_b, a_a, a_b)
+
+
+def seal_load_rod(p_b, area_seal_rod: float):
+    """Rod-seal load F_sealRod = p_B A_sealRod [N], eq. 4.7.
+
+    Negative gauge pressures (sensor noise around zero) give zero load: a seal is not pulled.
+
+    Parameters
+    ----------
+    p_b : float or ndarray
+        Rod-side gauge pressure [Pa].
+    area_seal_rod : float
+        A_sealRod = π/4 (D_seal² − D_rod²) [m²].
+    """
+    return np.maximum(np.asarray(p_b, dtype=float), 0.0) * area_seal_rod
+
+
+def seal_load_piston(p_a, p_b, area_seal_piston: float):
+    """Piston-seal load F_sealPiston = max(p_A, p_B) A_sealPiston [N] (fig. 4.10 rule).
+
+    The symmetric piston seal is pressed against its groove by the higher of the two
+    pressures; the groove supports the low-pressure side (thesis 4.1.2.2, fig. 4.10).
+    Negative gauge pressures give zero load.
+
+    Parameters
+    ----------
+    p_a, p_b : float or ndarray
+        Piston-side and rod-side gauge pressure [Pa].
+    area_seal_piston : float
+        A_sealPiston = π/4 (D_piston² − D_seal,inner²) [m²].
+    """
+    p = np.maximum(np.asarray(p_a, dtype=float), np.asarray(p_b, dtype=float))
+    return np.maximum(p, 0.0) * area_seal_piston
+
+
+def friction_magnitude(p_a, p_b, area_seal_piston: float, area_seal_rod: float,
+                       coefficients: FrictionCoefficients = THESIS_FRICTION):
+    """Sliding friction magnitude of one cylinder, eq. 4.8 [N].
+
+    Parameters
+    ----------
+    p_a, p_b : float or ndarray
+        Piston-side and rod-side gauge pressure [Pa].
+    area_seal_piston, area_seal_rod : float
+        Seal areas of eq. 4.7 [m²].
+    coefficients : FrictionCoefficients
+        k1, k2, k3 (default: the thesis fit eq. 4.10).
+
+    Returns
+    -------
+    float or ndarray
+        k1 F_sealPiston + k2 F_sealRod + k3 [N] (≥ 0 for non-negative coefficients).
+
+    Examples
+    --------
+    >>> float(friction_magnitude(100e5, 10e5, 1e-3, 5e-4))  # 0.12*10000 + 0.07*500 + 700
+    1935.0
+    """
+    c = coefficients
+    return (c.k1 * seal_load_piston(p_a, p_b, area_seal_piston)
+            + c.k2 * seal_load_rod(p_b, area_seal_rod) + c.k3)
+
+
+def friction_force(p_a, p_b, velocity, area_seal_piston: float, area_seal_rod: float,
+                   coefficients: FrictionCoefficients = THESIS_FRICTION):
+    """Friction force of one cylinder with the tanh transition, eq. 4.11 [N].
+
+    Parameters
+    ----------
+    p_a, p_b : float or ndarray
+        Piston-side and rod-side gauge pressure [Pa].
+    velocity : float or ndarray
+        Stroke velocity [m/s], positive extending.
+    area_seal_piston, area_seal_rod : float
+        Seal areas of eq. 4.7 [m²].
+    coefficients : FrictionCoefficients
+        Model coefficients (default :data:`THESIS_FRICTION`).
+
+    Returns
+    -------
+    float or ndarray
+        F_friction = tanh(k_tanh v) (k1 F_sealPiston + k2 F_sealRod + k3) [N]; it has the sign
+        of v, and F_cyl = F_raw − F_friction (module docstring).
+
+    Notes
+    -----
+    Eq. 4.11 (thesis coefficients eq. 4.10, seal loads eq. 4.7 and fig. 4.10). Stiction and
+    viscous friction are not modelled (4.1.2.1).
+    """
+    v = np.asarray(velocity, dtype=float)
+    return np.tanh(coefficients.k_tanh * v) * friction_magnitude(
+        p_a, p_b, area_seal_piston, area_seal_rod, coefficients)
+
+
+def function_friction_force(p_a, p_b, velocity, cylinders: Iterable[CylinderSpec],
+                            coefficients: FrictionCoefficients = THESIS_FRICTION):
+    """Friction of a hydraulic function: eq. 4.11 summed over its cylinders [N].
+
+    Each cylinder has its own seals (so k3 counts once per cylinder); the cylinders of a
+    function share pressures and stroke velocity.
+    """
+    cyl = list(cylinders)
+    if not cyl:
+        raise ValueError("a hydraulic function needs at least one cylinder")
+    return sum(friction_force(p_a, p_b, velocity, c.area_seal_piston, c.area_seal_rod, coefficients)
+               for c in cyl)
+
+
+# ---------------------------------------------------------------------------------------------
+# line pressure drop
+# ---------------------------------------------------------------------------------------------
+
+
+def line_pressure_drop(flow, resistance: float, quadratic: float = 0.0):
+    """Signed pressure drop along a hydraulic line [Pa].
+
+    Parameters
+    ----------
+    flow : float or ndarray
+        Volume flow Q through the line [m³/s] (sign: direction of flow).
+    resistance : float
+        Laminar resistance R_lam = 1/k_D [Pa s/m³] (eq. A.19: Q = k_D Δp).
+    quadratic : float
+        Turbulent/orifice coefficient R_quad [Pa s²/m⁶] (not in the thesis; see
+        :class:`LineDrop`).
+
+    Returns
+    -------
+    float or ndarray
+        Δp = R_lam Q + R_quad Q |Q| [Pa], with the sign of Q.
+    """
+    q = np.asarray(flow, dtype=float)
+    return resistance * q + quadratic * q * np.abs(q)
+
+
+def chamber_pressures(p_a_meas, p_b_meas, velocity, area_a: float, area_b: float,
+                      resistance: float, quadratic: float = 0.0):
+    """Chamber pressures from the sensor pressures, correcting the line drop, eq. A.22.
+
+    Parameters
+    ----------
+    p_a_meas, p_b_meas : float or ndarray
+        Gauge pressures at the sensors [Pa].
+    velocity : float or ndarray
+        Stroke velocity [m/s], positive extending.
+    area_a, area_b : float
+        Areas whose flow passes the line [m²]: the sums over the function's cylinders if they
+        share the line.
+    resistance, quadratic : float
+        Line coefficients, see :func:`line_pressure_drop` (same for the A and B lines, A.20).
+
+    Returns
+    -------
+    (p_a, p_b) : tuple of float or ndarray
+        p_A = p_A,meas − Δp_A(A_A v), p_B = p_B,meas + Δp_B(A_B v) [Pa]; for the laminar term
+        Δp_A = α Δp_B (eq. A.20).
+
+    Notes
+    -----
+    Eqs. 1.4, A.18, A.20, A.22. With ``resistance = quadratic = 0`` the pressures pass through.
+    """
+    v = np.asarray(velocity, dtype=float)
+    dp_a = line_pressure_drop(area_a * v, resistance, quadratic)
+    dp_b = line_pressure_drop(area_b * v, resistance, quadratic)
+    return np.asarray(p_a_meas, dtype=float) - dp_a, np.asarray(p_b_meas, dtype=float) + dp_b
+
+
+def identify_line_drop(pA_slow, pB_slow, pA_fast, pB_fast, alpha: float, v_fast: float,
+                       area_b: float, v_slow: float = 0.0) -> tuple[float, float]:
+    """Identify the laminar line drop from a slow and a fast lift with unchanged payload, eq. A.26.
+
+    Parameters
+    ----------
+    pA_slow, pB_slow : float or array_like
+        Sensor pressures of the slow lift at the comparison position(s) [Pa]; arrays (samples
+        at matching positions) are averaged, NaNs ignored.
+    pA_fast, pB_fast : float or array_like
+        Sensor pressures of the fast lift at the same position(s) [Pa].
+    alpha : float
+        Cylinder ratio α = A_A / A_B [-] (eq. A.17).
+    v_fast : float
+        Stroke velocity of the fast lift [m/s] (≠ v_slow).
+    area_b : float
+        Rod-side area whose flow passes the line [m²] (sum over the function's cylinders if
+        they share the line).
+    v_slow : float
+        Stroke velocity of the slow lift [m/s]. The thesis neglects the slow lift's drop
+        (eq. A.21, v_slow = 0, the default); with v_slow given, the laminar model's drop at
+        v_slow is accounted for, and Δp_B is that of the fast lift.
+
+    Returns
+    -------
+    (dp_b, k_d) : tuple of float
+        Δp_B of the fast lift [Pa] (eq. A.26) and the line conductance k_D = Q_B/Δp_B
+        [m³/(s Pa)] (eqs. A.19, A.20); ``k_d`` is inf if no drop is seen (dp_b = 0).
+
+    Raises
+    ------
+    ValueError
+        If an input is not finite, alpha or area_b not positive, or v_fast == v_slow.
+
+    Notes
+    -----
+    Eq. A.26: Δp_B = [α (p_A,meas2 − p_A,meas1) − (p_B,meas2 − p_B,meas1)] / (α² + 1), which
+    assumes equal friction in both lifts (A.24) and Δp_A = α Δp_B (A.20). With a non-zero
+    slow velocity the numerator equals (α² + 1) A_B (v_fast − v_slow) / k_D.
+
+    Examples
+    --------
+    >>> dp_b, k_d = identify_line_drop(100e5, 5e5, 100e5 + 2*3e5, 5e5 - 3e5, alpha=2.0,
+    ...                                v_fast=0.1, area_b=1e-3)
+    >>> round(dp_b), f"{k_d:.3e}"
+    (300000, '3.333e-10')
+    """
+    vals = []
+    for x in (pA_slow, pB_slow, pA_fast, pB_fast):
+        arr = np.asarray(x, dtype=float)
+        vals.append(float(np.nanmean(arr)) if np.isfinite(arr).any() else math.nan)
+    for name, x in zip(("pA_slow", "pB_slow", "pA_fast", "pB_fast", "alpha", "v_fast", "area_b", "v_slow"),
+                       (*vals, alpha, v_fast, area_b, v_slow), strict=True):
+        if not math.isfinite(x):
+            raise ValueError(f"identify_line_drop: {name}={x} is not finite")
+    if alpha <= 0 or area_b <= 0:
+        raise ValueError(f"identify_line_drop: alpha={alpha} and area_b={area_b} must be positive")
+    if v_fast == v_slow:
+        raise ValueError("identify_line_drop: v_fast must differ from v_slow")
+    pa1, pb1, pa2, pb2 = vals
+    num = alpha * (pa2 - pa1) - (pb2 - pb1)
+    ddp_b = num / (alpha**2 + 1.0)  # Δp_B,fast − Δp_B,slow (eq. A.26 for v_slow = 0)
+    if ddp_b == 0.0:
+        return 0.0, math.inf
+    k_d = area_b * (v_fast - v_slow) / ddp_b
+    return area_b * v_fast / k_d, k_d
+
+
+# ---------------------------------------------------------------------------------------------
+# validation
+# ---------------------------------------------------------------------------------------------
+
+
+def end_stroke(stroke, stroke_min: float, stroke_max: float,
+               margin: float = DEFAULT_END_STROKE_MARGIN):
+    """True where a cylinder is within ``margin`` of an end stop (thesis 4.1.1, fig. 4.4).
+
+    Parameters
+    ----------
+    stroke : float or ndarray
+        Pin-to-pin length [m].
+    stroke_min, stroke_max : float
+        End-stop lengths [m].
+    margin : float
+        Distance to an end stop counted as "at the end stroke" [m] (≥ 0).
+
+    Returns
+    -------
+    bool or ndarray of bool
+        True = force not measurable by pressures. Non-finite strokes give False (they are a
+        position problem, flagged as ``POSITION_UNKNOWN`` by the caller).
+    """
+    if not margin >= 0:
+        raise ValueError(f"end-stroke margin={margin} must be ≥ 0")
+    s = np.asarray(stroke, dtype=float)
+    with np.errstate(invalid="ignore"):
+        res = (s <= stroke_min + margin) | (s >= stroke_max - margin)
+    return bool(res) if res.ndim == 0 else res
+
+
+def pressure_flags(p, pressure_range: tuple[float, float] = DEFAULT_PRESSURE_RANGE):
+    """Flags for a pressure signal: ``PRESSURE_MISSING`` (None/NaN/inf) or ``PRESSURE_RANGE``.
+
+    Parameters
+    ----------
+    p : float, None or array_like
+        Gauge pressure [Pa]; None counts as missing.
+    pressure_range : (float, float)
+        Accepted (min, max) gauge pressure [Pa], inclusive.
+
+    Returns
+    -------
+    int or ndarray of int64
+        :class:`SampleFlag` bits per sample.
+    """
+    lo, hi = pressure_range
+    arr = np.asarray(np.nan if p is None else p, dtype=float)
+    fin = np.isfinite(arr)
+    with np.errstate(invalid="ignore"):
+        out_of_range = fin & ((arr < lo) | (arr > hi))
+    flags = np.where(~fin, int(SampleFlag.PRESSURE_MISSING), 0) | np.where(
+        out_of_range, int(SampleFlag.PRESSURE_RANGE), 0)
+    flags = flags.astype(np.int64)
+    return int(flags) if flags.ndim == 0 else flags
+
+
+def velocity_flags(v):
+    """``VELOCITY_INVALID`` where a stroke velocity is None, NaN or inf.
+
+    Parameters
+    ----------
+    v : float, None or array_like
+        Stroke velocity [m/s].
+
+    Returns
+    -------
+    int or ndarray of int64
+        :class:`SampleFlag` bits per sample.
+    """
+    arr = np.asarray(np.nan if v is None else v, dtype=float)
+    flags = np.where(np.isfinite(arr), 0, int(SampleFlag.VELOCITY_INVALID)).astype(np.int64)
+    return int(flags) if flags.ndim == 0 else flags
