@@ -119,7 +119,7 @@ TH_BUCYL, TH_BUROD = split_actuator_inertia(M_BUCYL, X_BUCYL, M_BUROD, X_BUROD, 
 
 
 def fmt(*v) -> str:
-    return " ".join(f"{x:.6g}" if abs(x) > 1e-12 else "0" for x in v)
+    return " ".join(f"{x:.10g}" if abs(x) > 1e-12 else "0" for x in v)
 
 
 def inertial(m, cog, ixx, iyy, izz, note="") -> str:

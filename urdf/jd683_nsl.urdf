@@ -62,7 +62,7 @@
   <joint name="boom_cyl_l_base" type="revolute">
     <parent link="chassis"/>
     <child link="boom_cyl_l"/>
-    <origin xyz="0.185594 0.55 -0.371187" rpy="0 0 0"/>
+    <origin xyz="0.1855936421 0.55 -0.3711872843" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -82,7 +82,7 @@
   <joint name="boom_cyl_l_stroke" type="prismatic">
     <parent link="boom_cyl_l"/>
     <child link="boom_rod_l"/>
-    <origin xyz="0 0 0" rpy="0 3.14159 0"/>
+    <origin xyz="0 0 0" rpy="0 3.141592654 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="0.915" upper="1.495" effort="1e6" velocity="10"/>
   </joint>
@@ -98,7 +98,7 @@
   <joint name="boom_mount_l_fix" type="fixed">
     <parent link="boom"/>
     <child link="boom_mount_l"/>
-    <origin xyz="1.0828 0.55 0.416101" rpy="0 0 0"/>
+    <origin xyz="1.082801864 0.55 0.4161010964" rpy="0 0 0"/>
   </joint>
   <link name="bucket_cyl_l">
     <!-- Table A.2 cyl BU; Theta split barrel/rod (see script) -->
@@ -116,7 +116,7 @@
   <joint name="bucket_cyl_l_base" type="revolute">
     <parent link="boom"/>
     <child link="bucket_cyl_l"/>
-    <origin xyz="1.47532 0.55 0.592911" rpy="0 0 0"/>
+    <origin xyz="1.475315875 0.55 0.5929106762" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -136,7 +136,7 @@
   <joint name="bucket_cyl_l_stroke" type="prismatic">
     <parent link="bucket_cyl_l"/>
     <child link="bucket_rod_l"/>
-    <origin xyz="0 0 0" rpy="0 3.14159 0"/>
+    <origin xyz="0 0 0" rpy="0 3.141592654 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="1.135" upper="1.665" effort="1e6" velocity="10"/>
   </joint>
@@ -158,7 +158,7 @@
   <joint name="o_link_l_pivot" type="revolute">
     <parent link="boom"/>
     <child link="o_link_l"/>
-    <origin xyz="2.7288 0.55 -0.0592696" rpy="0 0 0"/>
+    <origin xyz="2.728802986 0.55 -0.05926956133" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -199,7 +199,7 @@
   <joint name="i_link_l_pin" type="revolute">
     <parent link="tool_carrier"/>
     <child link="i_link_l"/>
-    <origin xyz="0.1135 0.55 0.196588" rpy="0 0 0"/>
+    <origin xyz="0.1135 0.55 0.1965877667" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -226,7 +226,7 @@
   <joint name="boom_cyl_r_base" type="revolute">
     <parent link="chassis"/>
     <child link="boom_cyl_r"/>
-    <origin xyz="0.185594 -0.55 -0.371187" rpy="0 0 0"/>
+    <origin xyz="0.1855936421 -0.55 -0.3711872843" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -246,7 +246,7 @@
   <joint name="boom_cyl_r_stroke" type="prismatic">
     <parent link="boom_cyl_r"/>
     <child link="boom_rod_r"/>
-    <origin xyz="0 0 0" rpy="0 3.14159 0"/>
+    <origin xyz="0 0 0" rpy="0 3.141592654 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="0.915" upper="1.495" effort="1e6" velocity="10"/>
   </joint>
@@ -262,7 +262,7 @@
   <joint name="boom_mount_r_fix" type="fixed">
     <parent link="boom"/>
     <child link="boom_mount_r"/>
-    <origin xyz="1.0828 -0.55 0.416101" rpy="0 0 0"/>
+    <origin xyz="1.082801864 -0.55 0.4161010964" rpy="0 0 0"/>
   </joint>
   <link name="bucket_cyl_r">
     <!-- Table A.2 cyl BU; Theta split barrel/rod (see script) -->
@@ -280,7 +280,7 @@
   <joint name="bucket_cyl_r_base" type="revolute">
     <parent link="boom"/>
     <child link="bucket_cyl_r"/>
-    <origin xyz="1.47532 -0.55 0.592911" rpy="0 0 0"/>
+    <origin xyz="1.475315875 -0.55 0.5929106762" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -300,7 +300,7 @@
   <joint name="bucket_cyl_r_stroke" type="prismatic">
     <parent link="bucket_cyl_r"/>
     <child link="bucket_rod_r"/>
-    <origin xyz="0 0 0" rpy="0 3.14159 0"/>
+    <origin xyz="0 0 0" rpy="0 3.141592654 0"/>
     <axis xyz="-1 0 0"/>
     <limit lower="1.135" upper="1.665" effort="1e6" velocity="10"/>
   </joint>
@@ -322,7 +322,7 @@
   <joint name="o_link_r_pivot" type="revolute">
     <parent link="boom"/>
     <child link="o_link_r"/>
-    <origin xyz="2.7288 -0.55 -0.0592696" rpy="0 0 0"/>
+    <origin xyz="2.728802986 -0.55 -0.05926956133" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
@@ -363,7 +363,7 @@
   <joint name="i_link_r_pin" type="revolute">
     <parent link="tool_carrier"/>
     <child link="i_link_r"/>
-    <origin xyz="0.1135 -0.55 0.196588" rpy="0 0 0"/>
+    <origin xyz="0.1135 -0.55 0.1965877667" rpy="0 0 0"/>
     <axis xyz="0 1 0"/>
     <limit lower="-3.14159" upper="3.14159" effort="1e6" velocity="10"/>
   </joint>
