@@ -144,7 +144,11 @@ class FrictionCoefficients:
 
 #: Published friction fit of the thesis, eq. 4.10: F = 0.12 F_sealPiston + 0.07 F_sealRod + 700 N
 #: (per cylinder, fitted on the boom and bucket cylinders of the JD 683 NSL), with the tanh
-#: transition of eq. 4.11 (k_tanh: :data:`K_TANH_DEFAULT`, our choice).
+#: transition of eq. 4.11 (k_tanh: :data:`K_TANH_DEFAULT`, our choice). The thesis does not say
+#: whether its seal loads were per cylinder or per function; we read them per cylinder (k3 counts
+#: once per cylinder). Summed over the two boom cylinders this gives ≈ 37–52 kg of apparent
+#: payload on the empty reference loader at 0.01–0.11 m/s, matching the ≈ 40 kg of thesis 5.4
+#: (tests/test_static.py); per function it would give half.
 THESIS_FRICTION = FrictionCoefficients(k1=0.12, k2=0.07, k3=700.0, k_tanh=K_TANH_DEFAULT)
 
 

@@ -18,6 +18,7 @@ from dynweisys import hydraulics as hy
 from dynweisys.flags import SampleFlag
 from dynweisys.machine import reference_urdf
 from dynweisys.model import GRAVITY, LoaderModel
+from dynweisys.planar_reference import FrontLoaderGeometry
 from dynweisys.static import StaticModel
 
 BAR = 1e5
@@ -147,6 +148,7 @@ def pressures_for(lm, forces, p_low=5 * BAR):
 
 def test_torques_equal_law_of_sines_levers(lm, geo):
     sm = StaticModel(lm, friction=None)
+    planar = FrontLoaderGeometry.from_urdf(reference_urdf())
     rng = np.random.default_rng(7)
     a_bm = areas(lm, "boom")
     a_bu = areas(lm, "bucket")
@@ -166,6 +168,9 @@ def test_torques_equal_law_of_sines_levers(lm, geo):
         # eq. 4.17 magnitude; sign from the moment of the I-link force on the tool carrier
         assert abs(tq2_unit) == pytest.approx(tq2_mag, rel=1e-9)
         assert r.tq2_meas == pytest.approx(f_bu * tq2_unit, rel=1e-9)
+        # and the lead's hand-derived reference module (eqs. 4.12–4.17) agrees
+        assert r.tq1_meas == pytest.approx(planar.boom_torque(phi_bm, f_bm), rel=1e-9)
+        assert r.tq2_meas == pytest.approx(planar.bucket_torque(phi_bm, phi_4, f_bu), rel=1e-9)
 
 
 # ------------------------------------------------------------------------------ round trip
