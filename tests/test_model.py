@@ -13,7 +13,12 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from dynweisys.machine import MachineDescriptionError, machine_urdfs, read_machine_spec, reference_urdf
+from dynweisys.machine import (
+    MachineDescriptionError,
+    machine_urdfs,
+    read_machine_spec,
+    reference_urdf,
+)
 from dynweisys.model import GRAVITY, LoaderModel, UnreachablePoseError
 from dynweisys.planar_reference import FrontLoaderGeometry
 
