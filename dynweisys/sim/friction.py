@@ -197,7 +197,10 @@ class SealFrictionParams:
     settle_time : float
         Time constant of the settling [s].
     dwell_velocity : float
-        Below this speed the seal counts as standing still [m/s].
+        Below this speed the seal counts as standing still and the dwell time grows [m/s].
+    reset_distance : float
+        Sliding distance over which the dwell time is forgotten (exp(−|Δx|/reset_distance)) [m];
+        a few pre-sliding lengths, so that the settled stiction is felt at breakaway.
     """
 
     k_piston: float = THESIS_FRICTION_FIT["k_piston"]
@@ -216,6 +219,7 @@ class SealFrictionParams:
     settle_gain: float = 0.0
     settle_time: float = 30.0
     dwell_velocity: float = 1.0e-4
+    reset_distance: float = 2.0e-3
 
 
 @dataclass
@@ -319,7 +323,7 @@ class SealFriction:
         P = self.params
         v = np.broadcast_to(np.asarray(velocity, dtype=float), state.z.shape)
         still = np.abs(v) < P.dwell_velocity
-        state.dwell = np.where(still, state.dwell + dt, 0.0)
+        state.dwell = np.where(still, state.dwell + dt, state.dwell) * np.exp(-np.abs(v) * dt / P.reset_distance)
         f_c = self.coulomb_level(p_a, p_b, v)
         f_s = self.stiction_level(p_a, p_b, v, state.dwell)
         level = stribeck_level(v, f_c, f_s, P.stribeck_velocity, P.stribeck_exponent)

@@ -39,8 +39,9 @@ is one pressure node::
     ṗ_A = β / (Σ V_A,i + V_hose,A) · (Q_A,valve − Σ A_A,i ṡ_i − Q_leak,A − Σ Q_int,i)
     ṗ_B = β / (Σ V_B,i + V_hose,B) · (Q_B,valve + Σ A_B,i ṡ_i − Q_leak,B + Σ Q_int,i)
 
-with ``Q_int,i = k_int (p_A − p_B)`` (piston leakage) and ``Q_leak = k_vl (p − p_tank)`` (spool
-clearance to tank; both laminar, ∝ 1/η(T)). Valve: spool position ``x_v`` follows the command
+with ``Q_int,i = k_int (p_A − p_B)`` (piston leakage), ``Q_leak = k_vl (p − p_tank)`` (spool
+clearance to tank; both laminar, ∝ 1/η(T)) plus the work-port shock valves' flow above their
+cracking pressure. Valve: spool position ``x_v`` follows the command
 ``u ∈ [−1, 1]`` with a first-order lag; the opening area rises linearly beyond a dead band;
 ``x_v > 0`` connects P→A and B→T (extend), ``x_v < 0`` P→B and A→T, ``x_v = 0`` blocks both
 ports. Orifice: ``Δp = Q|Q|/c² + r_lam Q`` with ``c = C_d A_v sqrt(2/ρ)`` (turbulent orifice, with a
@@ -322,6 +323,12 @@ class ValveParams:
         [m³/(s Pa)]; 0 = tight. ≈2e-15 is ≈1.2 cm³/min at 100 bar (A.6 standstill settling).
     piston_leakage_conductance : float
         Internal leakage across each piston seal A↔B at the reference temperature [m³/(s Pa)].
+    port_relief_pressure : float
+        Cracking pressure of the work-port shock valves [Pa] (above the main relief; ``inf``:
+        none). They protect the chambers when the mechanics drives the cylinder.
+    port_relief_conductance : float
+        Slope of the shock valves' flow above cracking [m³/(s Pa)] (1.3e-9: 80 l/min at 10 bar
+        override).
     """
 
     max_area: float = 4.0e-5
@@ -331,6 +338,8 @@ class ValveParams:
     transition_pressure: float = 2.0e4
     leakage_conductance: float = 0.0
     piston_leakage_conductance: float = 0.0
+    port_relief_pressure: float = 250.0e5
+    port_relief_conductance: float = 1.3e-9
 
 
 @dataclass(frozen=True)
@@ -593,8 +602,11 @@ class HydraulicFunction:
         k_vl = P.valve.leakage_conductance * visc_ratio
         k_int = P.valve.piston_leakage_conductance * visc_ratio * P.n_cylinders
         q_int = k_int * (p_a - p_b)
-        dpa = (qa - flow_a - k_vl * (p_a - pt) - q_int) / cap_a
-        dpb = (qb + flow_b - k_vl * (p_b - pt) + q_int) / cap_b
+        p_rel, k_rel = P.valve.port_relief_pressure, P.valve.port_relief_conductance
+        q_rel_a = k_rel * (p_a - p_rel) if p_a > p_rel else 0.0
+        q_rel_b = k_rel * (p_b - p_rel) if p_b > p_rel else 0.0
+        dpa = (qa - flow_a - k_vl * (p_a - pt) - q_int - q_rel_a) / cap_a
+        dpb = (qb + flow_b - k_vl * (p_b - pt) + q_int - q_rel_b) / cap_b
         return dpa, dpb
 
     def derivative(self, state: HydraulicState, command: float, stroke, velocity) -> tuple[float, float]:
@@ -645,15 +657,16 @@ class HydraulicFunction:
         tau = P.valve.time_constant
         pa0, pb0 = state.p_a, state.p_b
         for _ in range(n_sub):
-            # spool: exact first-order lag over the sub-step
+            # spool: exact first-order lag; the flows use its value at the sub-step's middle
+            x_mid = u + (state.spool - u) * (math.exp(-0.5 * h / tau) if tau > 0 else 0.0)
             state.spool = u + (state.spool - u) * (math.exp(-h / tau) if tau > 0 else 0.0)
             pa, pb = state.p_a, state.p_b
-            f0 = self._rhs(state.spool, pa, pb, fa, fb, cap_a, cap_b, vr)
+            f0 = self._rhs(x_mid, pa, pb, fa, fb, cap_a, cap_b, vr)
             eps = 1.0e2 + 1.0e-6 * (abs(pa) + abs(pb))
-            fa_p = self._rhs(state.spool, pa + eps, pb, fa, fb, cap_a, cap_b, vr)
-            fa_m = self._rhs(state.spool, pa - eps, pb, fa, fb, cap_a, cap_b, vr)
-            fb_p = self._rhs(state.spool, pa, pb + eps, fa, fb, cap_a, cap_b, vr)
-            fb_m = self._rhs(state.spool, pa, pb - eps, fa, fb, cap_a, cap_b, vr)
+            fa_p = self._rhs(x_mid, pa + eps, pb, fa, fb, cap_a, cap_b, vr)
+            fa_m = self._rhs(x_mid, pa - eps, pb, fa, fb, cap_a, cap_b, vr)
+            fb_p = self._rhs(x_mid, pa, pb + eps, fa, fb, cap_a, cap_b, vr)
+            fb_m = self._rhs(x_mid, pa, pb - eps, fa, fb, cap_a, cap_b, vr)
             j11 = (fa_p[0] - fa_m[0]) / (2 * eps)
             j21 = (fa_p[1] - fa_m[1]) / (2 * eps)
             j12 = (fb_p[0] - fb_m[0]) / (2 * eps)

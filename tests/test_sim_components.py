@@ -1,0 +1,374 @@
+"""Tests of the plant components: hydraulics, friction, sensors (dynweisys.sim).
+
+Reference values are analytic (steady states, exponential decays, spring–mass frequency,
+orifice and Hagen–Poiseuille formulas recomputed here) or a second algorithm (scipy's Radau).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from dynweisys.machine import read_machine_spec, reference_urdf
+from dynweisys.sim.friction import (
+    BEARING_DIAMETER,
+    BEARING_FRICTION_COEFFICIENT,
+    BearingFriction,
+    SealFriction,
+    SealFrictionParams,
+    bearing_friction_torque,
+    lugre_step,
+    seal_loads,
+    stribeck_friction,
+)
+from dynweisys.sim.hydraulics import (
+    HydraulicFunction,
+    HydraulicFunctionParams,
+    LineParams,
+    OilParams,
+    SupplyParams,
+    ValveParams,
+    hydraulic_stiffness,
+    laminar_line_conductance,
+    orifice_flow,
+    return_line_pressure,
+    walther_viscosity,
+)
+
+SPEC = read_machine_spec(reference_urdf())
+BOOM = SPEC.cylinders_of("boom")
+T50 = 273.15 + 50.0
+
+
+def boom(**groups) -> HydraulicFunction:
+    return HydraulicFunction(HydraulicFunctionParams.from_cylinders(BOOM, **groups))
+
+
+# ---------------------------------------------------------------------------- hydraulics
+def test_orifice_flow_turbulent_limit_and_sign():
+    # Q = Cd A sqrt(2 dp / rho); the laminar regularisation changes it by ~ sqrt(p_tr/dp)/2.
+    area, dp = 2e-5, 100e5
+    ref = 0.7 * area * math.sqrt(2 * dp / 870.0)
+    q = orifice_flow(dp, area, 0.7, 870.0, transition_pressure=2e4)
+    assert q == pytest.approx(ref, rel=0.5 * math.sqrt(2e4 / dp) + 1e-3)
+    assert orifice_flow(-dp, area) == pytest.approx(-orifice_flow(dp, area))
+    assert orifice_flow(dp, 0.0) == 0.0
+    # smooth through zero: finite slope c/sqrt(p_tr)
+    c = 0.7 * area * math.sqrt(2 / 870.0)
+    assert orifice_flow(1.0, area) == pytest.approx(c / math.sqrt(2e4), rel=1e-3)
+
+
+def test_walther_viscosity_reproduces_its_data_points():
+    assert walther_viscosity(273.15 + 40) == pytest.approx(46e-6, rel=1e-9)
+    assert walther_viscosity(273.15 + 100) == pytest.approx(6.8e-6, rel=1e-9)
+    nu = walther_viscosity(np.array([273.15 + 20, 273.15 + 60, 273.15 + 80]))
+    assert np.all(np.diff(nu) < 0)  # thinner when hot (1.2.4)
+
+
+def test_steady_extension_pressures_match_flow_balance():
+    """Prescribed extension: p_B settles where the meter-out orifice + return line pass A_B v
+    (fig. 4.7 back pressure), p_A where the meter-in orifice passes A_A v from p_max."""
+    sup = SupplyParams(return_resistance=2e8, return_quadratic=3e11)
+    hyd = boom(supply=sup)
+    u, v = 0.6, 0.04
+    st = hyd.initial_state(p_a=100e5, p_b=10e5)
+    for _ in range(2000):
+        hyd.step(st, 1e-3, u, [1.2, 1.2], [v, v])
+    P = hyd.params
+    area = hyd.opening_area(u)
+    assert area == pytest.approx(4e-5 * (0.6 - 0.05) / 0.95)
+    c = 0.7 * area * math.sqrt(2 / 870.0)
+    r_lam = math.sqrt(2e4) / c
+    qb = P.area_b.sum() * v
+    pb_ref = return_line_pressure(qb, 0.0, 2e8, 3e11) + qb**2 / c**2 + r_lam * qb
+    qa = P.area_a.sum() * v
+    assert qa < sup.pump_flow
+    pa_ref = sup.relief_pressure - (qa**2 / c**2 + r_lam * qa)
+    assert st.p_b == pytest.approx(pb_ref, rel=1e-4)
+    assert st.p_a == pytest.approx(pa_ref, rel=1e-4)
+    # faster -> higher back pressure (fig. 4.7)
+    st2 = hyd.initial_state(p_a=100e5, p_b=10e5)
+    for _ in range(2000):
+        hyd.step(st2, 1e-3, u, [1.2, 1.2], [2 * v, 2 * v])
+    assert st2.p_b > st.p_b * 2
+
+
+def test_closed_centre_blocks_ports_inside_deadband():
+    hyd = boom()
+    st = hyd.initial_state(p_a=80e5, p_b=3e5)
+    for _ in range(500):
+        hyd.step(st, 1e-3, 0.04, [1.1, 1.1], [0.0, 0.0])  # |u| < deadband 0.05
+    assert st.p_a == pytest.approx(80e5, abs=1e-6) and st.p_b == pytest.approx(3e5, abs=1e-6)
+
+
+def test_leakage_decay_is_exponential_and_temperature_dependent():
+    """A.6: locked piston, closed valve: ṗ = −β k_vl p / V -> p(t) = p0 exp(−t/τ)."""
+    k = 2e-12  # exaggerated so that 5 s show a clear decay
+    hyd = boom(valve=ValveParams(leakage_conductance=k))
+    stroke = [1.2, 1.2]
+    va, vb = hyd.node_volumes(stroke)
+    for temp in (T50, 273.15 + 70):
+        st = hyd.initial_state(p_a=100e5, p_b=20e5, temperature=temp)
+        for _ in range(5000):
+            hyd.step(st, 1e-3, 0.0, stroke, [0.0, 0.0])
+        oil = hyd.params.oil
+        kt = k * oil.dynamic_viscosity(T50) / oil.dynamic_viscosity(temp)  # laminar: ∝ 1/η
+        for p, p0, vol in ((st.p_a, 100e5, va), (st.p_b, 20e5, vb)):
+            lam = 1.4e9 * kt / vol
+            # implicit Euler's global error ≈ λ² h t / 2 (relative); allow 1.5× that
+            tol = 1.5 * lam**2 * 1e-3 * 5.0 / 2
+            assert p == pytest.approx(p0 * math.exp(-lam * 5.0), rel=tol)
+            assert abs(p / (p0 * math.exp(-lam * 5.0)) - 1) > tol / 10  # tolerance not vacuous
+        assert st.dp_a < 0
+
+
+def test_hydraulic_spring_natural_frequency():
+    """A mass on the locked boom cylinders oscillates at sqrt(k_h/m)/(2π)."""
+    hyd = boom()
+    P = hyd.params
+    m, g, s, v = 4000.0, 9.81, 1.2, 0.005
+    st = hyd.initial_state(p_a=(m * g + 5e5 * P.area_b.sum()) / P.area_a.sum(), p_b=5e5)
+    dt, xs = 1e-4, []
+    for _ in range(4000):
+        v += (hyd.cylinder_forces(st).sum() - m * g) / m * dt
+        s += v * dt
+        hyd.step(st, dt, 0.0, [s, s], [v, v])
+        xs.append(s)
+    x = np.array(xs) - np.mean(xs)
+    up = np.where(np.diff(np.sign(x)) > 0)[0]
+    f_sim = 1.0 / (np.mean(np.diff(up)) * dt)
+    va, vb = hyd.node_volumes(1.2)
+    k_h = hydraulic_stiffness(P.area_a.sum(), P.area_b.sum(), va, vb, 1.4e9)
+    assert hyd.stiffness(1.2) == pytest.approx(k_h)
+    assert f_sim == pytest.approx(math.sqrt(k_h / m) / (2 * math.pi), rel=0.01)
+
+
+def _radau_case(max_substep):
+    """Up at u = +0.8 for 0.5 s, then down at −0.8, piston following a 1-Hz sine."""
+    hyd = boom(valve=ValveParams(time_constant=0.03, leakage_conductance=1e-12),
+               min_pressure=-1e7, max_substep=max_substep)  # no clamp: Radau has none
+    stroke = np.array([1.1, 1.1])
+    tau = 0.03
+
+    def vel(t):
+        return 0.06 * math.sin(2 * math.pi * t)
+
+    def spool(t):
+        if t < 0.5:
+            return 0.8 * (1 - math.exp(-t / tau))
+        return -0.8 + (0.8 * (1 - math.exp(-0.5 / tau)) + 0.8) * math.exp(-(t - 0.5) / tau)
+
+    P = hyd.params
+    va, vb = hyd.node_volumes(stroke)
+
+    def rhs(t, p):
+        v = vel(t)
+        return hyd._rhs(spool(t), p[0], p[1], P.area_a.sum() * v, P.area_b.sum() * v,
+                        va / 1.4e9, vb / 1.4e9, 1.0)
+
+    ts = np.arange(1, 1001) * 1e-3
+    ref = solve_ivp(rhs, (0, 1.0), [60e5, 5e5], method="Radau", t_eval=ts, rtol=1e-8, atol=1.0,
+                    max_step=1e-3)
+    st = hyd.initial_state(p_a=60e5, p_b=5e5)
+    out = []
+    for k in range(1000):
+        v = vel((k + 0.5) * 1e-3)
+        hyd.step(st, 1e-3, 0.8 if k < 500 else -0.8, stroke, [v, v])
+        out.append((st.p_a, st.p_b))
+    return np.array(out) - ref.y.T, ref
+
+
+def test_semi_implicit_step_matches_radau_on_stiff_transient():
+    """dt = 1 ms against scipy Radau (rtol 1e-8). The orifice time constant at small Δp is
+    V/(β dQ/dp) ≈ 0.3 ms < dt, and the valve reversal swings both chambers by 200 bar in a few
+    ms: the 1-ms scheme stays within 1.5 % of that swing at worst and 0.5 bar rms; sub-stepping
+    to 0.1 ms (first-order scheme) cuts the error several-fold."""
+    err, ref = _radau_case(1e-3)
+    assert np.ptp(ref.y[0]) > 190e5 and np.ptp(ref.y[1]) > 190e5
+    assert np.max(np.abs(err)) < 3e5
+    assert np.sqrt(np.mean(err**2)) < 0.5e5
+    err_fine, _ = _radau_case(1e-4)
+    assert np.sqrt(np.mean(err_fine**2)) < np.sqrt(np.mean(err**2)) / 4
+
+
+def test_sensor_pressure_drop_is_laminar_line_law():
+    """Eq. A.19/A.22: p_sensor − p_chamber = Q/k_D; extending: A reads high, B low, Δp_A = α Δp_B."""
+    line = LineParams(sensor_line_length=1.5, sensor_line_diameter=0.008)
+    hyd = boom(line=line)
+    v = 0.05
+    st = hyd.initial_state(p_a=80e5, p_b=5e5)
+    for _ in range(1500):
+        hyd.step(st, 1e-3, 0.7, [1.2, 1.2], [v, v])
+    psa, psb = hyd.sensor_pressures(st, [1.2, 1.2], [v, v])
+    eta = OilParams().density * walther_viscosity(T50)
+    k_d = math.pi * 0.004**4 / (8 * eta * 1.5)
+    assert laminar_line_conductance(0.008, 1.5, eta) == pytest.approx(k_d)
+    c = BOOM[0]
+    assert psa - st.p_a == pytest.approx(c.area_a * v / k_d, rel=1e-3)
+    assert st.p_b - psb == pytest.approx(c.area_b * v / k_d, rel=1e-3)
+    assert (psa - st.p_a) / (st.p_b - psb) == pytest.approx(c.ratio, rel=1e-3)  # eq. A.20
+    # without a line section the sensors read the chamber
+    hyd0 = boom()
+    assert hyd0.sensor_pressures(st, [1.2, 1.2], [v, v]) == (st.p_a, st.p_b)
+
+
+def test_cylinder_force_volumes_and_oil_mass():
+    hyd = boom()
+    st = hyd.initial_state(p_a=100e5, p_b=10e5)
+    c = BOOM[0]
+    f = hyd.cylinder_forces(st, friction=[500.0, -500.0])
+    assert f == pytest.approx([100e5 * c.area_a - 10e5 * c.area_b - 500, 100e5 * c.area_a - 10e5 * c.area_b + 500])
+    va, vb = hyd.chamber_volumes([c.stroke_min, c.stroke_max])
+    assert va == pytest.approx([0.03 * c.area_a, 0.03 * c.area_a + c.area_a * (c.stroke_max - c.stroke_min)])
+    assert vb == pytest.approx([0.03 * c.area_b + c.area_b * (c.stroke_max - c.stroke_min), 0.03 * c.area_b])
+    assert hyd.oil_mass([1.2, 1.2]) == pytest.approx(870 * (va + vb).mean() * np.ones(2), rel=0.2)
+
+
+def test_hydraulic_parameter_errors():
+    with pytest.raises(ValueError, match="stroke_max"):
+        HydraulicFunctionParams(area_a=[1e-3], area_b=[5e-4], stroke_min=[1.0], stroke_max=[0.9],
+                                dead_volume_a=[1e-5], dead_volume_b=[1e-5])
+    with pytest.raises(ValueError, match="sensor_cylinder"):
+        HydraulicFunctionParams.from_cylinders(BOOM, line=LineParams(sensor_cylinder=2))
+    with pytest.raises(ValueError, match="dt"):
+        boom().step(boom().initial_state(), 0.0, 0.0, [1.2, 1.2], [0, 0])
+
+
+# ------------------------------------------------------------------------------ friction
+SEAL = SealFriction.from_cylinders(BOOM[:1])
+
+
+def run_const(fr, v, pa, pb, t=0.5, dt=1e-3):
+    st = fr.initial_state()
+    for _ in range(int(t / dt)):
+        f = fr.step(st, dt, [v], pa, pb)
+    return float(f[0]), st
+
+
+def test_lugre_steady_state_equals_static_stribeck_curve():
+    """Eq. 2.41: at constant velocity the LuGre force is the Stribeck curve eq. 2.35."""
+    c = BOOM[0]
+    pa, pb = 90e5, 4e5
+    f_c = 0.12 * max(pa, pb) * c.area_seal_piston + 0.07 * pb * c.area_seal_rod + 700.0  # eq. 4.10
+    f_s = 1.15 * f_c
+    for v in (-0.08, -0.004, 0.002, 0.005, 0.01, 0.1):
+        f, _ = run_const(SEAL, v, pa, pb, t=max(0.5, 0.02 / abs(v)))
+        ref = np.sign(v) * (f_c + (f_s - f_c) * math.exp(-((v / 0.005) ** 2))) + 2000.0 * v
+        assert f == pytest.approx(ref, rel=1e-6)
+        assert f == pytest.approx(float(SEAL.steady_state_force(v, pa, pb)[0]), rel=1e-6)
+
+
+def test_lugre_exact_update_matches_ode_solution():
+    z0, v, dt, level, s0 = -3e-5, 0.003, 0.02, 2500.0, 4e7
+    sol = solve_ivp(lambda t, z: v - abs(v) * s0 / level * z, (0, dt), [z0], rtol=1e-12, atol=1e-15)
+    z1, _ = lugre_step(np.array([z0]), np.array([v]), dt, np.array([level]), s0)
+    assert z1[0] == pytest.approx(sol.y[0, -1], rel=1e-8)
+    z_still, _ = lugre_step(np.array([z0]), np.array([0.0]), dt, np.array([level]), s0)
+    assert z_still[0] == z0
+
+
+def test_presliding_stiffness_for_tiny_displacements():
+    """Displacement of ±1 µm (≪ F_C/σ0 ≈ 70 µm): F ≈ σ0 x, a spring, not sliding."""
+    p = SealFrictionParams(bristle_damping=0.0, viscous=0.0)
+    fr = SealFriction.from_cylinders(BOOM[:1], p)
+    st = fr.initial_state()
+    dt, w, amp = 1e-3, 2 * math.pi * 0.5, 1e-6
+    xs, fs = [], []
+    for k in range(2000):
+        t = (k + 0.5) * dt
+        f = fr.step(st, dt, [amp * w * math.cos(w * t)], 80e5, 5e5)
+        xs.append(amp * math.sin(w * (t + 0.5 * dt)))
+        fs.append(f[0])
+    slope = np.polyfit(xs, fs, 1)[0]
+    assert slope == pytest.approx(p.bristle_stiffness, rel=0.01)
+    assert np.max(np.abs(fs)) < 0.1 * float(fr.coulomb_level(80e5, 5e5, 0.0)[0])
+
+
+def test_hysteresis_sign_and_dissipated_energy():
+    """Large sinusoid: friction opposes the motion and dissipates 4 F_C A + π B ω A² per cycle."""
+    p = SealFrictionParams(stiction_ratio=1.0)
+    fr = SealFriction.from_cylinders(BOOM[:1], p)
+    st = fr.initial_state()
+    dt, freq, amp = 1e-4, 0.5, 0.05
+    w = 2 * math.pi * freq
+    n = int(round(2 / freq / dt))  # two cycles, evaluate the second
+    work, fs, vs = 0.0, [], []
+    for k in range(n):
+        v = amp * w * math.cos(w * (k + 0.5) * dt)
+        f = fr.step(st, dt, [v], 60e5, 5e5)[0]
+        if k >= n // 2:
+            work += f * v * dt
+        fs.append(f)
+        vs.append(v)
+    f_c = float(fr.coulomb_level(60e5, 5e5, 0.0)[0])
+    assert work == pytest.approx(4 * f_c * amp + math.pi * p.viscous * w * amp**2, rel=0.01)
+    fs, vs = np.array(fs), np.array(vs)
+    moving = np.abs(vs) > 0.02  # after a reversal the bristles need ~2 F_C/σ0 of travel
+    assert np.all(np.sign(fs[moving]) == np.sign(vs[moving]))
+
+
+def test_asymmetric_rod_seal_and_pressure_dependence():
+    c = BOOM[0]
+    a = 0.4
+    fr = SealFriction.from_cylinders(BOOM[:1], SealFrictionParams(rod_asymmetry=a, viscous=0.0))
+    pa, pb = 10e5, 120e5
+    f_out, _ = run_const(fr, 0.05, pa, pb)
+    f_in, _ = run_const(fr, -0.05, pa, pb)
+    f_sr = pb * c.area_seal_rod
+    assert f_out - (-f_in) == pytest.approx(2 * a * 0.07 * f_sr, rel=1e-6)
+    # seal loads: the piston seal sees the higher pressure (fig. 4.10)
+    fsp, fsr = seal_loads(pa, pb, c.area_seal_piston, c.area_seal_rod)
+    assert fsp == pytest.approx(pb * c.area_seal_piston) and fsr == pytest.approx(f_sr)
+    lo = float(SEAL.coulomb_level(50e5, 5e5, 0.1)[0])
+    hi = float(SEAL.coulomb_level(100e5, 5e5, 0.1)[0])
+    assert hi - lo == pytest.approx(0.12 * 50e5 * c.area_seal_piston)
+
+
+def test_standstill_settling_raises_breakaway_force():
+    """A.6 settling: after a dwell T the stiction level is F_S (1 + g (1 − e^{−T/τ})), and the
+    breakaway peak of a slow velocity ramp scales with it (the dwell memory fades over the
+    reset distance, so the dwell left at the peak is used for the reference)."""
+    g, tau = 0.5, 20.0
+    fr = SealFriction.from_cylinders(BOOM[:1], SealFrictionParams(settle_gain=g, settle_time=tau,
+                                                                   stiction_ratio=1.3, viscous=0.0))
+
+    def breakaway(dwell):
+        st = fr.initial_state()
+        dt = 1e-3
+        for _ in range(int(dwell / dt)):
+            fr.step(st, dt, [0.0], 80e5, 5e5)
+        assert st.dwell[0] == pytest.approx(dwell, abs=2e-3)
+        peak, dwell_at_peak = 0.0, 0.0
+        for k in range(1000):  # slow ramp, 1 mm/s², so that breakaway happens below v_stribeck
+            f = fr.step(st, dt, [1e-6 * k], 80e5, 5e5)[0]
+            if f > peak:
+                peak, dwell_at_peak = f, st.dwell[0]
+        return peak, dwell_at_peak
+
+    (fresh, d0), (settled, d1) = breakaway(0.0), breakaway(40.0)
+    assert d1 > 0.5 * 40.0  # the settled stiction is felt at breakaway
+    ratio_ref = (1 + g * (1 - math.exp(-d1 / tau))) / (1 + g * (1 - math.exp(-d0 / tau)))
+    # the LuGre peak lags the level (bristles approach g exponentially): 2.5 % allowance
+    assert settled / fresh == pytest.approx(ratio_ref, rel=0.025)
+    f_c = float(fr.coulomb_level(80e5, 5e5, 0.0)[0])
+    assert fresh == pytest.approx(1.3 * f_c, rel=0.02)
+    assert float(fr.stiction_level(80e5, 5e5, 0.0, 40.0)[0]) == pytest.approx(
+        1.3 * f_c * (1 + g * (1 - math.exp(-2.0))))
+
+
+def test_bearing_friction_torque_formula():
+    """Eq. A.28: TQ = μ F_N D/2 with μ = 0.105, D = 35 mm (A.9)."""
+    assert BEARING_FRICTION_COEFFICIENT == 0.105 and BEARING_DIAMETER == 0.035
+    tq = bearing_friction_torque(20e3, 0.3)
+    assert tq == pytest.approx(0.105 * 20e3 * 0.0175, rel=1e-9)
+    assert bearing_friction_torque(20e3, -0.3) == pytest.approx(-tq)
+    assert bearing_friction_torque(20e3, 0.0) == 0.0
+    bf = BearingFriction()
+    st = bf.initial_state(2)
+    for _ in range(300):
+        out = bf.step(st, 1e-3, [0.2, -0.1], [20e3, 5e3])
+    assert out == pytest.approx([0.105 * 20e3 * 0.0175, -0.105 * 5e3 * 0.0175], rel=1e-6)
+    assert float(stribeck_friction(0.0, 1.0, 2.0, 0.01)) == 0.0
