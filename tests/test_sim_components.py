@@ -372,3 +372,145 @@ def test_bearing_friction_torque_formula():
         out = bf.step(st, 1e-3, [0.2, -0.1], [20e3, 5e3])
     assert out == pytest.approx([0.105 * 20e3 * 0.0175, -0.105 * 5e3 * 0.0175], rel=1e-6)
     assert float(stribeck_friction(0.0, 1.0, 2.0, 0.01)) == 0.0
+
+
+# ------------------------------------------------------------------------------- sensors
+from dynweisys.machine import ImuSpec  # noqa: E402
+from dynweisys.sim.sensors import (  # noqa: E402
+    ImuParams,
+    ImuSensor,
+    PressureSensor,
+    PressureSensorParams,
+    causal_derivative,
+    controller_times,
+    misalignment_matrix,
+    rotation_x,
+    rotation_y,
+)
+
+T_PLANT = np.arange(0, 2001) * 1e-3  # 2 s at 1 kHz
+S3 = ImuSpec("S3", "imu_s3", "boom", 0.5744, ("ax", "az", "gy"))
+FULL = ImuSpec("X", "imu_x", "boom", 0.0, ("ax", "ay", "az", "gx", "gy", "gz"))
+
+
+def const(v):
+    return np.tile(np.asarray(v, dtype=float), (T_PLANT.size, 1))
+
+
+def test_imu_declares_only_its_axes_and_samples_at_100hz():
+    out = ImuSensor(S3, ImuParams(), np.random.default_rng(1)).measure(T_PLANT, const([0, 0, 9.81]),
+                                                                      const([0, 0.1, 0]))
+    assert sorted(out) == ["ax", "az", "dgy", "gy", "t"]
+    assert np.allclose(np.diff(out["t"]), 0.01) and out["t"].size == 201
+    assert np.allclose(out["dgy"], 0.0) and np.allclose(out["gy"], 0.1)
+
+
+def test_imu_bias_scale_misalignment_exact_distortion():
+    """Level part, gravity only: the reading is (1+s) ⊙ R_y(φ_mount + δ_y) f_part + b (eq. 3.4)."""
+    g = 9.81
+    m, dy = S3.mount_angle, 0.03
+    f_part = np.array([0.0, 0.0, g])
+    f_nom = rotation_y(m) @ f_part  # what the nominal sensor reads (v_part = R_y(−m) v_sensor)
+    p = ImuParams(accel_bias=(0.05, 0.0, -0.08), accel_scale=(0.04, 0.0, -0.02),
+                  gyro_bias=(0.0, 0.003, 0.0), gyro_scale=(0.0, 0.01, 0.0), misalignment=(0.0, dy, 0.0))
+    out = ImuSensor(S3, p, np.random.default_rng(2)).measure(T_PLANT, const(f_nom), const([0, 0.2, 0]))
+    real = rotation_y(m + dy) @ f_part
+    assert out["ax"] == pytest.approx(np.full(201, 1.04 * real[0] + 0.05), abs=1e-12)
+    assert out["az"] == pytest.approx(np.full(201, 0.98 * real[2] - 0.08), abs=1e-12)
+    assert out["gy"] == pytest.approx(np.full(201, 1.01 * 0.2 + 0.003), abs=1e-12)
+    # the gravity angle in sensor axes is off by exactly the mount-angle error (eq. 3.4)
+    ang_nom = math.atan2(f_nom[2], f_nom[0])
+    ang = math.atan2(real[2], real[0])
+    assert ang - ang_nom == pytest.approx(-dy)
+    # small tilt about x: az = g cos δx, ay = g sin δx
+    dx = 0.01
+    out = ImuSensor(FULL, ImuParams(misalignment=(dx, 0.0, 0.0)), np.random.default_rng(3)).measure(
+        T_PLANT, const([0, 0, g]), const([0, 0, 0]))
+    assert out["az"][0] == pytest.approx(g * math.cos(dx)) and out["ay"][0] == pytest.approx(g * math.sin(dx))
+    assert misalignment_matrix((dx, 0, 0)) == pytest.approx(rotation_x(dx).T)
+    assert np.allclose(misalignment_matrix((0.01, 0.02, 0.03)) @ misalignment_matrix((0.01, 0.02, 0.03)).T,
+                       np.eye(3))
+
+
+def test_imu_lag_shifts_by_the_right_number_of_samples():
+    f = np.stack([np.sin(2 * np.pi * 1.3 * T_PLANT), np.zeros_like(T_PLANT), 9.81 + np.cos(5 * T_PLANT)], 1)
+    w = np.stack([np.zeros_like(T_PLANT), 0.3 * np.sin(4 * T_PLANT), np.zeros_like(T_PLANT)], 1)
+    rng = np.random.default_rng(4)
+    out0 = ImuSensor(S3, ImuParams(), rng).measure(T_PLANT, f, w)
+    out3 = ImuSensor(S3, ImuParams(delay=0.03), rng).measure(T_PLANT, f, w)
+    for key in ("ax", "az", "gy", "dgy"):
+        assert out3[key][3:] == pytest.approx(out0[key][:-3], abs=1e-9)
+    # half a sample: linear interpolation between neighbours
+    out_h = ImuSensor(S3, ImuParams(delay=0.025), rng).measure(T_PLANT, f, w)
+    t_q = out_h["t"][10] - 0.025
+    assert out_h["ax"][10] == pytest.approx(np.interp(t_q, T_PLANT, f[:, 0]), abs=1e-12)
+
+
+def test_imu_noise_std_and_reproducibility():
+    p = ImuParams(accel_noise=0.05, gyro_noise=0.002)
+    t = np.arange(0, 100001) * 1e-3  # 100 s -> 10001 samples
+    zero = np.zeros((t.size, 3))
+    out = ImuSensor(FULL, p, np.random.default_rng(5)).measure(t, zero, zero)
+    # std of a sample std ≈ σ/sqrt(2n) = 0.7 %: 3 % is > 4 of those
+    assert np.std(out["ax"]) == pytest.approx(0.05, rel=0.03)
+    assert np.std(out["gz"]) == pytest.approx(0.002, rel=0.03)
+    assert abs(np.mean(out["az"])) < 4 * 0.05 / math.sqrt(t.size / 10)
+    # the derived dgy of a 3-point differentiator amplifies rate noise by sqrt(2)/(2 T)
+    assert np.std(out["dgy"]) == pytest.approx(0.002 * math.sqrt(2) / 0.02, rel=0.05)
+    again = ImuSensor(FULL, p, np.random.default_rng(5)).measure(t, zero, zero)
+    assert np.array_equal(out["ax"], again["ax"])
+
+
+def test_dgy_is_a_causal_differentiator():
+    alpha = 0.7  # rad/s²: a ramp in rate is differentiated exactly
+    w = np.stack([np.zeros_like(T_PLANT), alpha * T_PLANT, np.zeros_like(T_PLANT)], 1)
+    out = ImuSensor(S3, ImuParams(), np.random.default_rng(6)).measure(T_PLANT, const([0, 0, 9.81]), w)
+    assert out["dgy"][2:] == pytest.approx(np.full(199, alpha), rel=1e-9)
+    # sine: matches the analytic derivative delayed by (n−1)/2 samples
+    om = 2 * np.pi * 0.5
+    x = np.sin(om * controller_times(0, 2))
+    d = causal_derivative(x, 5, 0.01)
+    ref = om * np.cos(om * (controller_times(0, 2) - 0.02))
+    assert np.max(np.abs(d[4:] - ref[4:])) < 0.01 * om
+
+
+def test_imu_saturation_quantisation_and_dropped_frames():
+    p = ImuParams(accel_range=2 * 9.81, accel_resolution=0.01, drop_rate=0.1)
+    t = np.arange(0, 50001) * 1e-3
+    f = np.tile([30.0, 0.0, 9.8123], (t.size, 1))
+    out = ImuSensor(S3, p, np.random.default_rng(7)).measure(t, f, np.zeros((t.size, 3)))
+    ok = np.isfinite(out["ax"])
+    assert np.all(out["ax"][ok] == pytest.approx(19.62))
+    assert np.all(out["az"][ok] == pytest.approx(9.81))
+    lost = ~ok
+    assert np.array_equal(lost, ~np.isfinite(out["gy"])) and np.array_equal(lost, ~np.isfinite(out["dgy"]))
+    n = t.size // 10 + 1
+    assert lost.mean() == pytest.approx(0.1, abs=4 * math.sqrt(0.09 / n))
+
+
+def test_imu_draw_is_seeded_and_within_ranges():
+    a = ImuParams.draw(np.random.default_rng(8))
+    b = ImuParams.draw(np.random.default_rng(8))
+    assert a == b
+    assert all(abs(s) <= 0.04 for s in a.accel_scale + a.gyro_scale)
+    assert 0.01 <= a.delay <= 0.03
+    assert ImuParams.draw(np.random.default_rng(8), delay=0.0, scale=0.0).accel_scale == (0.0, 0.0, 0.0)
+
+
+def test_pressure_sensor_offset_gain_clip_quantisation_noise():
+    t = T_PLANT
+    p_true = 100e5 + 200e5 * np.sin(2 * np.pi * 0.5 * t)  # −100 … 300 bar: clips both ends
+    ps = PressureSensor(PressureSensorParams(offset=0.5e5, gain_error=0.01, resolution=250e5 / 4096),
+                        np.random.default_rng(9))
+    out = ps.measure(t, p_true)
+    t_out = controller_times(0, 2)
+    ref = np.clip(np.interp(t_out, t, p_true) * 1.01 + 0.5e5, 0.0, 250e5)
+    assert np.max(np.abs(out - ref)) <= 0.5 * 250e5 / 4096 + 1e-6
+    assert out.min() == 0.0 and out.max() == pytest.approx(250e5, abs=250e5 / 4096)
+    steps = np.unique(np.round(out / (250e5 / 4096), 6) % 1)
+    assert np.allclose(steps, 0.0)
+    noisy = PressureSensor(PressureSensorParams(noise=0.2e5, range_min=-1e9, range_max=1e9),
+                           np.random.default_rng(10)).measure(np.arange(0, 100001) * 1e-3,
+                                                              np.full(100001, 50e5))
+    assert np.std(noisy) == pytest.approx(0.2e5, rel=0.03)
+    assert PressureSensorParams.draw(np.random.default_rng(11), range_max=400e5).resolution == 400e5 / 4096
