@@ -44,6 +44,7 @@ __all__ = [
     "DEFAULT_ACCEL_RANGE",
     "DEFAULT_GYRO_RANGE",
     "DEFAULT_INITIAL_ITERATIONS",
+    "DEFAULT_RANGE_MARGIN",
     "rot_y",
     "transfer_acceleration",
     "transfer_across_joint",
@@ -96,6 +97,10 @@ the thesis; ±4 g is typical of vehicle-stability MEMS units (2.5). Set from the
 
 DEFAULT_GYRO_RANGE = math.radians(300.0)
 """Gyro full scale [rad/s] (±300 °/s, typical of vehicle-stability MEMS units; not in the thesis)."""
+
+DEFAULT_RANGE_MARGIN = 0.05
+"""Margin [rad] beyond the URDF joint limits before an estimated angle is flagged OUT_OF_RANGE
+(project choice, ≈ 3°: larger than the noise of the filtered angle, smaller than a wrong mount)."""
 
 DEFAULT_INITIAL_ITERATIONS = 10
 """Fixed-point iterations of eqs. 3.1/3.2 at the first valid sample (see PositionDetector)."""
@@ -661,8 +666,12 @@ class PositionStatus:
     missing and the last valid rate is held (at most ``max_rate_hold``). ``UNKNOWN_BM``/
     ``UNKNOWN_4``: the angle is NaN (outage too long, or no valid start yet). The remaining bits
     say why: an accelerometer reading is missing/not finite, saturated, or too short to have a
-    direction; a gyro reading missing or saturated; a time gap (dropped frames); the tilt is
-    unknown; the strokes are unknown (chain not assemblable or no loader model).
+    direction; a gyro reading missing or saturated; a time gap (dropped frames) or a time stamp
+    that does not increase; the tilt is unknown; the strokes are unknown (chain not assemblable or
+    no loader model). ``RESTART``: an observer was (re)initialised from this sample's measured
+    angle (first sample, after an outage, after a time gap longer than ``max_rate_hold``): the
+    angle carries that one measurement's noise, unfiltered. ``OUT_OF_RANGE``: φ_BM or φ_4 lies
+    more than ``range_margin`` outside its joint limits (wrong mounting angle, or wrong limits).
     """
 
     OK = 0
@@ -680,10 +689,13 @@ class PositionStatus:
     TIME_GAP = 1 << 11
     TILT_UNKNOWN = 1 << 12
     STROKES_UNKNOWN = 1 << 13
+    RESTART = 1 << 14
+    OUT_OF_RANGE = 1 << 15
 
     _NAMES = ("COASTING_BM", "COASTING_4", "RATE_HELD_BM", "RATE_HELD_4", "UNKNOWN_BM",
               "UNKNOWN_4", "ACCEL_MISSING", "ACCEL_SATURATED", "ACCEL_SHORT", "GYRO_MISSING",
-              "GYRO_SATURATED", "TIME_GAP", "TILT_UNKNOWN", "STROKES_UNKNOWN")
+              "GYRO_SATURATED", "TIME_GAP", "TILT_UNKNOWN", "STROKES_UNKNOWN", "RESTART",
+              "OUT_OF_RANGE")
 
     @classmethod
     def names(cls, status: int) -> list[str]:
@@ -785,7 +797,9 @@ class PositionDetector:
         Longest gyro-only integration [s] before the angle is declared unknown.
     dt : float
         Nominal sample time [s]; used when a sample has no time stamp ``t``. A step longer than
-        1.5 dt between time stamps is flagged TIME_GAP and counts in full towards coasting.
+        1.5 dt between time stamps is flagged TIME_GAP; it is bridged by integrating the rates
+        at both ends when the missing time (step - dt) is at most ``max_rate_hold``, otherwise
+        the observers restart from the new sample's measurement.
     min_specific_force : float
         Shortest usable x-z specific-force vector [m/s²].
     accel_range, gyro_range : float
@@ -797,6 +811,8 @@ class PositionDetector:
         limits in the URDF.
     initial_iterations : int
         Fixed-point iterations of eq. 3.1/3.2 at a (re)start (see Notes).
+    range_margin : float
+        Margin beyond the J1/J2 limits before OUT_OF_RANGE is set [rad].
     compute_strokes : bool
         Evaluate strokes and stroke velocities (one loop-closure solve per sample).
 
@@ -832,7 +848,9 @@ class PositionDetector:
     coasts on the gyro (COASTING_*, IMU_FAULT) for at most ``max_coast`` and recovers without a
     restart; after that the angle is NaN (UNKNOWN_*, POSITION_UNKNOWN) until a valid measurement
     restarts it. A missing gyro sample is bridged with the last rate for ``max_rate_hold``
-    (RATE_HELD_*), a longer gyro outage makes the angle unknown at once. Arrays keep their length.
+    (RATE_HELD_*), a longer gyro outage makes the angle unknown at once; the same holds for
+    dropped frames seen as a time gap (TIME_GAP), after which the observer restarts (RESTART) as
+    soon as a valid measurement arrives. Arrays keep their length.
 
     Examples
     --------
@@ -854,13 +872,14 @@ class PositionDetector:
                  max_rate_hold: float = DEFAULT_MAX_RATE_HOLD,
                  start_angles: tuple[float, float] | None = None,
                  initial_iterations: int = DEFAULT_INITIAL_ITERATIONS,
+                 range_margin: float = DEFAULT_RANGE_MARGIN,
                  compute_strokes: bool = True):
         for name, val in (("observer_gain", observer_gain), ("dt", dt),
                           ("accel_range", accel_range), ("gyro_range", gyro_range)):
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f"{name} must be a positive finite number, got {val}")
         for name, val in (("max_coast", max_coast), ("max_rate_hold", max_rate_hold),
-                          ("min_specific_force", min_specific_force)):
+                          ("min_specific_force", min_specific_force), ("range_margin", range_margin)):
             if not (math.isfinite(val) and val >= 0):
                 raise ValueError(f"{name} must be a non-negative finite number, got {val}")
         if observer_gain * dt > 1.0:
@@ -877,6 +896,7 @@ class PositionDetector:
         self.gyro_range = float(gyro_range)
         self.max_rate_hold = float(max_rate_hold)
         self.initial_iterations = int(initial_iterations)
+        self.range_margin = float(range_margin)
         g = self.geometry
         if start_angles is None:
             start_angles = (start_angle_from_limits(*g.limits_bm), start_angle_from_limits(*g.limits_4))
@@ -953,7 +973,8 @@ class PositionDetector:
             why.append(f"{imu.name}: accelerometer saturated")
         f = None
         if not accel_problem:
-            f = corr.specific_force(fa)
+            meas = np.array([m for _, m in acc])
+            f = corr.rotate(np.where(meas, (fa - np.asarray(corr.offset)) * np.asarray(corr.scale), 0.0))
             if math.hypot(f[0], f[2]) < self.min_specific_force:
                 accel_problem = PositionStatus.ACCEL_SHORT
                 why.append(f"{imu.name}: specific force shorter than "
@@ -972,7 +993,8 @@ class PositionDetector:
             gyro_problem = PositionStatus.GYRO_SATURATED
             why.append(f"{imu.name}: gyro saturated")
         else:
-            ws = wr - np.asarray(corr.gyro_offset)  # sensor axes, offset-free
+            meas = np.array([m for _, m in rates])
+            ws = np.where(meas, wr - np.asarray(corr.gyro_offset), 0.0)  # sensor axes, offset-free
             dws = np.zeros(3)
             for i, axis in enumerate(("dgx", "dgy", "dgz")):
                 v = value(f"{p}_{axis}")
@@ -1012,6 +1034,8 @@ class PositionDetector:
     def _step_joint(self, j: _Joint, h: float, meas_fn, r1, r2, coast_bit, held_bit, unknown_bit):
         """Observer for one joint. Returns (phi_out, phi_meas, rate, drate, status bits)."""
         status = 0
+        if j.ready and h - self.dt > self.max_rate_hold + 1e-12:
+            j.reset()  # frames dropped for longer than a rate hold may bridge: start afresh
         accel_ok = r1.f is not None and r2.f is not None
         gyro_ok = r1.w is not None and r2.w is not None
         nan4 = (math.nan, math.nan, math.nan, math.nan)
@@ -1023,7 +1047,7 @@ class PositionDetector:
                 phi_m = self._fixed_point(meas_fn, r1, r2, 0.0)
                 j.ready, j.coast, j.hold = True, 0.0, 0.0
                 j.phi, j.rate, j.drate = phi_m, rate, drate
-                return phi_m, phi_m, rate, drate, status
+                return phi_m, phi_m, rate, drate, PositionStatus.RESTART
             return (*nan4, unknown_bit)
         rate_prev, drate_prev = j.rate, j.drate
         if gyro_ok:
@@ -1046,7 +1070,8 @@ class PositionDetector:
             if j.coast > self.max_coast + 1e-12:
                 j.reset()
                 return (*nan4, unknown_bit)
-        j.phi = observer_correct(phi_pred, phi_m, h, self.observer_gain)
+        # over a long step (bridged gap) the correction weight h L is capped at 1
+        j.phi = observer_correct(phi_pred, phi_m, h, min(self.observer_gain, 1.0 / h))
         return j.phi, phi_m, j.rate, j.drate, status
 
     # -- public -----------------------------------------------------------------------------
@@ -1059,15 +1084,20 @@ class PositionDetector:
             t = math.nan
         status = 0
         h = self.dt
+        why: list[str] = []
         if math.isfinite(t) and math.isfinite(self._t_prev):
             if t > self._t_prev:
                 h = t - self._t_prev
                 if h > 1.5 * self.dt:
                     status |= PositionStatus.TIME_GAP
+                    why.append(f"time gap of {h:.3g} s (dropped frames)")
+            else:
+                status |= PositionStatus.TIME_GAP
+                why.append(f"time stamp {t} does not increase; nominal step used")
         if math.isfinite(t):
             self._t_prev = t
         rd = {p: self._read(sample, p, h) for p in _PARTS}
-        why = [w for p in _PARTS for w in rd[p].why]
+        why += [w for p in _PARTS for w in rd[p].why]
         for r in rd.values():
             status |= r.accel_problem | r.gyro_problem
         rc, rb, rt = rd["chassis"], rd["boom"], rd["tool_carrier"]
@@ -1091,6 +1121,11 @@ class PositionDetector:
         else:
             status |= S.TILT_UNKNOWN
             why.append("tilt unknown: chassis IMU specific force invalid")
+        for val, (lo, hi), what in ((p_bm, self.geometry.limits_bm, "boom angle"),
+                                    (p_4, self.geometry.limits_4, "tool-carrier angle")):
+            if math.isfinite(val) and not lo - self.range_margin <= val <= hi + self.range_margin:
+                status |= S.OUT_OF_RANGE
+                why.append(f"{what} {val:.4g} rad outside the joint limits [{lo:.4g}, {hi:.4g}]")
         if s1 & S.UNKNOWN_BM:
             why.append("boom angle unknown")
         if s2 & S.UNKNOWN_4:

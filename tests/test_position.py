@@ -502,7 +502,8 @@ def test_detector_tracks_exact_planar_motion(lm, exact_rec):
     rec, tr = exact_rec
     det = PositionDetector(lm, compute_strokes=False)
     out = det.run(rec)
-    assert np.all(out["status"] == 0) and np.all(out["flags"] == 0)
+    assert out["status"][0] == PositionStatus.RESTART  # start-up from the first measurement
+    assert np.all(out["status"][1:] == 0) and np.all(out["flags"] == 0)
     # exact to 1e-9 rad over the whole run: measured angles are exact, the observer's Hermite
     # prediction with the IMUs' angular accelerations integrates the gyro without lag
     np.testing.assert_allclose(out["phi_bm"], tr["phi"][:, 0], atol=1e-9)
@@ -613,7 +614,7 @@ def test_long_outage_gives_unknown_then_restarts(lm, exact_rec):
     assert np.all(out["flags"][100:130] & SampleFlag.POSITION_UNKNOWN)
     assert np.all(np.isnan(out["phi_bu"][100:130]))
     # restart at the first valid sample, exact again
-    assert st[130] == 0 and abs(out["phi_bm"][130] - tr["phi"][130, 0]) < 1e-9
+    assert st[130] == PositionStatus.RESTART and abs(out["phi_bm"][130] - tr["phi"][130, 0]) < 1e-9
     np.testing.assert_allclose(out["phi_bm"][130:], tr["phi"][130:, 0], atol=1e-9)
 
 
@@ -630,14 +631,25 @@ def test_gyro_outage_gives_unknown(lm, exact_rec):
     assert abs(out["phi_bm"][80] - tr["phi"][80, 0]) < 1e-9
 
 
-def test_time_gap_is_flagged_and_bridged(lm, exact_rec):
+def test_time_gap_is_flagged_and_bridged_or_restarted(lm, exact_rec):
     rec, tr = exact_rec
-    keep = np.r_[0:100, 120:300]  # 19 dropped frames (0.2 s)
+    # two dropped frames (0.02 s <= max_rate_hold): bridged by the rates at both ends
+    keep = np.r_[0:100, 102:300]
     out = PositionDetector(lm, compute_strokes=False).run({k: v[keep] for k, v in rec.items()})
-    assert out["status"][100] & PositionStatus.TIME_GAP
+    assert out["status"][100] == PositionStatus.TIME_GAP
     assert out["flags"][100] & SampleFlag.IMU_FAULT
-    np.testing.assert_allclose(out["phi_bm"], tr["phi"][keep, 0], atol=2e-3)
-    assert abs(out["phi_bm"][-1] - tr["phi"][-1, 0]) < 1e-5
+    np.testing.assert_allclose(out["phi_bm"], tr["phi"][keep, 0], atol=1e-7)
+    np.testing.assert_allclose(out["phi_4"], tr["phi"][keep, 1], atol=1e-7)
+    # 19 dropped frames (0.19 s > max_rate_hold): restart from the new sample, no stale bridge
+    keep = np.r_[0:100, 120:300]
+    out = PositionDetector(lm, compute_strokes=False).run({k: v[keep] for k, v in rec.items()})
+    assert out["status"][100] == PositionStatus.TIME_GAP | PositionStatus.RESTART
+    np.testing.assert_allclose(out["phi_bm"], tr["phi"][keep, 0], atol=1e-9)
+    # a time stamp that goes backwards is flagged, the nominal step is used
+    r = {k: v[:20].copy() for k, v in rec.items()}
+    r["t"][10] = r["t"][9]
+    out = PositionDetector(lm, compute_strokes=False).run(r)
+    assert out["status"][10] & PositionStatus.TIME_GAP
 
 
 def test_missing_channel_key_is_a_fault_not_a_crash(lm, exact_rec):
@@ -693,3 +705,64 @@ def test_detector_parameter_errors(lm):
     det = PositionDetector(lm, compute_strokes=False)
     with pytest.raises(ValueError, match="equal length"):
         det.run({"t": np.zeros(3), "s2_ax": np.zeros(2)})
+
+
+def static_sample(geom, phi_bm, phi_4, pitch=0.0):
+    """Standstill readings by hand: specific force (0, 0, g) in K1 seen in each sensor frame."""
+    up = np.array([0.0, 0.0, G])
+    absolute = {"chassis": pitch, "boom": pitch + phi_bm, "tool_carrier": pitch + phi_bm + phi_4}
+    s = {}
+    for part, imu in geom.imus.items():
+        f_part = rot_y(absolute[part]).T @ up
+        f_sensor = rot_y(imu.mount_angle) @ f_part
+        p = imu.prefix
+        s |= {f"{p}_ax": f_sensor[0], f"{p}_az": f_sensor[2], f"{p}_gy": 0.0, f"{p}_dgy": 0.0}
+        if "gz" in imu.axes:
+            s[f"{p}_gz"] = 0.0
+    return s
+
+
+def test_static_pose_by_hand_on_a_slope(lm, geom):
+    """Standstill on a 0.1 rad slope: angles, tilt and strokes from hand-built readings."""
+    st = PositionDetector(lm).update(static_sample(geom, -0.6, 0.4, pitch=0.1))
+    assert st.phi_bm == pytest.approx(-0.6, abs=1e-12)
+    assert st.phi_4 == pytest.approx(0.4, abs=1e-12)
+    assert st.phi_bu == pytest.approx(-0.2, abs=1e-12)
+    assert st.tilt == pytest.approx(0.1, abs=1e-12)
+    ref = lm.strokes(-0.6, 0.4)
+    assert st.strokes == pytest.approx(ref, abs=1e-9)
+    assert st.stroke_velocities == pytest.approx({"boom": 0.0, "bucket": 0.0}, abs=1e-12)
+    assert st.status == PositionStatus.RESTART and st.flags == 0
+
+
+def test_unreachable_pose_flags_strokes_and_out_of_range(lm, geom):
+    st = PositionDetector(lm).update(static_sample(geom, 0.0, -2.0))
+    assert st.phi_4 == pytest.approx(-2.0, abs=1e-12)  # the angle itself is measured
+    assert st.status & PositionStatus.STROKES_UNKNOWN and st.status & PositionStatus.OUT_OF_RANGE
+    assert st.flags & SampleFlag.POSITION_UNKNOWN
+    assert math.isnan(st.strokes["bucket"]) and any("strokes unknown" in r for r in st.reasons)
+
+
+def test_run_accepts_a_recording(lm, exact_rec):
+    from dynweisys.recording import Recording
+
+    rec, tr = exact_rec
+    r = Recording(rec["t"], {k: v for k, v in rec.items() if k != "t"})
+    out = PositionDetector(lm, compute_strokes=False).run(r)
+    np.testing.assert_allclose(out["phi_bm"], tr["phi"][:, 0], atol=1e-9)
+    np.testing.assert_array_equal(out["t"], rec["t"])
+
+
+def test_angular_acceleration_derived_when_not_delivered(lm, exact_rec):
+    """Without dgy channels the angular accelerations are backward differences of the rates
+    (0 at the first sample); they lag half a sample, which for the chassis pitch oscillation
+    (d³θ/dt³ ≈ 5 rad/s³) is ≈ 0.025 rad/s² x 1.5 m lever ≈ 0.04 m/s²: a few mrad of angle."""
+    rec, tr = exact_rec
+    r = {k: v for k, v in rec.items() if "_dg" not in k}
+    out = PositionDetector(lm, compute_strokes=False).run(r)
+    dw = np.diff(rec["s3_gy"] - rec["s2_gy"]) / DT
+    np.testing.assert_allclose(out["ddphi_bm"][1:], dw, atol=1e-12)
+    assert out["ddphi_bm"][0] == 0.0
+    assert np.all(out["status"][1:] == 0)
+    err = np.abs(out["phi_bm"][150:] - tr["phi"][150:, 0])
+    assert 1e-4 < err.max() < 5e-3
