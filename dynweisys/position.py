@@ -207,13 +207,28 @@ def transfer_across_joint(a_s, omega_s, domega_s, r_s, r_joint, phi, dphi, ddphi
     ndarray (3,)
         Specific force at the target point, in *parent* axes [m/s²] (a_S3byS2 of eq. 3.1).
     """
-    a_s, w, dw = (np.asarray(x, dtype=float) for x in (a_s, omega_s, domega_s))
-    c = rot_y(phi) @ np.asarray(r_t, dtype=float)
-    d = np.asarray(r_joint, dtype=float) + c - np.asarray(r_s, dtype=float)
-    wr = np.array([0.0, float(dphi), 0.0])
-    dwr = np.array([0.0, float(ddphi), 0.0])
-    return (a_s + np.cross(w, np.cross(w, d)) + np.cross(dw, d)
-            + 2.0 * np.cross(w, np.cross(wr, c)) + np.cross(wr, np.cross(wr, c)) + np.cross(dwr, c))
+    # plain-float arithmetic: this runs twice per sample in the streaming detector
+    ax, ay, az = (float(v) for v in a_s)
+    wx, wy, wz = (float(v) for v in omega_s)
+    ex, ey, ez = (float(v) for v in domega_s)
+    tx, ty, tz = (float(v) for v in r_t)
+    cp, sp = math.cos(phi), math.sin(phi)
+    cx, cy, cz = cp * tx + sp * tz, ty, -sp * tx + cp * tz  # c = R_y(φ) r_t
+    jx, jy, jz = (float(v) for v in r_joint)
+    sx, sy, sz = (float(v) for v in r_s)
+    dx, dy, dz = jx + cx - sx, jy + cy - sy, jz + cz - sz
+    # ω × (ω × d) = ω (ω·d) - d |ω|²
+    wd, ww = wx * dx + wy * dy + wz * dz, wx * wx + wy * wy + wz * wz
+    # ω_rel × c = φ̇ [c_z, 0, -c_x]; ω_rel × (ω_rel × c) = -φ̇² [c_x, 0, c_z]
+    dp, ddp = float(dphi), float(ddphi)
+    ux, uz = dp * cz, -dp * cx  # u = ω_rel × c (u_y = 0); 2 ω × u below
+    out_x = (ax + wx * wd - dx * ww + (ey * dz - ez * dy)
+             + 2.0 * wy * uz - dp * dp * cx + ddp * cz)
+    out_y = (ay + wy * wd - dy * ww + (ez * dx - ex * dz)
+             + 2.0 * (wz * ux - wx * uz))
+    out_z = (az + wz * wd - dz * ww + (ex * dy - ey * dx)
+             - 2.0 * wy * ux - dp * dp * cz - ddp * cx)
+    return np.array([out_x, out_y, out_z])
 
 
 def signed_angle_xz(a_parent, a_child):

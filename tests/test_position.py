@@ -216,6 +216,25 @@ def test_transfer_acceleration_against_finite_differences():
     np.testing.assert_allclose(got, acc["p"], atol=1e-5)
 
 
+def test_transfer_across_joint_equals_vector_formula():
+    """The scalar implementation equals eq. 3.1/2.24 written with np.cross (random inputs)."""
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a_s, w, dw, r_s, r_j, r_t = rng.normal(size=(6, 3))
+        phi, dphi, ddphi = rng.normal(size=3)
+        c = rot_y(phi) @ r_t
+        d = r_j + c - r_s
+        wr, dwr = np.array([0, dphi, 0.0]), np.array([0, ddphi, 0.0])
+        ref = (a_s + np.cross(w, np.cross(w, d)) + np.cross(dw, d) + 2 * np.cross(w, np.cross(wr, c))
+               + np.cross(wr, np.cross(wr, c)) + np.cross(dwr, c))
+        got = transfer_across_joint(a_s, w, dw, r_s, r_j, phi, dphi, ddphi, r_t)
+        np.testing.assert_allclose(got, ref, atol=1e-12)
+    # with r_joint = r_s = 0 and no rotation it is eq. 2.20 on the child point
+    np.testing.assert_allclose(
+        transfer_across_joint(a_s, w, dw, np.zeros(3), np.zeros(3), 0.0, 0.0, 0.0, r_t),
+        transfer_acceleration(a_s, w, dw, np.zeros(3), r_t), atol=1e-12)
+
+
 def test_eq_3_2_atan2_equals_arccos_form():
     """Eq. 3.2 as written (−sign(cross_y)·arccos) and the atan2 form agree on random vectors."""
     rng = np.random.default_rng(7)
