@@ -30,7 +30,7 @@ barrel and rod in proportion to slender-rod estimates. The other principal momen
 estimates (noted per link). The rod frames have their origin at the rod eye, x towards the base
 (Table A.2's rod CoG then matches min and max stroke to the mm).
 
-Run ``python scripts/make_jd683_urdf.py`` to rewrite the URDF.
+Run ``python scripts/make_jd683_urdf.py`` to rewrite the URDF (helpers in ``scripts/urdf_tools.py``).
 """
 
 from __future__ import annotations
@@ -39,6 +39,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from urdf_tools import cyl_visual, elev, inertial, joint, link, rot, tri, xz
 
 # ---- Table A.3 ----
 A, B, G, I, K, N, O, P, R, S, U = 0.415, 1.160, 1.590, 0.250, 0.227, 2.950, 0.350, 0.229, 1.413, 1.913, 2.724
@@ -48,20 +49,6 @@ O_PIVOT_BELOW_CHORD_DEG = 15.0  # our choice, see module docstring
 K_PIN_ELEVATION_DEG = 60.0  # our choice
 HALF_WIDTH = 0.55  # lateral position of boom arms, cylinders and linkage [m] (estimate)
 PAYLOAD_POINT_K4 = (0.60, 0.0, 0.05)  # assumed payload CoG on the tool carrier (4.2.2.1)
-
-
-def tri(a: float, b: float, c: float) -> float:
-    """Angle opposite side c in a triangle with sides a, b, c (law of cosines)."""
-    return math.acos((a * a + b * b - c * c) / (2 * a * b))
-
-
-def rot(v, e):
-    c, s = math.cos(e), math.sin(e)
-    return np.array([c * v[0] - s * v[1], s * v[0] + c * v[1]])
-
-
-def elev(v) -> float:
-    return math.atan2(v[1], v[0])
 
 
 # ---- geometry in the side view: (x, z) in K2 (chassis) and K3 (boom) ----
@@ -116,45 +103,6 @@ def split_actuator_inertia(m_cyl, x_cyl, m_rod, x_rod, stroke_min, theta_min):
 
 TH_BMCYL, TH_BMROD = split_actuator_inertia(M_BMCYL, X_BMCYL, M_BMROD, X_BMROD, STROKE_BM[0], TH_BM_ACT_MIN)
 TH_BUCYL, TH_BUROD = split_actuator_inertia(M_BUCYL, X_BUCYL, M_BUROD, X_BUROD, STROKE_BU[0], TH_BU_ACT_MIN)
-
-
-def fmt(*v) -> str:
-    return " ".join(f"{x:.10g}" if abs(x) > 1e-12 else "0" for x in v)
-
-
-def inertial(m, cog, ixx, iyy, izz, note="") -> str:
-    c = f"    <!-- {note} -->\n" if note else ""
-    return (
-        f"{c}    <inertial>\n      <origin xyz=\"{fmt(*cog)}\" rpy=\"0 0 0\"/>\n      <mass value=\"{m:.6g}\"/>\n"
-        f"      <inertia ixx=\"{ixx:.6g}\" ixy=\"0\" ixz=\"0\" iyy=\"{iyy:.6g}\" iyz=\"0\" izz=\"{izz:.6g}\"/>\n    </inertial>\n"
-    )
-
-
-def link(name, inert="", visual="") -> str:
-    return f"  <link name=\"{name}\">\n{inert}{visual}  </link>\n"
-
-
-def joint(name, jtype, parent, child, xyz=(0, 0, 0), rpy=(0, 0, 0), axis=(0, 1, 0), limit=None) -> str:
-    s = f"  <joint name=\"{name}\" type=\"{jtype}\">\n    <parent link=\"{parent}\"/>\n    <child link=\"{child}\"/>\n"
-    s += f"    <origin xyz=\"{fmt(*xyz)}\" rpy=\"{fmt(*rpy)}\"/>\n"
-    if jtype != "fixed":
-        s += f"    <axis xyz=\"{fmt(*axis)}\"/>\n"
-    if limit is not None:
-        s += f"    <limit lower=\"{limit[0]:.6g}\" upper=\"{limit[1]:.6g}\" effort=\"1e6\" velocity=\"10\"/>\n"
-    s += "  </joint>\n"
-    return s
-
-
-def xz(v2, y=0.0):
-    return (float(v2[0]), y, float(v2[1]))
-
-
-def cyl_visual(length, radius, rgba) -> str:
-    return (
-        f"    <visual>\n      <origin xyz=\"{length / 2:.4g} 0 0\" rpy=\"0 1.5708 0\"/>\n"
-        f"      <geometry><cylinder radius=\"{radius}\" length=\"{length:.4g}\"/></geometry>\n"
-        f"      <material name=\"c{rgba.replace(' ', '_')}\"><color rgba=\"{rgba}\"/></material>\n    </visual>\n"
-    )
 
 
 def build() -> str:
