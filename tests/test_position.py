@@ -785,3 +785,55 @@ def test_angular_acceleration_derived_when_not_delivered(lm, exact_rec):
     assert np.all(out["status"][1:] == 0)
     err = np.abs(out["phi_bm"][150:] - tr["phi"][150:, 0])
     assert 1e-4 < err.max() < 5e-3
+
+
+def test_detector_gyro_offset_steady_error_eq_3_19(lm, geom):
+    """End to end at standstill: an offset δ1 on the boom gyro biases φ_BM by δ1/L (eq. 3.19;
+    the corrected discrete output by (1 - L dt) δ1/L) and φ_4 by the opposite amount."""
+    d1 = math.radians(0.5)
+    s = static_sample(geom, -0.3, 0.5)
+    s["s3_gy"] = d1
+    det = PositionDetector(lm, compute_strokes=False)
+    for i in range(3000):  # 30 s = 75 time constants
+        st = det.update(s | {"t": i * DT})
+    expected = (1 - L * DT) * d1 / L
+    # the biased rate also enters the transfers' centripetal/Coriolis terms, δ1² |r| / g ≈ 2e-5
+    # rad on φ_4 (lever J2 - S3 ≈ 2.4 m), 5e-6 rad on φ_BM: hence the tolerances
+    assert st.phi_bm - (-0.3) == pytest.approx(expected, abs=1e-5)
+    assert st.phi_4 - 0.5 == pytest.approx(-expected, abs=3e-5)
+    assert st.phi_bu == pytest.approx(0.2, abs=1e-6)  # S2 and S4 are unbiased: φ_BU is not
+
+
+@pytest.fixture(scope="module")
+def sim_signals(plant):
+    """True specific force and rate of the planar trajectory at a 500 Hz plant rate."""
+    tp = np.arange(0.0, 6.0, 0.002)
+    tr = planar_trajectory(tp)
+    F = {n: np.zeros((tp.size, 3)) for n in PARTS}
+    W = {n: np.zeros((tp.size, 3)) for n in PARTS}
+    for k in range(tp.size):
+        for n, (f, w, _) in plant.signals(*planar_state(plant, tr, k)).items():
+            F[n][k], W[n][k] = f, w
+    return tp, F, W
+
+
+def test_observer_reduces_sensor_noise_from_the_simulated_imus(lm, sim_signals):
+    """With the plant's IMU model (white noise 0.03 m/s², 2e-3 rad/s; dgy from the unit's own
+    3-sample differentiator), the observer output is far better than eq. 3.2 alone."""
+    from dynweisys.sim.sensors import ImuParams, ImuSensor
+
+    tp, F, W = sim_signals
+    rng = np.random.default_rng(21)
+    rec = {}
+    for s in lm.spec.imus:
+        out = ImuSensor(s, ImuParams(accel_noise=0.03, gyro_noise=2e-3), rng).measure(
+            tp, F[s.name], W[s.name])
+        rec["t"] = out["t"]
+        rec |= {f"{s.name.lower()}_{k}": v for k, v in out.items() if k != "t"}
+    out = PositionDetector(lm, compute_strokes=False).run(rec)
+    truth = planar_trajectory(rec["t"])["phi"]
+    k = rec["t"] > 2.0  # after the start-up transient (5 time constants)
+    for j, key in ((0, "bm"), (1, "4")):
+        rms = np.sqrt(np.mean((out[f"phi_{key}"][k] - truth[k, j]) ** 2))
+        rms_raw = np.sqrt(np.mean((out[f"phi_{key}_meas"][k] - truth[k, j]) ** 2))
+        assert rms < 0.25 * rms_raw and rms < 3e-3, (key, rms, rms_raw)
