@@ -801,7 +801,7 @@ def test_detector_gyro_offset_steady_error_eq_3_19(lm, geom):
     # rad on φ_4 (lever J2 - S3 ≈ 2.4 m), 5e-6 rad on φ_BM: hence the tolerances
     assert st.phi_bm - (-0.3) == pytest.approx(expected, abs=1e-5)
     assert st.phi_4 - 0.5 == pytest.approx(-expected, abs=3e-5)
-    assert st.phi_bu == pytest.approx(0.2, abs=1e-6)  # S2 and S4 are unbiased: φ_BU is not
+    assert st.phi_bu == pytest.approx(0.2, abs=3e-5)  # S2, S4 unbiased: only the δ1² terms
 
 
 @pytest.fixture(scope="module")
