@@ -15,7 +15,7 @@ import pinocchio as pin
 import pytest
 
 from dynweisys.flags import SampleFlag
-from dynweisys.machine import read_machine_spec, reference_urdf
+from dynweisys.machine import machine_urdfs, read_machine_spec, reference_urdf
 from dynweisys.model import LoaderModel
 from dynweisys.position import (
     DEFAULT_OBSERVER_GAIN,
@@ -837,3 +837,26 @@ def test_observer_reduces_sensor_noise_from_the_simulated_imus(lm, sim_signals):
         rms = np.sqrt(np.mean((out[f"phi_{key}"][k] - truth[k, j]) ** 2))
         rms_raw = np.sqrt(np.mean((out[f"phi_{key}_meas"][k] - truth[k, j]) ** 2))
         assert rms < 0.25 * rms_raw and rms < 3e-3, (key, rms, rms_raw)
+
+
+@pytest.mark.parametrize("urdf", machine_urdfs(), ids=lambda p: p.stem)
+def test_every_bundled_machine(urdf):
+    """Nothing is specific to the reference loader: on every bundled machine description a
+    static pose by hand and an exact moving 3-D state (all axes fed) give the true angles."""
+    lmx = LoaderModel(urdf)
+    g = loader_geometry(lmx)
+    pb, p4 = 0.3 * g.limits_bm[0] + 0.7 * g.limits_bm[1], 0.6 * g.limits_4[0] + 0.4 * g.limits_4[1]
+    st = PositionDetector(lmx).update(static_sample(g, pb, p4, pitch=-0.08))
+    assert st.phi_bm == pytest.approx(pb, abs=1e-12) and st.phi_4 == pytest.approx(p4, abs=1e-12)
+    assert st.strokes == pytest.approx(lmx.strokes(pb, p4), abs=1e-9)
+    assert st.tilt == pytest.approx(-0.08, abs=1e-12)
+    px = Plant(lmx)
+    q, v, a = px.state(pin.rpy.rpyToMatrix(0.1, -0.05, 0.2), np.zeros(3), [1.0, 0.2, -0.1],
+                       [0.1, -0.3, 0.2], [0.5, 0.1, -1.0], [0.4, -1.0, 0.3], [pb, p4], [0.3, -0.4],
+                       [1.0, 0.8])
+    s = {}
+    for name, (f, w, dw) in px.signals(q, v, a).items():
+        for i, c in enumerate("xyz"):
+            s |= {f"{name.lower()}_a{c}": f[i], f"{name.lower()}_g{c}": w[i], f"{name.lower()}_dg{c}": dw[i]}
+    st = PositionDetector(lmx, compute_strokes=False).update(s)
+    assert abs(st.phi_bm - pb) < 1e-9 and abs(st.phi_4 - p4) < 1e-9
