@@ -849,6 +849,18 @@ class PositionDetector:
     |ω_xz|²r + |ω̇_xz|r under roll/yaw. The rotation R_y(φ) in the transfer uses the observer's
     prediction for the current sample (the thesis uses the previous step's angle, 3.1).
 
+    **Observer** (eq. 3.12, one per joint, on φ_BM and φ_4 with the gyro-difference rates):
+    prediction ``φ̂⁻_k = φ̂_{k-1} + h (φ̇_{k-1} + φ̇_k)/2 + h² (φ̈_{k-1} - φ̈_k)/12`` (cubic Hermite
+    with the IMUs' angular accelerations, :func:`observer_predict`), correction
+    ``φ̂_k = φ̂⁻_k + h L (φ_meas,k - φ̂⁻_k)``. The explicit-Euler form of the issue lags by
+    ≈ h φ̈ / (2 L) under angular acceleration; this one tracks exact signals to 1e-12 rad.
+
+    **Accuracy** (tests/test_position.py): exact IMU signals of a pitching, bouncing chassis with a
+    moving boom and tool carrier: < 1e-9 rad throughout. With the plant's IMU model (white noise
+    0.03 m/s², 2e-3 rad/s, ``dgy`` from the unit's 3-sample differentiator), after start-up:
+    about 2 mrad rms against 13-19 mrad rms for eq. 3.2 alone; most of the 2 mrad is the one-sample
+    lag of the derived ``dgy`` in the transfer of eq. 3.1 (chassis pitch jerk x lever arm).
+
     **Start-up.** The thesis starts eq. 3.1 with φ = 0 and accepts a deviation for the first
     cycles. Here, at the first valid sample (and after an outage), eqs. 3.1/3.2 are iterated as a
     fixed point φ ← angle(transfer(φ)) starting from 0; the contraction factor is about
@@ -1155,7 +1167,7 @@ class PositionDetector:
                 st.strokes = {k: float(v) for k, v in lm.strokes(p_bm, p_4, q=q).items()}
                 st.stroke_velocities = {k: float(v) for k, v in
                                         lm.stroke_velocities(q, [w_bm, w_4]).items()}
-            except Exception as exc:  # chain not assemblable at this pose
+            except (ValueError, np.linalg.LinAlgError) as exc:  # UnreachablePoseError is a ValueError
                 st.strokes, st.stroke_velocities = {}, {}
                 status |= S.STROKES_UNKNOWN
                 why.append(f"strokes unknown: {exc}")
