@@ -860,3 +860,39 @@ def test_every_bundled_machine(urdf):
             s |= {f"{name.lower()}_a{c}": f[i], f"{name.lower()}_g{c}": w[i], f"{name.lower()}_dg{c}": dw[i]}
     st = PositionDetector(lmx, compute_strokes=False).update(s)
     assert abs(st.phi_bm - pb) < 1e-9 and abs(st.phi_4 - p4) < 1e-9
+
+
+def _thesis_sample(sig, spec):
+    """Only the thesis' channels: declared axes plus dgy."""
+    s = {}
+    for imu in spec.imus:
+        f, w, dw = sig[imu.name]
+        p = imu.name.lower()
+        vals = {"ax": f[0], "ay": f[1], "az": f[2], "gx": w[0], "gy": w[1], "gz": w[2]}
+        s |= {f"{p}_{a}": vals[a] for a in imu.axes} | {f"{p}_dgy": dw[1]}
+    return s
+
+
+@pytest.mark.parametrize("roll", [0.0, 0.2])
+def test_boom_rates_from_chassis_under_yaw(lm, plant, roll):
+    """Turning (yaw 0.3 rad/s, S2 measures gz) with the boom and tool carrier moving: the thesis'
+    zero x/z boom rates give tens of mrad on φ_4; rates propagated from S2 through J1 are exact
+    without roll and leave only the (unmeasurable) roll error with it."""
+    errs = {True: [], False: []}
+    for phi in [(-0.8, 0.5), (-0.3, 0.0), (0.5, -1.0)]:
+        q, v, a = plant.state(pin.rpy.rpyToMatrix(0.05, 0.03, 0.0), np.zeros(3), [2.0, 0, 0],
+                              [roll, 0.1, 0.3], [0.5, 0, 0.2], [5 * roll, 0.3, 0.0], phi,
+                              [0.3, -0.3], [0.5, 0.5])
+        s = _thesis_sample(plant.signals(q, v, a), lm.spec)
+        for flag in (True, False):
+            st = PositionDetector(lm, compute_strokes=False, boom_rates_from_chassis=flag).update(s)
+            errs[flag].append(abs(st.phi_4 - phi[1]))
+            if roll == 0.0:
+                # S2 has gy and gz; what is left: its sensor z is pitched by the mount angle
+                # (-0.0074 rad), so 0.3 sin(0.0074) rad/s of yaw falls on the unmeasured gx
+                assert abs(st.phi_bm - phi[0]) < 2e-4
+    assert max(errs[False]) > 0.02
+    if roll == 0.0:
+        assert max(errs[True]) < 2e-4
+    else:
+        assert max(errs[True]) < 0.25 * max(errs[False])
