@@ -514,3 +514,18 @@ def test_pressure_sensor_offset_gain_clip_quantisation_noise():
                                                               np.full(100001, 50e5))
     assert np.std(noisy) == pytest.approx(0.2e5, rel=0.03)
     assert PressureSensorParams.draw(np.random.default_rng(11), range_max=400e5).resolution == 400e5 / 4096
+
+
+def test_analytic_pressure_jacobian_matches_finite_differences():
+    hyd = boom(valve=ValveParams(leakage_conductance=1e-12, piston_leakage_conductance=3e-13))
+    va, vb = hyd.node_volumes([1.2, 1.2])
+    for spool, pa, pb, fa, fb in ((0.6, 120e5, 8e5, 4e-4, 3e-4), (-0.4, 60e5, 150e5, -2e-4, -1.5e-4),
+                                  (0.9, 255e5, 2e5, 1e-4, 1e-4), (0.02, 40e5, 5e5, 0.0, 0.0)):
+        out = hyd._rhs_jac(spool, pa, pb, fa, fb, va / 1.4e9, vb / 1.4e9, 1.0)
+        h = 10.0
+        for col, (dpa, dpb) in enumerate(((h, 0.0), (0.0, h))):
+            fp = hyd._rhs(spool, pa + dpa, pb + dpb, fa, fb, va / 1.4e9, vb / 1.4e9, 1.0)
+            fm = hyd._rhs(spool, pa - dpa, pb - dpb, fa, fb, va / 1.4e9, vb / 1.4e9, 1.0)
+            fd = [(fp[i] - fm[i]) / (2 * h) for i in range(2)]
+            an = [out[2 + col], out[4 + col]]
+            assert an == pytest.approx(fd, rel=1e-4, abs=1e-9 * max(1.0, abs(out[2])))

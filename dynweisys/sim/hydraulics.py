@@ -53,8 +53,8 @@ throttle ``Δp = Q/k_D``, ``k_D = π r⁴ / (8 η l)`` (eq. A.19) with ``Q`` the
 chamber, so ``p_sensor = p_chamber + Q_in/k_D`` (eq. A.22, eq. 1.4).
 
 Integration: linearly implicit (Rosenbrock–) Euler on the two pressure nodes,
-``p⁺ = p + (I − h J)⁻¹ h f(p)`` with the 2×2 Jacobian ``J = ∂f/∂p`` by central differences and
-the piston velocity held over the step. It is L-stable for the pressure-only dynamics (orifice
+``p⁺ = p + (I − h J)⁻¹ h f(p)`` with the analytic 2×2 Jacobian ``J = ∂f/∂p`` (the orifice
+relation gives ∂Q/∂Δp = 1/(2a|Q| + b)) and the piston velocity held over the step. It is L-stable for the pressure-only dynamics (orifice
 and leakage time constants far below 1 ms are damped, not amplified) and, when the mechanics
 supplies the velocity of the current step (symplectic coupling), stable for the hydraulic
 spring–mass oscillation as long as ω_h dt < 2. ``max_substep`` sub-steps long calls.
@@ -573,41 +573,64 @@ class HydraulicFunction:
                                         self.params.oil.dynamic_viscosity(temperature))
 
     # --- flows ----------------------------------------------------------------------------
-    def valve_flows(self, spool: float, p_a: float, p_b: float) -> tuple[float, float]:
-        """Valve flows into the A and B lines [m³/s] (negative = out of the line to tank)."""
+    def _valve(self, spool: float, p_a: float, p_b: float) -> tuple[float, float, float, float]:
+        """Valve flows into the A and B lines and their slopes ∂Q_A/∂p_A, ∂Q_B/∂p_B."""
         P = self.params
         area = self.opening_area(spool)
         if area <= 0.0:
-            return 0.0, 0.0
+            return 0.0, 0.0, 0.0, 0.0
         v, s, oil = P.valve, P.supply, P.oil
         c = v.discharge_coefficient * area * math.sqrt(2.0 / oil.density)
         r_lam = math.sqrt(v.transition_pressure) / c
+        a_sup = 1.0 / (c * c)
+        a_ret = a_sup + s.return_quadratic
+        b_ret = r_lam + s.return_resistance
 
-        def supply(p):
+        def supply(p):  # P -> line through the meter-in edge, load check, pump limit
             q = _path_flow(s.relief_pressure - p, c, r_lam, 0.0)
-            return min(max(q, 0.0), s.pump_flow)
+            if q <= 0.0:
+                return 0.0, 0.0
+            if q >= s.pump_flow:
+                return s.pump_flow, 0.0
+            return q, -1.0 / (2.0 * a_sup * q + r_lam)
 
-        def drain(p):
-            return _path_flow(p - s.tank_pressure, c, r_lam + s.return_resistance, s.return_quadratic)
+        def drain(p):  # line -> tank through the meter-out edge and the return line
+            q = _path_flow(p - s.tank_pressure, c, b_ret, s.return_quadratic)
+            return -q, -1.0 / (2.0 * a_ret * abs(q) + b_ret)
 
         if spool > 0.0:
-            return supply(p_a), -drain(p_b)
-        return -drain(p_a), supply(p_b)
+            (qa, da), (qb, db) = supply(p_a), drain(p_b)
+        else:
+            (qa, da), (qb, db) = drain(p_a), supply(p_b)
+        return qa, qb, da, db
 
-    def _rhs(self, spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio):
-        """(ṗ_A, ṗ_B) for given pressures; flow_a = Σ A_A ṡ, flow_b = Σ A_B ṡ [m³/s]."""
+    def valve_flows(self, spool: float, p_a: float, p_b: float) -> tuple[float, float]:
+        """Valve flows into the A and B lines [m³/s] (negative = out of the line to tank)."""
+        qa, qb, _, _ = self._valve(spool, p_a, p_b)
+        return qa, qb
+
+    def _rhs_jac(self, spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio):
+        """(ṗ_A, ṗ_B) and the analytic Jacobian ((j11, j12), (j21, j22)) = ∂ṗ/∂p."""
         P = self.params
-        qa, qb = self.valve_flows(spool, p_a, p_b)
+        qa, qb, dqa, dqb = self._valve(spool, p_a, p_b)
         pt = P.supply.tank_pressure
         k_vl = P.valve.leakage_conductance * visc_ratio
         k_int = P.valve.piston_leakage_conductance * visc_ratio * P.n_cylinders
         q_int = k_int * (p_a - p_b)
         p_rel, k_rel = P.valve.port_relief_pressure, P.valve.port_relief_conductance
-        q_rel_a = k_rel * (p_a - p_rel) if p_a > p_rel else 0.0
-        q_rel_b = k_rel * (p_b - p_rel) if p_b > p_rel else 0.0
-        dpa = (qa - flow_a - k_vl * (p_a - pt) - q_int - q_rel_a) / cap_a
-        dpb = (qb + flow_b - k_vl * (p_b - pt) + q_int - q_rel_b) / cap_b
-        return dpa, dpb
+        ka = k_rel if p_a > p_rel else 0.0
+        kb = k_rel if p_b > p_rel else 0.0
+        dpa = (qa - flow_a - k_vl * (p_a - pt) - q_int - ka * (p_a - p_rel)) / cap_a
+        dpb = (qb + flow_b - k_vl * (p_b - pt) + q_int - kb * (p_b - p_rel)) / cap_b
+        j11 = (dqa - k_vl - k_int - ka) / cap_a
+        j12 = k_int / cap_a
+        j21 = k_int / cap_b
+        j22 = (dqb - k_vl - k_int - kb) / cap_b
+        return dpa, dpb, j11, j12, j21, j22
+
+    def _rhs(self, spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio):
+        """(ṗ_A, ṗ_B) for given pressures; flow_a = Σ A_A ṡ, flow_b = Σ A_B ṡ [m³/s]."""
+        return self._rhs_jac(spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio)[:2]
 
     def derivative(self, state: HydraulicState, command: float, stroke, velocity) -> tuple[float, float]:
         """Pressure rates (ṗ_A, ṗ_B) [Pa/s] at the state (spool as in the state).
@@ -661,19 +684,10 @@ class HydraulicFunction:
             x_mid = u + (state.spool - u) * (math.exp(-0.5 * h / tau) if tau > 0 else 0.0)
             state.spool = u + (state.spool - u) * (math.exp(-h / tau) if tau > 0 else 0.0)
             pa, pb = state.p_a, state.p_b
-            f0 = self._rhs(x_mid, pa, pb, fa, fb, cap_a, cap_b, vr)
-            eps = 1.0e2 + 1.0e-6 * (abs(pa) + abs(pb))
-            fa_p = self._rhs(x_mid, pa + eps, pb, fa, fb, cap_a, cap_b, vr)
-            fa_m = self._rhs(x_mid, pa - eps, pb, fa, fb, cap_a, cap_b, vr)
-            fb_p = self._rhs(x_mid, pa, pb + eps, fa, fb, cap_a, cap_b, vr)
-            fb_m = self._rhs(x_mid, pa, pb - eps, fa, fb, cap_a, cap_b, vr)
-            j11 = (fa_p[0] - fa_m[0]) / (2 * eps)
-            j21 = (fa_p[1] - fa_m[1]) / (2 * eps)
-            j12 = (fb_p[0] - fb_m[0]) / (2 * eps)
-            j22 = (fb_p[1] - fb_m[1]) / (2 * eps)
+            f1, f2, j11, j12, j21, j22 = self._rhs_jac(x_mid, pa, pb, fa, fb, cap_a, cap_b, vr)
             m11, m12, m21, m22 = 1.0 - h * j11, -h * j12, -h * j21, 1.0 - h * j22
             det = m11 * m22 - m12 * m21
-            r1, r2 = h * f0[0], h * f0[1]
+            r1, r2 = h * f1, h * f2
             state.p_a = max(pa + (m22 * r1 - m12 * r2) / det, P.min_pressure)
             state.p_b = max(pb + (m11 * r2 - m21 * r1) / det, P.min_pressure)
         state.dp_a = (state.p_a - pa0) / dt
