@@ -161,6 +161,7 @@ class LoaderModel:
         # cylinders
         self._cyl_v = {c.name: self._vidx[c.joint] for c in self.spec.cylinders}
         self.functions = self.spec.functions
+        self._j_memo = None
         # solve the reference pose to check that the linkage assembles
         try:
             self._q_ref = self._newton(q_ref.copy())
@@ -169,6 +170,9 @@ class LoaderModel:
                 f"{path.name}: the closed chains do not assemble at the reference pose: {exc}"
             ) from exc
         self._q_last = self._q_ref.copy()
+        self._memo = None  # (phi_bm, phi_4, limits checked, q) of the last solve
+        self._s_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, S) of the last reduction
+        self._j_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, constraint Jacobian) of the last Newton
         jm = self.model
         self.limits = {
             n: (float(jm.lowerPositionLimit[jm.joints[i].idx_q]), float(jm.upperPositionLimit[jm.joints[i].idx_q]))
@@ -231,33 +235,37 @@ class LoaderModel:
 
     def constraint_jacobian(self, q: np.ndarray) -> np.ndarray:
         """Jacobian of :meth:`closure_residual` with respect to all joint velocities (2m, nv)."""
+        return self._residual_and_jacobian(q)[1]
+
+    def _residual_and_jacobian(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m, d = self.model, self.data
-        pin.computeJointJacobians(m, d, q)
+        pin.computeJointJacobians(m, d, q)  # includes the forward kinematics
         pin.updateFramePlacements(m, d)
-        rows = []
+        rows, res = [], []
         for a, b in zip(self._fa, self._fb, strict=True):
             ja = pin.getFrameJacobian(m, d, a, _LWA)[:3]
             jb = pin.getFrameJacobian(m, d, b, _LWA)[:3]
             rows.append(self._E @ (ja - jb))
-        return np.vstack(rows)
+            res.append(self._E @ (d.oMf[a].translation - d.oMf[b].translation))
+        return np.concatenate(res), np.vstack(rows)
 
     def _newton(self, q: np.ndarray, tol: float = 1e-12, max_iter: int = 40) -> np.ndarray:
         pas = self.passive
         qpas = np.array(pas)  # nq == nv: q index == v index for 1-dof joints
-        r = self.closure_residual(q)
         for _ in range(max_iter):
+            r, J = self._residual_and_jacobian(q)
             if np.max(np.abs(r)) < tol:
+                self._j_memo = (q.tobytes(), J)
                 return q
-            J = self.constraint_jacobian(q)[:, pas]
             try:
-                dq = np.linalg.solve(J, -r)
+                dq = np.linalg.solve(J[:, pas], -r)
             except np.linalg.LinAlgError as exc:
                 raise UnreachablePoseError("closure Jacobian is singular (linkage at a dead point)") from exc
             step = 1.0
             if np.max(np.abs(dq)) > 0.5:
                 step = 0.5 / np.max(np.abs(dq))
             q[qpas] += step * dq
-            r = self.closure_residual(q)
+        r = self.closure_residual(q)
         if np.max(np.abs(r)) < 1e-9:
             return q
         worst = int(np.argmax(np.abs(r))) // 2
@@ -303,6 +311,9 @@ class LoaderModel:
             self._check_range(self.spec.j2, phi_4, "tool-carrier angle phi_4")
         elif not (np.isfinite(phi_bm) and np.isfinite(phi_4)):
             raise UnreachablePoseError(f"pose ({phi_bm}, {phi_4}) is not finite")
+        memo = self._memo
+        if q_guess is None and memo is not None and memo[0] == phi_bm and memo[1] == phi_4 and (memo[2] or not check_limits):
+            return memo[3].copy()
         start = (q_guess if q_guess is not None else self._q_last).copy()
         try:
             q = self._walk(start, phi_bm, phi_4)
@@ -312,6 +323,7 @@ class LoaderModel:
             for c in self.spec.cylinders:
                 self._check_range(c.joint, float(q[self._cyl_v[c.name]]), f"stroke of {c.name}")
         self._q_last = q.copy()
+        self._memo = (phi_bm, phi_4, check_limits, q.copy())
         return q
 
     def _walk(self, q: np.ndarray, phi_bm: float, phi_4: float, max_step: float = 0.05) -> np.ndarray:
@@ -332,11 +344,16 @@ class LoaderModel:
 
         Sᵀ reduces generalized forces of the tree to torques at J1 and J2 (virtual work).
         """
-        J = self.constraint_jacobian(q)
+        key = q.tobytes()
+        if self._s_memo is not None and self._s_memo[0] == key:
+            return self._s_memo[1].copy()
+        jm = self._j_memo
+        J = jm[1] if jm is not None and jm[0] == key else self.constraint_jacobian(q)
         Ji, Jp = J[:, self.independent], J[:, self.passive]
         S = np.zeros((self.model.nv, 2))
         S[self.independent, :] = np.eye(2)
         S[self.passive, :] = -np.linalg.solve(Jp, Ji)
+        self._s_memo = (key, S.copy())
         return S
 
     def motion(self, q: np.ndarray, qd_ind, qdd_ind) -> tuple[np.ndarray, np.ndarray]:
