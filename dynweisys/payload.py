@@ -59,7 +59,8 @@ __all__ = [
 
 DEFAULT_MIN_DENOMINATOR_FRACTION = 0.2
 """|[r_N × f_L]_y| below this fraction of |r_N| g counts as not determinable [-] (a choice of this
-package: at 20 % a torque error of 1 % of the capacity's torque gives ≤ 5 % payload error)."""
+package, not the thesis': at 20 % an error of [ΔTQ1 − ΔTQ2] worth 1 % of the capacity at rest
+becomes at most 5 % of the capacity)."""
 
 
 def _v(x) -> np.ndarray:
@@ -262,6 +263,8 @@ class PayloadSolver:
             Chassis motion of this sample.
         """
         qd, qdd = _v(qd_ind), _v(qdd_ind)
+        if not (np.isfinite(phi_bm) and np.isfinite(phi_4)):
+            return PayloadEstimate(np.nan, SampleFlag.POSITION_UNKNOWN, np.nan, np.nan, np.full(3, np.nan))
         if not (base.finite and np.all(np.isfinite(qd)) and np.all(np.isfinite(qdd))):
             return PayloadEstimate(np.nan, SampleFlag.IMU_FAULT, np.nan, np.nan, np.full(3, np.nan))
         boom = boom_motion_from_base(self.chain, base, phi_bm, qd[0], qdd[0])
@@ -296,6 +299,7 @@ class PayloadSolver:
             diff = t1 - t2
         bad = ~np.all(np.isfinite(np.column_stack([dpb, dp4, ddpb, ddp4])), axis=1) | ~np.atleast_1d(base.finite)
         flags0 = flags0 | np.where(bad, int(SampleFlag.IMU_FAULT), 0)
+        flags0 = flags0 | np.where(np.isfinite(pb) & np.isfinite(p4), 0, int(SampleFlag.POSITION_UNKNOWN))
         m, fl, num, den = _core(t1m, t2m, diff, self.r_n, f_l, self.chain.axis, self.tare, self.min_den)
         # a sample invalid upstream keeps its reason and not a NOT_DETERMINABLE consequence of it
         fl = np.where(flags0 != 0, flags0, fl)

@@ -455,11 +455,14 @@ def test_inertia_effect_of_the_box_estimate(lm):
     """4.6.6.2: Θ_Sum (box, eq. 4.47) vs the full model's effective inertia about the merged CoG.
 
     Effective Θ_full = ∂[TQ1 − TQ2]/∂φ̈_BM − m_Sum |r_cogSum|² (pure boom acceleration, chassis
-    still, no gravity, tool carrier fixed to the boom). The thesis finds 259-334 kg m² against
-    Θ_Sum = 340 kg m², a torque error of ≈0.12 kN m at 3 rad/s²; here the same order."""
+    still, no gravity, tool carrier fixed to the boom). The thesis finds Θ_sumReal = 259-334 kg m²
+    against Θ_Sum = 340 kg m², a torque error of ≈0.12 kN m at 3 rad/s². Here Θ_full includes the
+    tool carrier acting at J2 (m_BU |r_N − r_cogSum|² ≈ 150 kg m²), which eq. 4.47 leaves out with
+    m_BU; without it the figure is the thesis' band."""
     rd = ReducedDynamics.from_loader(lm)
     zero = BaseMotion(np.zeros(3), np.zeros(3), np.zeros(3))
-    thetas = []
+    m_bu = float(lm.model.inertias[lm.model.getJointId(lm.spec.j2)].mass)
+    thetas, thetas_wo_bu = [], []
     cb, cu = (lm.spec.cylinders_of(f)[0] for f in lm.functions)
     for s1 in np.linspace(cb.stroke_min + 0.02, cb.stroke_max - 0.02, 4):
         for s2 in np.linspace(cu.stroke_min + 0.02, cu.stroke_max - 0.02, 4):
@@ -467,11 +470,17 @@ def test_inertia_effect_of_the_box_estimate(lm):
             q = lm.solve(phi, phi4)
             r = lm.reduced_model(phi, phi4).r_cog_sum
             t1, t2 = model_torques(lm, q, (0, 0), (1.0, 0.0), zero)
-            thetas.append((t1 - t2) - rd.m_sum * (r[0] ** 2 + r[2] ** 2))
-    thetas = np.array(thetas)
+            th = (t1 - t2) - rd.m_sum * (r[0] ** 2 + r[2] ** 2)
+            thetas.append(th)
+            thetas_wo_bu.append(th - m_bu * float(np.sum((rd.r_n_k3 - r) ** 2)))
+    thetas, thetas_wo_bu = np.array(thetas), np.array(thetas_wo_bu)
     err = 3.0 * np.mean(np.abs(rd.theta_sum - thetas))
+    err_wo = 3.0 * np.mean(np.abs(rd.theta_sum - thetas_wo_bu))
     print(f"\nΘ_full effective: {thetas.min():.1f} … {thetas.max():.1f} kg m² (mean {thetas.mean():.1f}); "
-          f"Θ_Sum = {rd.theta_sum:.1f} kg m²; mean torque error at 3 rad/s²: {err / 1e3:.3f} kN m "
-          f"(thesis ≈0.12 kN m)")
+          f"without the tool carrier at J2: {thetas_wo_bu.min():.1f} … {thetas_wo_bu.max():.1f} "
+          f"(mean {thetas_wo_bu.mean():.1f}; thesis 259 … 334, mean 296); Θ_Sum = {rd.theta_sum:.1f} kg m²; "
+          f"mean torque error at 3 rad/s²: {err / 1e3:.3f} kN m with, {err_wo / 1e3:.3f} kN m without the "
+          f"tool carrier (thesis ≈0.12 kN m)")
     assert np.all(thetas > 0)
-    assert 0.01e3 < err < 0.6e3
+    assert 0.01e3 < err < 0.6e3 and 0.01e3 < err_wo < 0.6e3     # same order as the thesis' 0.12 kN m
+    assert 200.0 < thetas_wo_bu.mean() < 400.0

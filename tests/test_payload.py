@@ -237,6 +237,42 @@ def test_thesis_imu_axes_planar_motion_exact(lm, synth):
     assert est.mass == pytest.approx(700.0, rel=1e-8)
 
 
+def test_yaw_rate_with_the_thesis_imus(lm, synth):
+    """Partial IMUs under a yaw rate (a turning tractor), boom lifting: S3 (ax az gy) drops ω_z, so
+    the centripetal terms of the yaw are missing and the error grows with ω_z² (×4 for twice the
+    rate); S2 (ax az gy gz, the thesis' chassis unit) keeps ω_z and stays within 0.2 %."""
+    chain = ChainGeometry.from_loader(lm)
+    solver = PayloadSolver(lm)
+    qd, qdd = (-0.3, 0.1), (0.5, 0.0)
+    err3, err2 = [], []
+    for wz in (0.3, 0.6):
+        f, w, dw = np.array([0, 0, GRAVITY]), np.array([0.0, 0.0, wz]), np.zeros(3)
+        tq, r3 = synth.sample(-0.2, 0.25, qd, qdd, f, w, dw, 1000.0, lm.payload_point_k4)
+        err3.append(solve(lm, solver, tq, r3, -0.2, 0.25, qd, qdd, axes=lm.spec.imu("S3").axes).mass - 1000.0)
+        r2 = synth_reading(synth, "S2", -0.2, 0.25, qd, qdd, f, w, dw)
+        b2 = base_motion_from_imu(chain, imu_mount(lm, "S2"), r2, -0.2, qd[0], qdd[0])
+        err2.append(solver.solve(tq, -0.2, 0.25, qd, qdd, b2).mass - 1000.0)
+    print(f"\nyaw 0.3 / 0.6 rad/s, 1000 kg: S3 (ax az gy) error {err3[0]:+.2f} / {err3[1]:+.2f} kg; "
+          f"S2 (ax az gy gz) error {err2[0]:+.2f} / {err2[1]:+.2f} kg")
+    assert err3[1] / err3[0] == pytest.approx(4.0, rel=0.05)
+    assert max(abs(e) for e in err2) < 2.0
+
+
+def synth_reading(synth, imu, phi, phi4, qd, qdd, f, w, dw):
+    """Ideal reading of any IMU of the synthetic loader (no payload needed for kinematics)."""
+    lm, m = synth.lm, synth.m0
+    d = m.createData()
+    q = lm.solve(phi, phi4)
+    v, a = lm.motion(q, qd, qdd)
+    pin.forwardKinematics(m, d, np.concatenate([[0, 0, 0, 0, 0, 0, 1.0], q]), np.concatenate([[0, 0, 0], w, v]),
+                          np.concatenate([f, dw, a]))
+    pin.updateFramePlacements(m, d)
+    fid = m.getFrameId(lm.spec.imu(imu).frame)
+    acc = pin.getFrameClassicalAcceleration(m, d, fid, LOCAL)
+    return ImuReading(np.array(acc.linear), np.array(pin.getFrameVelocity(m, d, fid, LOCAL).angular),
+                      np.array(acc.angular))
+
+
 def test_batch_solver_equals_per_sample_and_tare(lm, synth):
     rng = np.random.default_rng(5)
     chain = ChainGeometry.from_loader(lm)
@@ -268,6 +304,11 @@ def test_batch_solver_equals_per_sample_and_tare(lm, synth):
     base_bad = BaseMotion(np.full((1, 3), np.nan), np.zeros((1, 3)), np.zeros((1, 3)))
     est = PayloadSolver(lm).solve_batch([0.0], [0.0], [-0.2], [0.3], [0], [0], [0], [0], base_bad)
     assert est.flags[0] == SampleFlag.IMU_FAULT and np.isnan(est.mass[0])
+    rd = PayloadSolver(lm, model=ReducedDynamics.from_loader(lm))
+    base_ok = BaseMotion(np.array([[0.0, 0.0, GRAVITY]] * 2), np.zeros((2, 3)), np.zeros((2, 3)))
+    est = rd.solve_batch([0.0, 0.0], [0.0, 0.0], [np.nan, -0.2], [0.3, 0.3], 0, 0, 0, 0, base_ok)
+    assert est.flags[0] == SampleFlag.POSITION_UNKNOWN and est.flags[1] == SampleFlag.OK
+    assert rd.solve((0.0, 0.0), np.nan, 0.3, (0, 0), (0, 0), base_ok[0]).flags == SampleFlag.POSITION_UNKNOWN
     with pytest.raises(ValueError, match="full"):
         PayloadSolver(lm, model="reduced")
 
