@@ -292,7 +292,7 @@ def test_hysteresis_sign_and_dissipated_energy():
     p = SealFrictionParams(stiction_ratio=1.0)
     fr = SealFriction.from_cylinders(BOOM[:1], p)
     st = fr.initial_state()
-    dt, freq, amp = 1e-4, 0.5, 0.05
+    dt, freq, amp = 5e-4, 0.5, 0.05
     w = 2 * math.pi * freq
     n = int(round(2 / freq / dt))  # two cycles, evaluate the second
     work, fs, vs = 0.0, [], []
@@ -337,9 +337,9 @@ def test_standstill_settling_raises_breakaway_force():
 
     def breakaway(dwell):
         st = fr.initial_state()
+        for _ in range(int(dwell / 0.01)):  # at standstill z is frozen: 10-ms steps suffice
+            fr.step(st, 0.01, [0.0], 80e5, 5e5)
         dt = 1e-3
-        for _ in range(int(dwell / dt)):
-            fr.step(st, dt, [0.0], 80e5, 5e5)
         assert st.dwell[0] == pytest.approx(dwell, abs=2e-3)
         peak, dwell_at_peak = 0.0, 0.0
         for k in range(1000):  # slow ramp, 1 mm/s², so that breakaway happens below v_stribeck
@@ -529,3 +529,39 @@ def test_analytic_pressure_jacobian_matches_finite_differences():
             fd = [(fp[i] - fm[i]) / (2 * h) for i in range(2)]
             an = [out[2 + col], out[4 + col]]
             assert an == pytest.approx(fd, rel=1e-4, abs=1e-9 * max(1.0, abs(out[2])))
+
+
+def test_shared_return_line_and_pump_split():
+    """Another function's return flow Q_o adds back pressure: p_B settles where
+    Q²/c² + r Q + p_return(Q + Q_o) = p_B (fig. 4.7); a reduced pump share limits the speed."""
+    hyd = boom()
+    u, v, q_o = 0.6, 0.04, 5e-4
+    st = hyd.initial_state(p_a=100e5, p_b=10e5)
+    for _ in range(2000):
+        hyd.step(st, 1e-3, u, [1.2, 1.2], [v, v], return_flow_other=q_o)
+    c = 0.7 * hyd.opening_area(u) * math.sqrt(2 / 870.0)
+    qb = hyd.params.area_b.sum() * v
+    ref = qb**2 / c**2 + math.sqrt(2e4) / c * qb + return_line_pressure(qb + q_o, 0.0, 2e8, 3e11)
+    assert st.p_b == pytest.approx(ref, rel=1e-4)
+    assert st.return_flow == pytest.approx(qb, rel=1e-4)
+    assert st.pump_demand == pytest.approx(hyd.params.area_a.sum() * v, rel=1e-3)
+    # pump share below the demand: the piston side cannot keep up and cavitates to the clamp
+    st2 = hyd.initial_state(p_a=100e5, p_b=10e5)
+    for _ in range(500):
+        hyd.step(st2, 1e-3, u, [1.2, 1.2], [v, v], pump_flow=0.5 * st.pump_demand)
+    assert st2.p_a == hyd.params.min_pressure and st2.q_a == pytest.approx(0.5 * st.pump_demand)
+
+
+def test_colder_oil_raises_the_line_pressure_drop():
+    """Laminar line: Δp ∝ η(T) (eq. A.19), 1.2.4's temperature dependence."""
+    hyd = boom(line=LineParams(sensor_line_length=1.0))
+    drops = []
+    for temp in (T50, 273.15 + 20):
+        st = hyd.initial_state(p_a=80e5, p_b=5e5, temperature=temp)
+        for _ in range(300):
+            hyd.step(st, 1e-3, 0.7, [1.2, 1.2], [0.05, 0.05])
+        drops.append(hyd.sensor_pressures(st, [1.2, 1.2], [0.05, 0.05])[0] - st.p_a)
+    oil = OilParams()
+    assert drops[1] / drops[0] == pytest.approx(oil.dynamic_viscosity(273.15 + 20) / oil.dynamic_viscosity(T50),
+                                                rel=1e-3)
+    assert drops[1] / drops[0] > 3  # ISO VG 46: ~4x thicker at 20 °C than at 50 °C

@@ -132,12 +132,11 @@ def lugre_step(z, v, dt, level, sigma0, sigma1=0.0, viscous=0.0, damping_velocit
     """
     z = np.asarray(z, dtype=float)
     v = np.asarray(v, dtype=float)
-    level = np.asarray(level, dtype=float)
-    g = level / sigma0
+    g = np.asarray(level, dtype=float) / sigma0
     decay = np.exp(-np.abs(v) * dt / g)
     z_new = z * decay + np.sign(v) * g * (1.0 - decay)
     zdot = (z_new - z) / dt
-    s1 = sigma1 * np.exp(-((v / damping_velocity) ** 2)) if np.isfinite(damping_velocity) else sigma1
+    s1 = sigma1 * np.exp(-((v / damping_velocity) ** 2)) if damping_velocity != np.inf else sigma1
     return z_new, sigma0 * z_new + s1 * zdot + viscous * v
 
 
@@ -285,8 +284,10 @@ class SealFriction:
         """F_C [N] per cylinder from the seal loads (eq. 4.8) with the rod-seal asymmetry."""
         P = self.params
         f_sp, f_sr = seal_loads(p_a, p_b, self.area_seal_piston, self.area_seal_rod)
-        direction = np.tanh(np.asarray(v, dtype=float) / P.direction_velocity)
-        k_rod = P.k_rod * (1.0 + P.rod_asymmetry * direction)
+        if P.rod_asymmetry == 0.0:
+            k_rod = P.k_rod
+        else:
+            k_rod = P.k_rod * (1.0 + P.rod_asymmetry * np.tanh(np.asarray(v, dtype=float) / P.direction_velocity))
         return P.scale * (P.k_piston * f_sp + k_rod * f_sr + P.preload)
 
     def stiction_level(self, p_a, p_b, v, dwell=0.0):
@@ -321,12 +322,16 @@ class SealFriction:
             F_friction (sign of ṡ, opposing the motion) [N].
         """
         P = self.params
-        v = np.broadcast_to(np.asarray(velocity, dtype=float), state.z.shape)
-        still = np.abs(v) < P.dwell_velocity
-        state.dwell = np.where(still, state.dwell + dt, state.dwell) * np.exp(-np.abs(v) * dt / P.reset_distance)
+        v = np.asarray(velocity, dtype=float)
+        if v.shape != state.z.shape:
+            v = np.broadcast_to(v, state.z.shape)
+        av = np.abs(v)
+        dwell = np.where(av < P.dwell_velocity, state.dwell + dt, state.dwell)
+        state.dwell = dwell * np.exp(-av * (dt / P.reset_distance))
         f_c = self.coulomb_level(p_a, p_b, v)
-        f_s = self.stiction_level(p_a, p_b, v, state.dwell)
-        level = stribeck_level(v, f_c, f_s, P.stribeck_velocity, P.stribeck_exponent)
+        # F_S = stiction_ratio (1 + settling) F_C (as :meth:`stiction_level`), Stribeck blend
+        ratio = P.stiction_ratio * (1.0 + P.settle_gain * (1.0 - np.exp(-state.dwell / P.settle_time)))
+        level = f_c * (1.0 + (ratio - 1.0) * np.exp(-((av / P.stribeck_velocity) ** P.stribeck_exponent)))
         state.z, force = lugre_step(state.z, v, dt, level, P.bristle_stiffness, P.bristle_damping,
                                     P.viscous, P.damping_velocity)
         state.force = force

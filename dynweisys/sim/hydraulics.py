@@ -18,8 +18,9 @@ API summary
     cylinders of the function), their last rates, valve spool position, oil temperature [K].
 ``HydraulicFunction(params)``
     ``initial_state(stroke, p_a=None, p_b=None, temperature=None)``;
-    ``step(state, dt, command, stroke, velocity)`` advances the state in place (semi-implicit,
-    stable at dt = 1e-3 s); ``derivative(state, command, stroke, velocity)`` gives (ṗ_A, ṗ_B);
+    ``step(state, dt, command, stroke, velocity, pump_flow=None, return_flow_other=0.0)``
+    advances the state in place (semi-implicit, stable at dt = 1e-3 s; the keywords couple
+    functions that share one pump and return line via ``state.pump_demand``/``return_flow``); ``derivative(state, command, stroke, velocity)`` gives (ṗ_A, ṗ_B);
     ``cylinder_forces(state, friction=0)`` → ``p_A A_A − p_B A_B − F_friction`` per cylinder [N];
     ``sensor_pressures(state, stroke, velocity)`` → (p_A,sensor, p_B,sensor) [Pa] (eq. A.22);
     ``chamber_volumes(stroke)``, ``oil_mass(stroke)`` per cylinder; ``stiffness(stroke)`` [N/m].
@@ -468,6 +469,8 @@ class HydraulicState:
         Their rates over the last step [Pa/s] (for the compressibility flow at the sensor).
     spool : float
         Valve spool position x_v ∈ [−1, 1] [-].
+    q_a, q_b : float
+        Valve flows into the A and B lines at the end of the last step [m³/s].
     temperature : float
         Oil temperature [K].
     time : float
@@ -481,6 +484,18 @@ class HydraulicState:
     spool: float = 0.0
     temperature: float = _T0 + 50.0
     time: float = 0.0
+    q_a: float = 0.0
+    q_b: float = 0.0
+
+    @property
+    def pump_demand(self) -> float:
+        """Flow this function draws from the pump [m³/s]."""
+        return max(self.q_a, 0.0) + max(self.q_b, 0.0)
+
+    @property
+    def return_flow(self) -> float:
+        """Flow this function sends into the return line [m³/s]."""
+        return max(-self.q_a, 0.0) + max(-self.q_b, 0.0)
 
 
 class HydraulicFunction:
@@ -573,8 +588,14 @@ class HydraulicFunction:
                                         self.params.oil.dynamic_viscosity(temperature))
 
     # --- flows ----------------------------------------------------------------------------
-    def _valve(self, spool: float, p_a: float, p_b: float) -> tuple[float, float, float, float]:
-        """Valve flows into the A and B lines and their slopes ∂Q_A/∂p_A, ∂Q_B/∂p_B."""
+    def _valve(self, spool: float, p_a: float, p_b: float, pump_flow: float | None = None,
+               return_flow_other: float = 0.0) -> tuple[float, float, float, float]:
+        """Valve flows into the A and B lines and their slopes ∂Q_A/∂p_A, ∂Q_B/∂p_B.
+
+        ``return_flow_other`` [m³/s] is the flow of other functions in the shared return line:
+        with Q_o ≥ 0 the meter-out path ``Δp = Q²/c² + r Q + R (Q + Q_o) + k (Q + Q_o)²`` is the
+        usual form with Δp reduced by p_return(Q_o) − p_tank and the linear term raised by 2 k Q_o.
+        """
         P = self.params
         area = self.opening_area(spool)
         if area <= 0.0:
@@ -583,19 +604,22 @@ class HydraulicFunction:
         c = v.discharge_coefficient * area * math.sqrt(2.0 / oil.density)
         r_lam = math.sqrt(v.transition_pressure) / c
         a_sup = 1.0 / (c * c)
+        q_max = s.pump_flow if pump_flow is None else max(float(pump_flow), 0.0)
+        q_o = max(float(return_flow_other), 0.0)
         a_ret = a_sup + s.return_quadratic
-        b_ret = r_lam + s.return_resistance
+        b_ret = r_lam + s.return_resistance + 2.0 * s.return_quadratic * q_o
+        p_back = s.tank_pressure + s.return_resistance * q_o + s.return_quadratic * q_o * q_o
 
         def supply(p):  # P -> line through the meter-in edge, load check, pump limit
             q = _path_flow(s.relief_pressure - p, c, r_lam, 0.0)
             if q <= 0.0:
                 return 0.0, 0.0
-            if q >= s.pump_flow:
-                return s.pump_flow, 0.0
+            if q >= q_max:
+                return q_max, 0.0
             return q, -1.0 / (2.0 * a_sup * q + r_lam)
 
         def drain(p):  # line -> tank through the meter-out edge and the return line
-            q = _path_flow(p - s.tank_pressure, c, b_ret, s.return_quadratic)
+            q = _path_flow(p - p_back, c, b_ret, s.return_quadratic)
             return -q, -1.0 / (2.0 * a_ret * abs(q) + b_ret)
 
         if spool > 0.0:
@@ -604,15 +628,17 @@ class HydraulicFunction:
             (qa, da), (qb, db) = drain(p_a), supply(p_b)
         return qa, qb, da, db
 
-    def valve_flows(self, spool: float, p_a: float, p_b: float) -> tuple[float, float]:
+    def valve_flows(self, spool: float, p_a: float, p_b: float, pump_flow: float | None = None,
+                    return_flow_other: float = 0.0) -> tuple[float, float]:
         """Valve flows into the A and B lines [m³/s] (negative = out of the line to tank)."""
-        qa, qb, _, _ = self._valve(spool, p_a, p_b)
+        qa, qb, _, _ = self._valve(spool, p_a, p_b, pump_flow, return_flow_other)
         return qa, qb
 
-    def _rhs_jac(self, spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio):
+    def _rhs_jac(self, spool, p_a, p_b, flow_a, flow_b, cap_a, cap_b, visc_ratio,
+                 pump_flow=None, return_flow_other=0.0):
         """(ṗ_A, ṗ_B) and the analytic Jacobian ((j11, j12), (j21, j22)) = ∂ṗ/∂p."""
         P = self.params
-        qa, qb, dqa, dqb = self._valve(spool, p_a, p_b)
+        qa, qb, dqa, dqb = self._valve(spool, p_a, p_b, pump_flow, return_flow_other)
         pt = P.supply.tank_pressure
         k_vl = P.valve.leakage_conductance * visc_ratio
         k_int = P.valve.piston_leakage_conductance * visc_ratio * P.n_cylinders
@@ -645,7 +671,8 @@ class HydraulicFunction:
         return self._rhs(state.spool, state.p_a, state.p_b, float(P.area_a @ vel), float(P.area_b @ vel),
                          va / beta, vb / beta, self._viscosity_ratio(state.temperature))
 
-    def step(self, state: HydraulicState, dt: float, command: float, stroke, velocity) -> HydraulicState:
+    def step(self, state: HydraulicState, dt: float, command: float, stroke, velocity, *,
+             pump_flow: float | None = None, return_flow_other: float = 0.0) -> HydraulicState:
         """Advance the function by ``dt`` [s] in place and return the state.
 
         Parameters
@@ -660,6 +687,13 @@ class HydraulicFunction:
             Pin-to-pin lengths [m], held over the step.
         velocity : array_like (n_cyl,)
             Cylinder speeds ṡ [m/s], held over the step (pass the mechanics' newest velocity).
+        pump_flow : float, optional
+            Pump flow available to this function in this step [m³/s] (default
+            ``params.supply.pump_flow``); lets a plant split one pump between functions using
+            the other functions' ``state.pump_demand``.
+        return_flow_other : float
+            Flow of other functions in the shared return line [m³/s] (their
+            ``state.return_flow``); raises this function's back pressure (fig. 4.7).
 
         Notes
         -----
@@ -684,7 +718,8 @@ class HydraulicFunction:
             x_mid = u + (state.spool - u) * (math.exp(-0.5 * h / tau) if tau > 0 else 0.0)
             state.spool = u + (state.spool - u) * (math.exp(-h / tau) if tau > 0 else 0.0)
             pa, pb = state.p_a, state.p_b
-            f1, f2, j11, j12, j21, j22 = self._rhs_jac(x_mid, pa, pb, fa, fb, cap_a, cap_b, vr)
+            f1, f2, j11, j12, j21, j22 = self._rhs_jac(x_mid, pa, pb, fa, fb, cap_a, cap_b, vr,
+                                                       pump_flow, return_flow_other)
             m11, m12, m21, m22 = 1.0 - h * j11, -h * j12, -h * j21, 1.0 - h * j22
             det = m11 * m22 - m12 * m21
             r1, r2 = h * f1, h * f2
@@ -692,6 +727,8 @@ class HydraulicFunction:
             state.p_b = max(pb + (m11 * r2 - m21 * r1) / det, P.min_pressure)
         state.dp_a = (state.p_a - pa0) / dt
         state.dp_b = (state.p_b - pb0) / dt
+        state.q_a, state.q_b = self.valve_flows(state.spool, state.p_a, state.p_b, pump_flow,
+                                                return_flow_other)
         state.time += dt
         return state
 
