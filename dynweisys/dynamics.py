@@ -126,6 +126,39 @@ class BaseMotion:
         """Sample i of a batch."""
         return BaseMotion(self.specific_force[i], self.omega[i], self.domega[i])
 
+    @classmethod
+    def from_imu(cls, lm: LoaderModel, reading: ImuReading, source: str = "S3", phi_bm=0.0, dphi_bm=0.0,
+                 ddphi_bm=0.0, correction: ImuCorrection | None = None,
+                 axes: tuple[str, ...] | None = None) -> BaseMotion:
+        """Base motion of a loader from one IMU (see :func:`base_motion_from_imu`).
+
+        Parameters
+        ----------
+        lm : LoaderModel
+        reading : ImuReading
+            The IMU's sensor-axes output (single sample or batch).
+        source : str
+            IMU name: ``"S3"`` (boom, the thesis' choice, 4.5.2.4) or ``"S2"`` (chassis).
+        phi_bm, dphi_bm, ddphi_bm : float or ndarray (n,)
+            Boom angle [rad], rate [rad/s] and acceleration [rad/s²] (used for a boom IMU).
+        correction : ImuCorrection, optional
+            Calibrated mounting/output correction; default the nominal mount angle.
+        axes : tuple of str, optional
+            Measured axes; default those of the machine description.
+
+        Examples
+        --------
+        >>> from dynweisys.position import rot_y
+        >>> lm = LoaderModel()
+        >>> phi = -0.3
+        >>> f_s3 = rot_y(-lm.spec.imu("S3").mount_angle).T @ rot_y(phi).T @ [0.0, 0.0, 9.81]
+        >>> b = BaseMotion.from_imu(lm, ImuReading(f_s3, np.zeros(3), np.zeros(3)), "S3", phi)
+        >>> np.round(b.specific_force, 9) + 0.0
+        array([0.  , 0.  , 9.81])
+        """
+        return base_motion_from_imu(ChainGeometry.from_loader(lm), imu_mount(lm, source, correction, axes),
+                                    reading, phi_bm, dphi_bm, ddphi_bm)
+
     @property
     def finite(self) -> np.ndarray | bool:
         """True where all nine components are finite."""
@@ -457,9 +490,8 @@ def select_base_motion(lm: LoaderModel, readings: Mapping[str, ImuReading], sour
         Boom angle, rate, acceleration [rad, rad/s, rad/s²] (needed for S3).
     corrections : mapping IMU name -> ImuCorrection, optional
     """
-    corr = (corrections or {}).get(source)
-    return base_motion_from_imu(ChainGeometry.from_loader(lm), imu_mount(lm, source, corr),
-                                readings[source], phi_bm, dphi_bm, ddphi_bm)
+    return BaseMotion.from_imu(lm, readings[source], source, phi_bm, dphi_bm, ddphi_bm,
+                               (corrections or {}).get(source))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -41,6 +41,7 @@ from .dynamics import (
     ReducedDynamics,
     boom_motion_from_base,
     model_torques,
+    model_torques_batch,
 )
 from .flags import SampleFlag
 from .model import GRAVITY, LoaderModel, UnreachablePoseError
@@ -49,6 +50,7 @@ __all__ = [
     "DEFAULT_MIN_DENOMINATOR_FRACTION",
     "A7_CALIBRATION",
     "CommonSystem",
+    "PayloadEstimate",
     "PayloadSolver",
     "fit_two_point",
     "min_denominator",
@@ -200,9 +202,6 @@ class PayloadEstimate:
     f_l: np.ndarray
 
 
-__all__.append("PayloadEstimate")
-
-
 class PayloadSolver:
     """Payload of a loader from measured torques and the IMU-derived base motion (4.5.1, 4.6.1).
 
@@ -284,8 +283,6 @@ class PayloadSolver:
     def solve_batch(self, tq1_meas, tq2_meas, phi_bm, phi_4, dphi_bm, dphi_4, ddphi_bm, ddphi_4,
                     base: BaseMotion) -> PayloadEstimate:
         """A whole recording: all inputs (n,), ``base`` a batch of n (see :meth:`solve`)."""
-        from .dynamics import model_torques_batch
-
         arrs = np.broadcast_arrays(*(np.atleast_1d(_v(x)) for x in
                                      (tq1_meas, tq2_meas, phi_bm, phi_4, dphi_bm, dphi_4, ddphi_bm, ddphi_4)))
         t1m, t2m, pb, p4, dpb, dp4, ddpb, ddp4 = arrs
@@ -355,8 +352,11 @@ class CommonSystem:
     stroke_window : (float, float)
         Boom strokes [m] between which a sample counts as "at the calibrated position".
     min_stroke_velocity : float
-        A sample counts only while the boom moves up at least this fast [m/s] (A.7: "during a
+        A sample counts only while the boom moves up faster than this [m/s] (A.7: "during a
         boom up movement"); 0 accepts any extending movement.
+    bucket_stroke_window : (float, float), optional
+        Bucket strokes [m] that also must hold (A.7 calibrates at a bucket stroke too, 1.202 m);
+        None: not checked.
 
     Examples
     --------
@@ -370,15 +370,18 @@ class CommonSystem:
     b: float
     stroke_window: tuple[float, float]
     min_stroke_velocity: float = 0.0
+    bucket_stroke_window: tuple[float, float] | None = None
 
     @classmethod
     def fit(cls, f0: float, m0: float, f1: float, m1: float, stroke_window: tuple[float, float],
-            min_stroke_velocity: float = 0.0) -> CommonSystem:
+            min_stroke_velocity: float = 0.0,
+            bucket_stroke_window: tuple[float, float] | None = None) -> CommonSystem:
         """:func:`fit_two_point`, then the system."""
         a, b = fit_two_point(f0, m0, f1, m1)
-        return cls(a, b, tuple(stroke_window), min_stroke_velocity)
+        return cls(a, b, tuple(stroke_window), min_stroke_velocity,
+                   None if bucket_stroke_window is None else tuple(bucket_stroke_window))
 
-    def mass_batch(self, force, stroke, stroke_velocity) -> tuple[np.ndarray, np.ndarray]:
+    def mass_batch(self, force, stroke, stroke_velocity, bucket_stroke=None) -> tuple[np.ndarray, np.ndarray]:
         """m = a F + b where the boom is in the window and moving up, NaN + NOT_DETERMINABLE elsewhere.
 
         Parameters
@@ -389,22 +392,37 @@ class CommonSystem:
             Boom stroke [m].
         stroke_velocity : ndarray (n,)
             Boom stroke velocity [m/s] (> 0 extending = boom up).
+        bucket_stroke : ndarray (n,), optional
+            Bucket stroke [m]; needed when ``bucket_stroke_window`` is set.
         """
         force, stroke, vel = np.broadcast_arrays(*(np.atleast_1d(_v(x)) for x in (force, stroke, stroke_velocity)))
         lo, hi = self.stroke_window
         ok = (stroke >= lo) & (stroke <= hi) & (vel > self.min_stroke_velocity) & np.isfinite(force)
+        if self.bucket_stroke_window is not None:
+            if bucket_stroke is None:
+                raise ValueError("this CommonSystem checks the bucket stroke: pass bucket_stroke")
+            bs = np.broadcast_to(np.atleast_1d(_v(bucket_stroke)), ok.shape)
+            ok &= (bs >= self.bucket_stroke_window[0]) & (bs <= self.bucket_stroke_window[1])
         m = np.where(ok, self.a * force + self.b, np.nan)
         return m, np.where(ok, 0, int(SampleFlag.NOT_DETERMINABLE)).astype(np.int64)
 
-    def mass(self, force: float, stroke: float, stroke_velocity: float) -> tuple[float, SampleFlag]:
+    def mass(self, force: float, stroke: float, stroke_velocity: float,
+             bucket_stroke: float | None = None) -> tuple[float, SampleFlag]:
         """One sample of :meth:`mass_batch`."""
-        m, f = self.mass_batch(force, stroke, stroke_velocity)
+        m, f = self.mass_batch(force, stroke, stroke_velocity, bucket_stroke)
         return float(m[0]), SampleFlag(int(f[0]))
 
     def to_dict(self) -> dict:
-        return {"a": self.a, "b": self.b, "stroke_window": list(self.stroke_window),
-                "min_stroke_velocity": self.min_stroke_velocity}
+        """Plain data (SI) for a calibration record."""
+        d = {"a": self.a, "b": self.b, "stroke_window": list(self.stroke_window),
+             "min_stroke_velocity": self.min_stroke_velocity}
+        if self.bucket_stroke_window is not None:
+            d["bucket_stroke_window"] = list(self.bucket_stroke_window)
+        return d
 
     @classmethod
     def from_dict(cls, d: Mapping) -> CommonSystem:
-        return cls(float(d["a"]), float(d["b"]), tuple(d["stroke_window"]), float(d.get("min_stroke_velocity", 0.0)))
+        """Inverse of :meth:`to_dict`."""
+        bw = d.get("bucket_stroke_window")
+        return cls(float(d["a"]), float(d["b"]), tuple(d["stroke_window"]), float(d.get("min_stroke_velocity", 0.0)),
+                   None if bw is None else tuple(bw))

@@ -423,5 +423,12 @@ def test_common_system_reproduces_a7():
     assert np.isnan(m[2]) and np.isnan(m[3])           # outside the window / boom moving down
     assert list(fl) == [0, 0, SampleFlag.NOT_DETERMINABLE, SampleFlag.NOT_DETERMINABLE]
     assert CommonSystem.from_dict(sys_.to_dict()) == sys_
+    # with the bucket stroke window of A.7 (1.202 m) as well
+    cs2 = CommonSystem.fit(c["f0"], c["m0"], c["f1"], c["m1"], (1.162, 1.172), bucket_stroke_window=(1.197, 1.207))
+    m, fl = cs2.mass_batch([111400.0, 111400.0], [1.167, 1.167], [0.05, 0.05], bucket_stroke=[1.202, 1.30])
+    assert m[0] == pytest.approx(1024.0) and np.isnan(m[1]) and fl[1] == SampleFlag.NOT_DETERMINABLE
+    assert CommonSystem.from_dict(cs2.to_dict()) == cs2
+    with pytest.raises(ValueError, match="bucket_stroke"):
+        cs2.mass(111400.0, 1.167, 0.05)
     with pytest.raises(ValueError, match="different"):
         fit_two_point(1.0, 0.0, 1.0, 5.0)
