@@ -197,6 +197,34 @@ class LogicConfig:
     overload_tolerance: float = 50.0
     velocity_window: float = 0.2
 
+    #: fields in kg that scale with the capacity in :meth:`for_capacity`
+    _KG_FIELDS: ClassVar[tuple[str, ...]] = (
+        "lift_on", "lift_off", "stable_band", "empty_threshold", "dump_drop", "dump_settle_band",
+        "residual_threshold", "zero_tolerance", "overload_tolerance")
+
+    @classmethod
+    def for_capacity(cls, capacity: float, **overrides) -> LogicConfig:
+        """Defaults scaled to another machine: every kg threshold × capacity / 2000 kg.
+
+        Parameters
+        ----------
+        capacity : float
+            Maximum lifting capacity [kg].
+        **overrides
+            Fields to set explicitly (not scaled).
+
+        Examples
+        --------
+        >>> c = LogicConfig.for_capacity(5000.0)
+        >>> c.stable_band, c.lift_on, c.settle_time
+        (50.0, 250.0, 1.0)
+        """
+        k = float(capacity) / THESIS_CAPACITY
+        base = cls()
+        vals = {f: getattr(base, f) * k for f in cls._KG_FIELDS}
+        vals.update(overrides)
+        return cls(capacity=float(capacity), **vals)
+
 
 # ------------------------------------------------------------------------------------ events
 @dataclass

@@ -16,6 +16,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from dynweisys.flags import SampleFlag
 from dynweisys.logic import (
@@ -355,3 +357,55 @@ def test_exports(job_run, tmp_path):
     assert [e["kind"] for e in evs] == [e.kind for e in events]
     ev_rows = list(csv.DictReader(io.StringIO(events_to_csv(events))))
     assert len(ev_rows) == len(events) and ev_rows[0]["kind"] == "LiftStarted"
+
+
+def test_config_for_capacity_scales_kg_thresholds():
+    c = LogicConfig.for_capacity(4000.0, truck_target=20000.0)
+    d = LogicConfig()
+    assert c.capacity == 4000.0 and c.truck_target == 20000.0
+    assert c.stable_band == 2 * d.stable_band and c.residual_threshold == 2 * d.residual_threshold
+    assert c.confirm_time == d.confirm_time and c.dump_bucket_velocity == d.dump_bucket_velocity
+
+
+# ------------------------------------------------------------------ property-based job test
+_cycle = st.tuples(
+    st.floats(200.0, 1900.0),  # payload [kg]
+    st.one_of(st.just(0.0), st.floats(0.15, 0.6)),  # residual: none or a fraction of the payload
+    st.booleans(),  # a 0.5-s burst of flagged samples while carried
+)
+
+
+@settings(max_examples=15, deadline=None)
+@given(cycles=st.lists(_cycle, min_size=1, max_size=3), seed=st.integers(0, 2**16))
+def test_random_jobs_bill_what_was_dumped(cycles, seed):
+    s = JobSignal(seed)
+    s.ground(1.0)
+    expected, n_partial = [], 0
+    for payload, res, burst in cycles:
+        residual = res * payload
+        if residual < 100.0:  # keep clear of the 50-kg residual threshold
+            residual = 0.0
+        s.lift(payload, carry=2.0)
+        if burst:
+            s._add(50, payload, HIGH, CURLED, flag=SampleFlag.END_STROKE)
+            s.carry(payload, 1.5)
+        s.dump(payload, residual=residual)
+        expected.append(payload - residual)
+        if residual:
+            n_partial += 1
+            s.carry(residual, 1.5)
+            s.dump(residual)  # the rest follows into the same truck
+            expected.append(residual)
+        s.lower()
+        s.ground(2.0)
+    t, m, f, boom, bucket = s.arrays()
+    logic = WeighingLogic(_config(truck_target=None, truck_pause=0.0))
+    events = logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket)
+    amounts = [e.amount for e in events if isinstance(e, Dumped)]
+    assert len(amounts) == len(expected)
+    # lift value ±1 kg, residual medians ±3 kg: 10 kg per dump, > 3σ
+    np.testing.assert_allclose(amounts, expected, atol=10.0)
+    tot = logic.totals()
+    assert tot.n_lifts == len(cycles) and tot.n_partial_dumps == n_partial
+    assert tot.job_total == pytest.approx(sum(amounts))
+    assert [e.t for e in events] == sorted(e.t for e in events)
