@@ -60,6 +60,8 @@ __all__ = [
     "read_mdf",
     "read_recording",
     "read_any",
+    "load_mapping",
+    "convert_file",
 ]
 
 G0 = 9.80665  #: standard gravity [m/s²] (for accelerometers logging in g)
@@ -525,3 +527,91 @@ def read_any(path, mapping: Mapping[str, Any] | None = None, **kwargs) -> Record
     if mapping is None:
         raise ImportFormatError(f"{p}: a logger CSV needs a channel mapping (no {p.with_suffix('.json').name})")
     return read_csv(p, mapping, **kwargs)
+
+
+# ----------------------------------------------------------------------- mapping files, CLI
+_OPTION_KEYS = {"time", "sep", "decimal", "skiprows", "encoding", "raster", "master", "interpolation",
+                "max_gap", "allow_missing", "time_zero"}
+
+
+def load_mapping(path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Read a channel-mapping file (JSON or TOML).
+
+    The file holds ``channels`` (project channel → ``[column, unit]`` or ``column``) and,
+    optionally, importer options (``time = ["Zeit", "s"]``, ``sep``, ``decimal``, ``skiprows``,
+    ``raster``, ``master``, ``interpolation``, ``max_gap``, ``allow_missing``, ``time_zero``)::
+
+        # logger.toml
+        time = ["Zeit", "ms"]
+        sep = ";"
+        [channels]
+        p_boom_a = ["PressureBoomA", "bar"]
+        s3_gy = ["IMU3_GyroY", "deg/s"]
+
+    Returns
+    -------
+    (dict, dict)
+        The mapping (channel → (column, unit)) and the options (keyword arguments of
+        :func:`read_csv` / :func:`read_mdf`).
+
+    Raises
+    ------
+    ImportFormatError
+        Unreadable file, no ``channels`` table, or unknown keys.
+    """
+    p = Path(path)
+    try:
+        if p.suffix.lower() == ".toml":
+            import tomllib
+
+            doc = tomllib.loads(p.read_text())
+        else:
+            import json
+
+            doc = json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise ImportFormatError(f"{p}: cannot read the mapping: {exc}") from exc
+    if not isinstance(doc, dict) or not isinstance(doc.get("channels"), dict):
+        raise ImportFormatError(f"{p}: the mapping needs a 'channels' table (channel -> [column, unit])")
+    unknown = set(doc) - _OPTION_KEYS - {"channels"}
+    if unknown:
+        raise ImportFormatError(f"{p}: unknown key(s) {sorted(unknown)}; known: channels, {sorted(_OPTION_KEYS)}")
+    mapping = {ch: (v if isinstance(v, str) else tuple(v)) for ch, v in doc["channels"].items()}
+    opts = {k: v for k, v in doc.items() if k != "channels"}
+    if isinstance(opts.get("time"), list):
+        opts["time"] = tuple(opts["time"])
+    return mapping, opts
+
+
+def convert_file(src, dst, mapping: Mapping[str, Any] | str | Path | None = None, **options):
+    """Import ``src`` (logger CSV, MDF or own format) and save it in the project's format.
+
+    Parameters
+    ----------
+    src : str or Path
+        Input file.
+    dst : str or Path
+        Output ``NAME`` (``NAME.csv`` + ``NAME.json`` are written).
+    mapping : dict or path, optional
+        Channel mapping, or a mapping file for :func:`load_mapping` (its options are used,
+        ``options`` override them).
+    **options
+        Keyword arguments of :func:`read_csv` / :func:`read_mdf`.
+
+    Returns
+    -------
+    (Recording, (Path, Path))
+        The recording and the files written.
+    """
+    from .recording import save_recording
+
+    if isinstance(mapping, (str, Path)):
+        mapping, file_opts = load_mapping(mapping)
+        options = {**file_opts, **options}
+    p = Path(src)
+    if p.suffix.lower() in (".mf4", ".mdf", ".dat"):
+        options = {k: v for k, v in options.items() if k not in ("time", "sep", "decimal", "skiprows", "encoding")}
+    else:
+        options = {k: v for k, v in options.items() if k not in ("raster", "master", "interpolation", "max_gap")}
+    rec = read_any(p, mapping, **options)
+    return rec, save_recording(rec, dst)

@@ -264,3 +264,28 @@ def test_own_format_and_dispatch(tmp_path):
     with pytest.raises(I.ImportFormatError, match="needs a channel mapping"):
         I.read_any(tmp_path / "logger.csv")
     assert I.read_any(tmp_path / "logger.csv", {"p_boom_a": ("PressureBoomA", "bar")})["p_boom_a"][0] == 1e5
+
+
+def test_mapping_file_and_convert(tmp_path):
+    (tmp_path / "log.csv").write_text("Zeit;PressureBoomA;IMU3_GyroY\n0;100,5;90\n10;101;-90\n")
+    (tmp_path / "map.toml").write_text(
+        'time = ["Zeit", "ms"]\nsep = ";"\n[channels]\np_boom_a = ["PressureBoomA", "bar"]\n'
+        's3_gy = ["IMU3_GyroY", "deg/s"]\n')
+    mapping, opts = I.load_mapping(tmp_path / "map.toml")
+    assert mapping["p_boom_a"] == ("PressureBoomA", "bar") and opts == {"time": ("Zeit", "ms"), "sep": ";"}
+    rec, (csv_path, json_path) = I.convert_file(tmp_path / "log.csv", tmp_path / "out" / "run",
+                                                tmp_path / "map.toml")
+    back = I.read_recording(tmp_path / "out" / "run")
+    np.testing.assert_allclose(back["p_boom_a"], [100.5e5, 101e5])
+    np.testing.assert_allclose(back["s3_gy"], [np.pi / 2, -np.pi / 2])
+    np.testing.assert_allclose(back.time, [0.0, 0.01])
+    (tmp_path / "m.json").write_text('{"channels": {"p_boom_a": "P"}, "colour": 1}')
+    with pytest.raises(I.ImportFormatError, match="unknown key.*colour"):
+        I.load_mapping(tmp_path / "m.json")
+    (tmp_path / "n.json").write_text('{"time": ["t", "s"]}')
+    with pytest.raises(I.ImportFormatError, match="needs a 'channels' table"):
+        I.load_mapping(tmp_path / "n.json")
+    _write_mdf(tmp_path / "m.mf4")
+    rec, _ = I.convert_file(tmp_path / "m.mf4", tmp_path / "m_out", {"p_boom_a": ("PressureBoomA", "bar")},
+                            raster=0.02, sep=";")
+    assert len(rec) == 100 and rec.meta["sample_rate"] == 50.0
