@@ -110,6 +110,7 @@ __all__ = [
     "events_to_dicts",
     "events_to_csv",
     "events_to_json",
+    "save_job",
 ]
 
 #: Maximum lifting capacity of the thesis loader [kg] (5.6: all errors relative to 2000 kg).
@@ -1058,3 +1059,24 @@ class WeighingLogic:
                 continue
             warned.append(level)
             out.append(Overload(t, scope, level, total, target, total - target))
+
+
+def save_job(logic: WeighingLogic, out_dir: str | Path) -> dict[str, Path]:
+    """Write a job's results to ``out_dir``: events (CSV, JSON), lifts and trucks (CSV), totals (JSON).
+
+    Returns
+    -------
+    dict
+        ``{"events_csv", "events_json", "lifts_csv", "trucks_csv", "totals_json"}`` → path.
+    """
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    tot = logic.totals()
+    paths = {"events_csv": d / "events.csv", "events_json": d / "events.json",
+             "lifts_csv": d / "lifts.csv", "trucks_csv": d / "trucks.csv", "totals_json": d / "totals.json"}
+    events_to_csv(logic.events, paths["events_csv"])
+    events_to_json(logic.events, paths["events_json"])
+    tot.to_csv(paths["lifts_csv"], table="lifts")
+    tot.to_csv(paths["trucks_csv"], table="trucks")
+    tot.to_json(paths["totals_json"])
+    return paths

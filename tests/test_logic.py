@@ -34,6 +34,7 @@ from dynweisys.logic import (
     Zeroed,
     events_to_csv,
     events_to_json,
+    save_job,
 )
 
 DT = 0.01
@@ -409,3 +410,11 @@ def test_random_jobs_bill_what_was_dumped(cycles, seed):
     assert tot.n_lifts == len(cycles) and tot.n_partial_dumps == n_partial
     assert tot.job_total == pytest.approx(sum(amounts))
     assert [e.t for e in events] == sorted(e.t for e in events)
+
+
+def test_save_job(job_run, tmp_path):
+    logic, _ = job_run
+    paths = save_job(logic, tmp_path / "job")
+    assert all(p.is_file() for p in paths.values())
+    assert json.loads(paths["totals_json"].read_text())["n_lifts"] == 6
+    assert len(paths["trucks_csv"].read_text().splitlines()) == 4
