@@ -18,8 +18,9 @@ The detectors look at the *net* reading ``m − tare`` after a short running med
 raw valid samples since lift-off (thesis 5.5, fig. 5.12).
 
 Lift-off (state GROUND → LIFTED)
-    (P) the net reading stays above ``lift_on`` for ``confirm_time``; the lift starts at the
-    first of those samples. Or (B), when a boom stroke and ``low_stroke`` are given: the boom
+    (P) the net reading stays above ``lift_on`` for ``confirm_time``, and, when the boom stroke
+    is known, the boom is not at its low pose (digging forces are not a payload); the lift starts
+    at the first of those samples. Or (B), when a boom stroke and ``low_stroke`` are given: the boom
     stroke rises above ``low_stroke`` with a velocity above ``boom_up_velocity``, after having
     been below ``low_stroke`` since the last lift ("moving up from a low pose"). Rule B also
     catches lifts of an empty bucket, whose readings feed the zero check.
@@ -847,7 +848,8 @@ class WeighingLogic:
         c = self.config
         if boom_low:
             self._armed = True
-        cond_p = math.isfinite(ms) and ms > c.lift_on
+        # at the low pose the reading is not trusted for lift-off (digging, bucket on the pile)
+        cond_p = math.isfinite(ms) and ms > c.lift_on and not boom_low
         cond_b = (boom_known and self._armed and not boom_low and math.isfinite(vb)
                   and vb > c.boom_up_velocity)
         if not (cond_p or cond_b):

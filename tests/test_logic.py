@@ -103,6 +103,11 @@ class JobSignal:
         self._add(n, payload * (1 - np.arange(n) / n), LOW, CURLED)
         self._add(int(round(1.0 / DT)), 0.0, LOW, CURLED)
 
+    def dig(self, seconds, junk=3000.0):
+        """Bucket in the pile at the low pose: valid-looking but meaningless readings."""
+        n = int(round(seconds / DT))
+        self._add(n, self.rng.uniform(0.0, junk, n), LOW, CURLED, noise=0.0)
+
     def arrays(self):
         return (np.array(self.t), np.array(self.m), np.array(self.f), np.array(self.boom),
                 np.array(self.bucket))
@@ -418,3 +423,22 @@ def test_save_job(job_run, tmp_path):
     assert all(p.is_file() for p in paths.values())
     assert json.loads(paths["totals_json"].read_text())["n_lifts"] == 6
     assert len(paths["trucks_csv"].read_text().splitlines()) == 4
+
+
+def test_digging_at_the_low_pose_is_not_a_lift():
+    # reading junk up to 3000 kg while the bucket is in the pile (boom low): no lift-off until
+    # the boom leaves the low pose, so the junk never enters the lift's median
+    s = JobSignal(seed=11)
+    s.ground(1.0)
+    s.dig(3.0)
+    s.lift(1024.0)
+    s.dump(1024.0)
+    s.lower()
+    s.dig(3.0)
+    t, m, f, boom, bucket = s.arrays()
+    logic = WeighingLogic(_config())
+    events = logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket)
+    starts = _of(events, LiftStarted)
+    assert len(starts) == 1 and starts[0].t_lift_off >= 4.0
+    (d,) = _of(events, Dumped)
+    assert d.amount == pytest.approx(1024.0, abs=10.0)
