@@ -75,6 +75,8 @@ class AsBuilt:
         valve block, DESIGN §7 "extra mass on the boom"). 0 = none.
     valve_position : tuple of 3 floats or None
         Its position in the boom frame K3 [m]; None puts it at the boom link's nominal CoG.
+    inertia_tolerance : float
+        Each moving link's rotational inertia is scaled by a further ``1 + U(−tol, tol)`` [-].
     include_chassis : bool
         Perturb the tractor (URDF root) as well.
     seed : int or None
@@ -90,6 +92,7 @@ class AsBuilt:
     cog_tolerance: float = 0.020
     valve_mass: float = 0.0
     valve_position: tuple[float, float, float] | None = None
+    inertia_tolerance: float = 0.0
     include_chassis: bool = False
     seed: int | None = None
 
@@ -802,10 +805,14 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
             fm = 1.0
         if as_built.cog_tolerance == 0.0:
             dc = np.zeros(3)
+        fi = 1.0 + rng.uniform(-as_built.inertia_tolerance, as_built.inertia_tolerance)
+        if as_built.inertia_tolerance == 0.0:
+            fi = 1.0
         b.mass = b.mass * fm
-        b.inertia = np.asarray(b.inertia) * fm
+        b.inertia = np.asarray(b.inertia) * fm * fi
         b.ipos = np.asarray(b.ipos) + dc
-        drawn["links"][b.name] = {"mass_factor": float(fm), "cog_offset": [float(x) for x in dc]}
+        drawn["links"][b.name] = {"mass_factor": float(fm), "cog_offset": [float(x) for x in dc],
+                                  "inertia_factor": float(fi)}
     boom = spec.body(_boom_link(spec_m))
     if as_built.valve_mass > 0:
         pos = boom.ipos if as_built.valve_position is None else as_built.valve_position

@@ -7,12 +7,15 @@
   lines, chamber pressures); its cylinder forces drive the prismatic stroke joints,
 - seal friction (LuGre, :mod:`dynweisys.sim.friction`) on the strokes and bearing friction on
   the revolute joints and closure pins,
-- sensors: pressures at the sensor taps (line drop) and MuJoCo's accelerometers/gyros at the
-  IMU sites, passed through the sensor models, with the CAN time lag of the IMUs against the
-  analog pressure sensors (thesis 2.5),
+- hose forces (joint springs at J1/J2), oil mass in the cylinders,
+- sensors (:mod:`dynweisys.sim.sensors`): the true pressures at the sensor taps (line drop,
+  eq. A.22) and MuJoCo's accelerometers/gyros at the IMU sites (specific force in sensor axes)
+  are buffered at ``true_rate`` and passed through the sensor models at the end of a run (noise,
+  bias, scale, misalignment, the CAN delay of the IMUs against the analog pressures, 2.5),
 
 and writes a :class:`~dynweisys.recording.Recording` (what a data logger would give) and a
-separate :class:`~dynweisys.recording.GroundTruth`.
+separate :class:`~dynweisys.recording.GroundTruth`. Which effects are on comes from
+:class:`~dynweisys.sim.effects.PlantEffects` (default: all off, an ideal plant).
 
 Time stepping (one mechanics step ``dt`` ≈ 1 ms)::
 
@@ -23,14 +26,14 @@ Time stepping (one mechanics step ``dt`` ≈ 1 ms)::
 
 The only use of the estimator's :class:`~dynweisys.model.LoaderModel` is to find the branch of
 the closed chains for the initial assembly (``reset``); the MuJoCo model then closes its own
-loops, and the initial pressures come from MuJoCo's own statics, so the plant starts at rest.
+loops (Gauss–Newton on its own kinematics), and the initial pressures come from MuJoCo's own
+statics (:meth:`Mechanics.static_cylinder_forces`), so the plant starts at rest.
 """
 
 from __future__ import annotations
 
 import math
-from collections import deque
-from dataclasses import dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, fields, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -39,112 +42,41 @@ import numpy as np
 
 from ..machine import MachineSpec, read_machine_spec, reference_urdf
 from ..recording import GroundTruth, Recording
-from .friction import BearingFriction, BearingFrictionParams, SealFriction, SealFrictionParams
+from .effects import PlantEffects
+from .friction import BearingFriction, SealFriction
 from .hydraulics import HydraulicFunction, HydraulicFunctionParams, LineParams, ValveParams
 from .mechanics import AsBuilt, Mechanics, Payload, Terrain, Tyres, build_mechanics
+from .sensors import ImuSensor, PressureSensor
 
-__all__ = ["Plant", "StrokeController", "PlantEffectsLocal", "effects_summary"]
+__all__ = ["Plant", "StrokeController", "effects_summary", "NOT_MODELLED"]
 
-_IMU_AXES = ("ax", "ay", "az", "gx", "gy", "gz")
-
-
-# ============================================================================ effects
-@dataclass(frozen=True)
-class PlantEffectsLocal:
-    """Plant effect switches used until :mod:`dynweisys.sim.effects` provides ``PlantEffects``.
-
-    Every field is "off" by default except where noted; see the module of the effects registry
-    for the authoritative list. SI units.
-
-    Parameters
-    ----------
-    seal_friction : SealFrictionParams or None
-        LuGre seal friction on every cylinder (None = off).
-    bearing_friction : BearingFrictionParams or None
-        Bearing friction at every revolute joint and closure pin (None = off).
-    sensor_line_length : float
-        Line length between pressure sensor and cylinder port [m] (line pressure drop; 0 = off).
-    imu_lag : float
-        Delay of the IMU signals (CAN) against the pressures [s].
-    imu_bias : float
-        Accelerometer bias, drawn per IMU and axis as N(0, imu_bias) [m/s²].
-    imu_scale : float
-        Accelerometer scale error, drawn per IMU and axis as 1 + N(0, imu_scale) [-].
-    imu_misalignment : float
-        Mounting misalignment about y, drawn per IMU as N(0, σ) [rad].
-    imu_noise : float
-        White noise on the accelerometers [m/s²] (gyros: imu_noise / 10 [rad/s]).
-    pressure_noise : float
-        White noise on the pressure sensors [Pa].
-    valve_leakage : float
-        Spool-clearance leakage conductance [m³/(s Pa)] (standstill settling, A.6).
-    oil_temperature : float
-        Oil temperature [K].
-    """
-
-    seal_friction: SealFrictionParams | None = None
-    bearing_friction: BearingFrictionParams | None = None
-    sensor_line_length: float = 0.0
-    imu_lag: float = 0.0
-    imu_bias: float = 0.0
-    imu_scale: float = 0.0
-    imu_misalignment: float = 0.0
-    imu_noise: float = 0.0
-    pressure_noise: float = 0.0
-    valve_leakage: float = 0.0
-    oil_temperature: float = 323.15
-
-    @classmethod
-    def none(cls) -> PlantEffectsLocal:
-        """Every effect off (an ideal plant)."""
-        return cls()
-
-    @classmethod
-    def realistic(cls) -> PlantEffectsLocal:
-        """Thesis-like magnitudes: eq. 4.10 friction, A.9 bearings, 1 m sensor line, 20 ms
-        IMU lag, IMU errors of a few percent (thesis 2.5: ≈4 % at standstill)."""
-        return cls(seal_friction=SealFrictionParams(), bearing_friction=BearingFrictionParams(),
-                   sensor_line_length=1.0, imu_lag=0.02, imu_bias=0.05, imu_scale=0.01,
-                   imu_misalignment=math.radians(0.5), imu_noise=0.05, pressure_noise=0.3e5,
-                   valve_leakage=2e-15)
+#: Effects of the registry that the plant accepts but does not simulate yet (listed in the truth).
+NOT_MODELLED = ("elastic_deflection",)
 
 
-def _get(effects: Any, name: str, default):
-    """An effect parameter by name (tolerant of the effects object's exact type)."""
-    if effects is None:
-        return default
-    if isinstance(effects, dict):
-        return effects.get(name, default)
-    return getattr(effects, name, default)
+def _jsonable(v):
+    if is_dataclass(v):
+        return {f.name: _jsonable(getattr(v, f.name)) for f in fields(v)}
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, (int, float, str, bool, type(None))):
+        return v
+    return repr(v)
 
 
 def effects_summary(effects: Any) -> dict:
-    """A JSON-serialisable description of the effects object (for the ground-truth meta)."""
+    """A JSON-serialisable description of an effects object (for the ground-truth meta)."""
     if effects is None:
         return {}
     if hasattr(effects, "to_dict"):
-        try:
-            return effects.to_dict()
-        except Exception:  # noqa: BLE001 - best effort description only
-            pass
-    if is_dataclass(effects):
-        out = {}
-        for f in fields(effects):
-            v = getattr(effects, f.name)
-            out[f.name] = effects_summary(v) if is_dataclass(v) else (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v))
-        return out
-    if isinstance(effects, dict):
-        return {k: (v if isinstance(v, (int, float, str, bool, type(None))) else repr(v)) for k, v in effects.items()}
-    return {"repr": repr(effects)}
-
-
-def _default_effects():
-    try:  # the effects registry's config class, once it exists
-        from .effects import PlantEffects  # type: ignore
-
-        return PlantEffects()
-    except ImportError:
-        return PlantEffectsLocal()
+        return _jsonable(effects.to_dict())
+    return _jsonable(effects)
 
 
 # ============================================================================ controller
@@ -189,31 +121,37 @@ class Plant:
     urdf_path : str or Path, optional
         Machine description (default: the bundled reference loader).
     effects : PlantEffects, optional
-        Effect switches (default: the effects registry's default, else all off).
+        Effect switches (default: all off).
     as_built : AsBuilt, optional
-        Perturbation of the built machine (default :class:`AsBuilt` with ±3 % / ±20 mm).
+        Perturbation of the built machine; default from the effects ``inertia_error`` and
+        ``extra_boom_mass`` (nominal when they are off).
     payload : Payload, optional
-        Payload on the tool carrier (default none).
+        Payload on the tool carrier (default none). With ``swinging_payload`` on, a rigid
+        payload is hung from a hinge.
     terrain : Terrain, optional
         Ground (default flat).
     tyres : Tyres, optional
         Tyre parameters.
     seed : int
-        Seeds the as-built draw and all sensor noise.
+        Seeds the as-built draw, the sensor errors and the noise.
     timestep : float
         Mechanics step [s].
     output_rate : float
         Recording sample rate [Hz] (100 Hz like the thesis' CAN bus).
+    true_rate : float
+        Rate at which the true sensor signals are buffered for the sensor models [Hz].
     rest_pressure : float
         Pressure of the unloaded chamber at rest [Pa] (trapped oil behind a closed valve).
     hydraulics : dict, optional
         Overrides for :meth:`HydraulicFunctionParams.from_cylinders` (``oil=…``, ``supply=…``,
-        ``valve=…``, ``line=…``), applied to every function.
+        ``valve=…``, ``line=…``), applied to every function before the effects.
+    fixed_base : bool
+        Weld the chassis to the ground (no tyres; for tests of the loader alone).
 
     Examples
     --------
     >>> from dynweisys.sim.mechanics import known_weight
-    >>> p = Plant(payload=known_weight(1024), as_built=AsBuilt.nominal(), seed=1)
+    >>> p = Plant(payload=known_weight(1024), seed=1)
     >>> p.reset(phi_bm=-0.2, phi_4=0.1)
     >>> for _ in range(100):
     ...     p.step({"boom": 0.0, "bucket": 0.0})
@@ -221,68 +159,90 @@ class Plant:
     True
     """
 
-    def __init__(self, urdf_path: str | Path | None = None, effects=None, as_built: AsBuilt | None = None,
-                 payload: Payload | None = None, terrain: Terrain | None = None, tyres: Tyres | None = None,
-                 seed: int = 0, timestep: float = 1e-3, output_rate: float = 100.0,
-                 rest_pressure: float = 5.0e5, hydraulics: dict | None = None):
+    def __init__(self, urdf_path: str | Path | None = None, effects: PlantEffects | None = None,
+                 as_built: AsBuilt | None = None, payload: Payload | None = None,
+                 terrain: Terrain | None = None, tyres: Tyres | None = None, seed: int = 0,
+                 timestep: float = 1e-3, output_rate: float = 100.0, true_rate: float = 500.0,
+                 rest_pressure: float = 5.0e5, hydraulics: dict | None = None, fixed_base: bool = False):
         self.urdf_path = Path(urdf_path) if urdf_path is not None else reference_urdf()
         self.machine: MachineSpec = read_machine_spec(self.urdf_path)
-        self.effects = _default_effects() if effects is None else effects
-        self.as_built = AsBuilt() if as_built is None else as_built
+        self.effects = PlantEffects() if effects is None else effects
+        st = self.settings = self.effects.plant_settings()
+        if as_built is None:
+            kw = dict(st["as_built"])
+            ie = getattr(self.effects, "inertia_error", None)
+            if ie is not None and ie.enabled:
+                kw["inertia_tolerance"] = ie.inertia_tolerance
+            as_built = AsBuilt(**kw)
+        self.as_built = as_built
+        payload = Payload() if payload is None else payload
+        sw = st.get("swinging_payload")
+        if sw and payload.swing_length <= 0 and payload.mass > 0:
+            payload = replace(payload, swing_length=float(sw["swing_length"]),
+                              swing_damping=float(sw["swing_damping"]))
         self.seed = int(seed)
         self.timestep = float(timestep)
         self.output_rate = float(output_rate)
+        self.true_rate = float(true_rate)
         self.rest_pressure = float(rest_pressure)
         self.mech: Mechanics = build_mechanics(self.machine, self.as_built, payload, terrain, tyres,
-                                               timestep=timestep, seed=seed)
-        self.rng = np.random.default_rng([self.seed, 7])
+                                               timestep=timestep, seed=seed, fixed_base=fixed_base)
         # ---- hydraulics per function
         hyd_over = dict(hydraulics or {})
-        line = hyd_over.pop("line", LineParams())
-        valve = hyd_over.pop("valve", ValveParams())
-        line = LineParams(**{**_asdict(line), "sensor_line_length": float(_get(self.effects, "sensor_line_length", line.sensor_line_length))})
-        valve = ValveParams(**{**_asdict(valve), "leakage_conductance": float(_get(self.effects, "valve_leakage", valve.leakage_conductance))})
+        line = self.effects.line_params(hyd_over.pop("line", LineParams()))
+        valve = self.effects.valve_params(hyd_over.pop("valve", ValveParams()))
         self.functions = self.machine.functions
         self.hyd = {
             f: HydraulicFunction(HydraulicFunctionParams.from_cylinders(self.machine.cylinders_of(f), line=line,
                                                                        valve=valve, **hyd_over))
             for f in self.functions
         }
-        self._fn_cyl = {f: [i for i, c in enumerate(self.machine.cylinders) if c.function == f] for f in self.functions}
+        self._fn_cyl = {f: np.array([i for i, c in enumerate(self.machine.cylinders) if c.function == f])
+                        for f in self.functions}
         # ---- friction
-        sp = _get(self.effects, "seal_friction", None)
+        sp = st.get("seal_friction")
         self.seal = {f: SealFriction.from_cylinders(self.machine.cylinders_of(f), sp) for f in self.functions} if sp else {}
-        bp = _get(self.effects, "bearing_friction", None)
+        bp = st.get("bearing_friction")
         self.bearing = BearingFriction(bp) if bp else None
         m = self.mech.model
-        self._rev_joints = [n for n in self.mech.loader_joints if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
+        self._rev_joints = [n for n in self.mech.loader_joints
+                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
         self._rev_vadr = np.array([self.mech.vadr[n] for n in self._rev_joints])
-        self._rev_child = np.array([m.jnt_bodyid[m.joint(n).id] for n in self._rev_joints])
+        self._rev_jid = np.array([m.joint(n).id for n in self._rev_joints])
+        self._rev_child = np.array([m.jnt_bodyid[j] for j in self._rev_jid])
+        self._closure_bodies = [(int(m.site_bodyid[a]), int(m.site_bodyid[b])) for a, b in self.mech.closure_sites]
+        self._cb_a = np.array([a for a, _ in self._closure_bodies])
+        self._cb_b = np.array([b for _, b in self._closure_bodies])
+        self._closure_axes_arr = np.array([np.asarray(c.axis, dtype=float) for c in self.machine.closures])
+        self._j1_rev = self._rev_joints.index(self.machine.j1) if self.machine.j1 in self._rev_joints else None
+        # ---- hose forces (joint springs about the assembly pose) and oil mass
+        self.hose = st.get("hose_stiffness")
+        self.oil_density = st.get("oil_mass_density")
+        self._barrels = [int(m.jnt_bodyid[m.joint(c.joint).id]) for c in self.machine.cylinders]  # rod bodies
+        self._barrels = [int(m.body_parentid[b]) for b in self._barrels]
+        self._barrel_mass0 = m.body_mass[self._barrels].copy()
         # ---- controller
-        v_full = {}
-        for f in self.functions:
-            P = self.hyd[f].params
-            v_full[f] = P.supply.pump_flow / float(P.area_a.sum())
+        v_full = {f: self.hyd[f].params.supply.pump_flow / float(self.hyd[f].params.area_a.sum())
+                  for f in self.functions}
         self.controller = StrokeController(v_full)
-        # ---- IMU errors (drawn once per plant: a property of the installed sensors)
-        self.imu_errors = self._draw_imu_errors()
+        # ---- sensors: realised errors drawn once per plant (the installed units)
+        rng_s = np.random.default_rng([self.seed, 11])
+        self.imus = {s.name: ImuSensor(s, self.effects.imu_params(rng_s), np.random.default_rng([self.seed, 12, i]))
+                     for i, s in enumerate(self.machine.imus)}
+        self.pressure_sensors = {}
+        for i, f in enumerate(self.functions):
+            for j, side in enumerate("ab"):
+                self.pressure_sensors[f"p_{f}_{side}"] = PressureSensor(
+                    self.effects.pressure_sensor_params(rng_s), np.random.default_rng([self.seed, 13, i, j]))
         self.time = 0.0
-        self._k = 0
+        self.travel_speed = 0.0
         self.hyd_state: dict = {}
         self.fric_state: dict = {}
+        self.bear_state = None
+        self._q_hose = None
+        self._last: dict = {}
 
     # ------------------------------------------------------------------ set-up
-    def _draw_imu_errors(self) -> dict:
-        rng = np.random.default_rng([self.seed, 11])
-        out = {}
-        for s in self.machine.imus:
-            out[s.name] = {
-                "bias": rng.normal(0.0, float(_get(self.effects, "imu_bias", 0.0)), 3),
-                "scale": 1.0 + rng.normal(0.0, float(_get(self.effects, "imu_scale", 0.0)), 3),
-                "misalignment": float(rng.normal(0.0, float(_get(self.effects, "imu_misalignment", 0.0)))),
-            }
-        return out
-
     def reset(self, phi_bm: float | None = None, phi_4: float | None = None, strokes: dict | None = None,
               position: tuple[float, float] = (0.0, 0.0), settle_time: float = 0.0) -> None:
         """Assemble the machine at a pose and put it at rest.
@@ -296,8 +256,8 @@ class Plant:
         position : (float, float)
             Chassis (x, y) in the world [m].
         settle_time : float
-            Simulate this long with closed valves before returning (lets the bristles and
-            tyres settle) [s].
+            Simulate this long with closed valves before returning (bristles, tyres) [s]; the
+            clock is then reset to 0.
         """
         from ..model import LoaderModel
 
@@ -319,31 +279,30 @@ class Plant:
             raise RuntimeError(f"MuJoCo model does not assemble at ({phi_bm}, {phi_4}): closure error {err:.3g} m")
         if mech.swing_joint:
             self._hang_swing_load()
+        self._update_oil_mass()
         mech.settle_chassis()
         forces = mech.static_cylinder_forces()
         strokes_now = mech.strokes()
-        temp = float(_get(self.effects, "oil_temperature", 323.15))
+        temp = float(self.settings.get("oil_temperature", 323.15))
         self.hyd_state = {}
         for f in self.functions:
             P = self.hyd[f].params
-            F = forces[f]
-            pa, pb = self._rest_pressures(F, float(P.area_a.sum()), float(P.area_b.sum()))
+            pa, pb = self._rest_pressures(forces[f], float(P.area_a.sum()), float(P.area_b.sum()))
             self.hyd_state[f] = self.hyd[f].initial_state(strokes_now[self._fn_cyl[f]], p_a=pa, p_b=pb,
                                                           temperature=temp)
         self.fric_state = {f: self.seal[f].initial_state() for f in self.seal}
-        self.bear_state = self.bearing.initial_state(len(self._rev_joints) + len(mech.closure_sites)) if self.bearing else None
+        self.bear_state = (self.bearing.initial_state(len(self._rev_joints) + len(mech.closure_sites))
+                           if self.bearing else None)
+        self._q_hose = (mech.phi_bm, mech.phi_4)
         self.time = 0.0
-        self._k = 0
         self.travel_speed = 0.0
-        self._last = {"friction": np.zeros(len(self.machine.cylinders)), "force": np.zeros(len(self.machine.cylinders))}
+        n = len(self.machine.cylinders)
+        self._last = {"friction": np.zeros(n), "force": np.zeros(n), "bearing": 0.0}
         mujoco.mj_forward(m, d)
-        self._imu_fifo: deque = deque()
-        self._init_imu_fifo()
         if settle_time > 0:
             for _ in range(int(round(settle_time / self.timestep))):
                 self.step({f: 0.0 for f in self.functions})
             self.time = 0.0
-            self._k = 0
 
     def _rest_pressures(self, force: float, area_a: float, area_b: float) -> tuple[float, float]:
         """(p_A, p_B) [Pa] that give ``force`` [N] with the lower chamber at ``rest_pressure``."""
@@ -362,56 +321,61 @@ class Plant:
             mujoco.mj_kinematics(m, d)
             b = mech.load_body
             r = d.xipos[b] - d.xpos[b]
-            ang = math.atan2(r[0], -r[2])  # angle of the load from the downward vertical (about y)
+            ang = math.atan2(r[0], -r[2])  # load angle from the downward vertical, about +y
             if abs(ang) < 1e-12:
                 break
-            d.qpos[qa] += ang  # positive y rotation moves +z towards +x: reduces the +x offset
+            d.qpos[qa] += ang
         mujoco.mj_kinematics(m, d)
+
+    def _update_oil_mass(self) -> None:
+        """Oil mass of each cylinder added to its barrel (at the barrel's CoG; 4.5.2.2)."""
+        if not self.oil_density:
+            return
+        m = self.mech.model
+        s = self.mech.strokes()
+        for f in self.functions:
+            idx = self._fn_cyl[f]
+            oil = self.hyd[f].oil_mass(s[idx]) * (self.oil_density / self.hyd[f].params.oil.density)
+            for k, i in enumerate(idx):
+                m.body_mass[self._barrels[i]] = self._barrel_mass0[i] + oil[k]
 
     # ------------------------------------------------------------------ stepping
     def _friction_forces(self, dt: float, v: np.ndarray) -> np.ndarray:
-        n = len(self.machine.cylinders)
-        fr = np.zeros(n)
+        fr = np.zeros(len(v))
         for f, sf in self.seal.items():
             idx = self._fn_cyl[f]
             st = self.hyd_state[f]
             fr[idx] = sf.step(self.fric_state[f], dt, v[idx], st.p_a, st.p_b)
         return fr
 
-    def _bearing_torques(self, dt: float) -> None:
+    def _bearing_torques(self, dt: float) -> float:
+        """Bearing friction (A.9) at every hinge and closure pin; returns the J1 torque [N m]."""
         mech = self.mech
-        m, d = mech.model, mech.data
+        d = mech.data
         nj = len(self._rev_joints)
-        # joint loads: interaction force of each hinge's child body with its parent (from the
-        # last step's rnePostConstraint, available because accelerometers are present)
+        # hinge loads: interaction force of each hinge's child body with its parent (from the
+        # last step's rnePostConstraint, computed because accelerometers are present)
         fint = d.cfrc_int[self._rev_child, 3:]
-        axes = d.xaxis[[m.joint(n).id for n in self._rev_joints]]
-        fn = np.linalg.norm(fint - np.einsum("ij,ij->i", fint, axes)[:, None] * axes, axis=1)
+        axes = d.xaxis[self._rev_jid]
+        fn = np.linalg.norm(fint - (fint * axes).sum(axis=1)[:, None] * axes, axis=1)
         w = d.qvel[self._rev_vadr]
-        # closure pins: relative rate of the two bodies about the pin axis, load = efc force
-        wc, fc = [], []
+        # closure pins: relative rate of the two bodies about the pin axis (cvel: world angular
+        # velocity first); load = magnitude of the connect constraint's force
+        ba, bb = self._cb_a, self._cb_b
+        axw = np.einsum("kij,kj->ki", d.xmat[ba].reshape(-1, 3, 3), self._closure_axes_arr)
+        wc = ((d.cvel[ba, :3] - d.cvel[bb, :3]) * axw).sum(axis=1)
         eq_rows = np.flatnonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
-        for k, (a, b) in enumerate(mech.closure_sites):
-            ba, bb = m.site_bodyid[a], m.site_bodyid[b]
-            va = np.zeros(6)
-            vb = np.zeros(6)
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, ba, va, 0)
-            mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_BODY, bb, vb, 0)
-            ax = np.asarray(self.machine.closures[k].axis, dtype=float)
-            ax_w = d.xmat[ba].reshape(3, 3) @ ax
-            wc.append(float((va[:3] - vb[:3]) @ ax_w))
-            rows = eq_rows[3 * k:3 * k + 3] if eq_rows.size >= 3 * (k + 1) else []
-            fc.append(float(np.linalg.norm(d.efc_force[rows])) if len(rows) else 0.0)
-        w_all = np.concatenate([w, wc])
-        f_all = np.concatenate([fn, fc])
-        tq = self.bearing.step(self.bear_state, dt, w_all, f_all)
+        nc = len(ba)
+        if eq_rows.size == 3 * nc:
+            fc = np.linalg.norm(d.efc_force[eq_rows].reshape(nc, 3), axis=1)
+        else:
+            fc = np.zeros(nc)
+        tq = self.bearing.step(self.bear_state, dt, np.concatenate([w, wc]), np.concatenate([fn, fc]))
         d.qfrc_applied[self._rev_vadr] -= tq[:nj]
-        for k, (a, b) in enumerate(mech.closure_sites):
-            ba, bb = m.site_bodyid[a], m.site_bodyid[b]
-            ax_w = d.xmat[ba].reshape(3, 3) @ np.asarray(self.machine.closures[k].axis, dtype=float)
-            t = tq[nj + k] * ax_w
-            d.xfrc_applied[ba, 3:] -= t
-            d.xfrc_applied[bb, 3:] += t
+        t = tq[nj:, None] * axw
+        np.subtract.at(d.xfrc_applied[:, 3:], ba, t)
+        np.add.at(d.xfrc_applied[:, 3:], bb, t)
+        return float(tq[self._j1_rev]) if self._j1_rev is not None else 0.0
 
     def step(self, commands: dict[str, float], travel_speed: float | None = None) -> None:
         """Advance the plant by one mechanics step.
@@ -439,11 +403,12 @@ class Plant:
             idx = self._fn_cyl[f]
             force[idx] = self.hyd[f].cylinder_forces(self.hyd_state[f], fr[idx])
         d.qfrc_applied[mech.cyl_vadr] = force
-        if self.bearing is not None:
-            self._bearing_torques(dt)
+        tq_b = self._bearing_torques(dt) if self.bearing is not None else 0.0
+        if self.hose:
+            d.qfrc_applied[mech.vadr[self.machine.j1]] -= self.hose[0] * (mech.phi_bm - self._q_hose[0])
+            d.qfrc_applied[mech.vadr[self.machine.j2]] -= self.hose[1] * (mech.phi_4 - self._q_hose[1])
         mech.apply_tyre_forces(dt)
-        self._last = {"friction": fr, "force": force, "commands": dict(commands)}
-        self._pre_step_hook()
+        self._last = {"friction": fr, "force": force, "bearing": tq_b}
         mujoco.mj_step2(m, d)
         s_new = d.qpos[mech.cyl_qadr]
         v_new = d.qvel[mech.cyl_vadr]
@@ -451,92 +416,106 @@ class Plant:
             idx = self._fn_cyl[f]
             self.hyd[f].step(self.hyd_state[f], dt, float(commands.get(f, 0.0)), s_new[idx], v_new[idx])
         self.time += dt
-        self._k += 1
-        self._post_step_hook()
 
-    # hooks used by run() to sample consistently
-    def _pre_step_hook(self) -> None:
-        pass
+    # ------------------------------------------------------------------ true sensor signals
+    def stroke_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
+        """Map from the function stroke rates to all loader joint rates at the present pose.
 
-    def _post_step_hook(self) -> None:
-        pass
-
-    # ------------------------------------------------------------------ sensors
-    def _init_imu_fifo(self) -> None:
-        self._imu_fifo.clear()
-        lag = float(_get(self.effects, "imu_lag", 0.0))
-        self._imu_lag_steps = int(round(lag / self.timestep))
-
-    def _imu_measure(self) -> dict[str, np.ndarray]:
-        """IMU outputs (all six axes + dgy) with the installed sensor errors, in sensor axes."""
-        tru = self.mech.imu_true()
-        out = {}
-        an = float(_get(self.effects, "imu_noise", 0.0))
-        for s in self.machine.imus:
-            e = self.imu_errors[s.name]
-            c, sn = math.cos(e["misalignment"]), math.sin(e["misalignment"])
-            Rm = np.array([[c, 0, -sn], [0, 1, 0], [sn, 0, c]])  # sensor axes tilted about y
-            acc = e["scale"] * (Rm @ tru[s.name]["acc"]) + e["bias"]
-            gyr = Rm @ tru[s.name]["gyro"]
-            dgy = Rm @ tru[s.name]["dgyro"]
-            if an > 0:
-                acc = acc + self.rng.normal(0.0, an, 3)
-                gyr = gyr + self.rng.normal(0.0, an / 10.0, 3)
-            out[s.name] = np.concatenate([acc, gyr, dgy])
-        return out
-
-    def _pressure_measure(self) -> dict[str, float]:
+        Returns
+        -------
+        T : ndarray (n_loader_joints, n_functions)
+            q̇_loader = T ṡ (ṡ: one stroke rate per function), from the null space of MuJoCo's
+            closure Jacobian.
+        vadr : ndarray (n_loader_joints,)
+            The dof addresses the rows of T refer to.
+        """
         mech = self.mech
-        s = mech.strokes()
-        v = mech.stroke_velocities()
-        pn = float(_get(self.effects, "pressure_noise", 0.0))
-        out = {}
+        J = mech.closure_jacobian_loader()
+        _, sv, vt = np.linalg.svd(J)
+        rank = int(np.sum(sv > 1e-9 * sv[0]))
+        N = vt[rank:].T
+        vadr = np.array([mech.vadr[n] for n in mech.loader_joints])
+        pos = {int(v): i for i, v in enumerate(vadr)}
+        rows = [pos[mech.vadr[self.machine.cylinders_of(f)[0].joint]] for f in self.functions]
+        T = N @ np.linalg.inv(N[rows])
+        return T, vadr
+
+    def reduced_mass_matrix(self) -> np.ndarray:
+        """Mass matrix of the loader in stroke coordinates, Tᵀ M T [kg] (chassis held), from
+        MuJoCo's joint-space inertia matrix (``mj_fullM``) at the present pose."""
+        m, d = self.mech.model, self.mech.data
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        if hasattr(d, "qM"):  # MuJoCo 3.x signature
+            mujoco.mj_fullM(m, M, d.qM)
+        else:  # MuJoCo 4.x
+            mujoco.mj_fullM(m, d, M)
+        T, vadr = self.stroke_coordinates()
+        return T.T @ M[np.ix_(vadr, vadr)] @ T
+
+    def true_pressures(self) -> np.ndarray:
+        """Pressures at the sensor taps [Pa]: (p_A, p_B) per function, in function order."""
+        mech = self.mech
+        s = mech.data.qpos[mech.cyl_qadr]
+        v = mech.data.qvel[mech.cyl_vadr]
+        out = []
         for f in self.functions:
             idx = self._fn_cyl[f]
-            pa, pb = self.hyd[f].sensor_pressures(self.hyd_state[f], s[idx], v[idx])
-            if pn > 0:
-                pa += self.rng.normal(0.0, pn)
-                pb += self.rng.normal(0.0, pn)
-            out[f"p_{f}_a"] = pa
-            out[f"p_{f}_b"] = pb
+            out.extend(self.hyd[f].sensor_pressures(self.hyd_state[f], s[idx], v[idx]))
+        return np.array(out)
+
+    def true_imu(self) -> np.ndarray:
+        """(n_imu, 6): specific force [m/s²] and angular rate [rad/s] in the nominal sensor axes
+        (valid after a step for the step's start, see the module docstring)."""
+        d = self.mech.data
+        out = np.empty((len(self.machine.imus), 6))
+        for i, s in enumerate(self.machine.imus):
+            a = self.mech.sensor_adr[(s.name, "acc")]
+            g = self.mech.sensor_adr[(s.name, "gyro")]
+            out[i, :3] = d.sensordata[a:a + 3]
+            out[i, 3:] = d.sensordata[g:g + 3]
         return out
 
     # ------------------------------------------------------------------ running scenarios
     def run(self, scenario, progress: bool | None = None) -> tuple[Recording, GroundTruth]:
         """Simulate a scenario (:class:`dynweisys.sim.scenarios.Scenario`).
 
+        Parameters
+        ----------
+        scenario : Scenario
+            References, schedules, duration.
+        progress : bool, optional
+            Show a tqdm progress bar (default: for runs longer than 2 simulated minutes).
+
         Returns
         -------
         (Recording, GroundTruth)
             Sensor channels at ``output_rate`` and the truth at the same instants.
         """
-        from .scenarios import Scenario  # noqa: F401  (type only; scenarios imports plant lazily)
-
         sc = scenario
-        self.reset(strokes=sc.initial_strokes(), position=(0.0, 0.0), settle_time=sc.settle_time)
+        self.reset(strokes=sc.initial_strokes(), settle_time=sc.settle_time)
+        mech, mach = self.mech, self.machine
         dt = self.timestep
         n_sub = max(1, int(round(1.0 / (self.output_rate * dt))))
+        n_true = max(1, int(round(1.0 / (self.true_rate * dt))))
         n_out = int(math.floor(sc.duration * self.output_rate + 1e-9)) + 1
         total_steps = (n_out - 1) * n_sub + 1
-        mach = self.machine
-        rec = {f"p_{f}_{x}": np.full(n_out, np.nan) for f in self.functions for x in "ab"}
-        for s in mach.imus:
-            for ax in s.axes:
-                rec[f"{s.name.lower()}_{ax}"] = np.full(n_out, np.nan)
-            if "gy" in s.axes:
-                rec[f"{s.name.lower()}_dgy"] = np.full(n_out, np.nan)
-        rec["oil_temp"] = np.full(n_out, np.nan)
-        tr_units = {}
-        tr = {}
+        n_tr = (total_steps - 1) // n_true + 1
+        t_true = np.arange(n_tr) * n_true * dt
+        buf_p = np.empty((n_tr, 2 * len(self.functions)))
+        buf_imu = np.empty((n_tr, len(mach.imus), 6))
+        tr: dict[str, np.ndarray] = {}
+        units: dict[str, str] = {}
 
         def tch(name, unit):
             tr[name] = np.full(n_out, np.nan)
-            tr_units[name] = unit
+            units[name] = unit
 
-        for name, unit in (("payload_mass", "kg"), ("tool_mass", "kg"), ("payload_cog_x", "m"), ("payload_cog_y", "m"),
-                           ("payload_cog_z", "m"), ("phi_bm", "rad"), ("phi_4", "rad"), ("phi_bm_rate", "rad/s"),
-                           ("phi_4_rate", "rad/s"), ("chassis_pitch", "rad"), ("chassis_roll", "rad"),
-                           ("chassis_x", "m"), ("travel_speed", "m/s"), ("closure_error", "m")):
+        for name, unit in (("payload_mass", "kg"), ("tool_mass", "kg"), ("payload_cog_x", "m"),
+                           ("payload_cog_y", "m"), ("payload_cog_z", "m"), ("phi_bm", "rad"), ("phi_4", "rad"),
+                           ("phi_bm_rate", "rad/s"), ("phi_4_rate", "rad/s"), ("chassis_pitch", "rad"),
+                           ("chassis_roll", "rad"), ("chassis_x", "m"), ("travel_speed", "m/s"),
+                           ("closure_error", "m"), ("bearing_friction_j1", "Nm")):
             tch(name, unit)
         for c in mach.cylinders:
             tch(f"stroke_{c.name}", "m")
@@ -544,22 +523,18 @@ class Plant:
             tch(f"force_{c.name}", "N")
             tch(f"friction_{c.name}", "N")
         for f in self.functions:
-            tch(f"p_{f}_a_chamber", "Pa")
-            tch(f"p_{f}_b_chamber", "Pa")
+            for side in "ab":
+                tch(f"p_{f}_{side}_chamber", "Pa")
+                tch(f"p_{f}_{side}_sensor_true", "Pa")
             tch(f"valve_{f}", "1")
             tch(f"stroke_ref_{f}", "m")
         for s in mach.imus:
-            for j, ax in enumerate(("ax", "ay", "az")):
+            for ax in ("ax", "ay", "az"):
                 tch(f"{s.name.lower()}_{ax}_true", "m/s^2")
-                del j
-        lag_steps = self._imu_lag_steps
-        imu_buf: dict[int, dict] = {}
-        imu_first = None
-        mech = self.mech
-        payload0 = mech.payload
-        time = np.arange(n_out) * n_sub * dt
+            for ax in ("gx", "gy", "gz"):
+                tch(f"{s.name.lower()}_{ax}_true", "rad/s")
         cmds = {f: 0.0 for f in self.functions}
-        sched = sc.payload_schedule
+        fn_idx = [self._fn_cyl[f] for f in self.functions]
         pbar = None
         if progress or (progress is None and sc.duration > 120):
             try:
@@ -568,44 +543,51 @@ class Plant:
                 pbar = tqdm(total=total_steps, desc=sc.name, unit="step", mininterval=1.0)
             except ImportError:  # pragma: no cover
                 pbar = None
-        fn_idx = [self._fn_cyl[f] for f in self.functions]
         for k in range(total_steps):
             t = k * dt
-            # operator: stroke references → valve commands
             st_all = mech.data.qpos[mech.cyl_qadr]
             for f, idx in zip(self.functions, fn_idx, strict=True):
                 s_ref, v_ref = sc.stroke_reference(f, t)
                 cmds[f] = self.controller.command(f, s_ref, v_ref, float(st_all[idx].mean()))
             v_travel = sc.travel_speed(t)
-            if sched:
-                lm_, cog_ = sc.payload_at(t)
-                mech.set_load(lm_, cog_)
+            if sc.payload_schedule:
+                mech.set_load(*sc.payload_at(t))
             sample = k % n_sub == 0
             i = k // n_sub
+            if k % n_true == 0:
+                buf_p[k // n_true] = self.true_pressures()
             if sample:
-                # state at t, before the step
                 mujoco.mj_kinematics(mech.model, mech.data)
-                self._sample_state(rec, tr, i, cmds, v_travel, sc, t)
+                self._sample_truth(tr, i, cmds, v_travel, sc, t)
+                if self.oil_density:
+                    self._update_oil_mass()
             self.step(cmds, v_travel)
-            # after the step: sensordata/accelerations belong to time t (the step's start)
-            if (k + lag_steps) % n_sub == 0:
-                imu_buf[k] = self._imu_measure()
-                if imu_first is None:
-                    imu_first = imu_buf[k]
+            if k % n_true == 0:
+                buf_imu[k // n_true] = self.true_imu()
             if sample:
-                fr = self._last["friction"]
-                fo = self._last["force"]
                 for j, c in enumerate(mach.cylinders):
-                    tr[f"friction_{c.name}"][i] = fr[j]
-                    tr[f"force_{c.name}"][i] = fo[j]
-                # the IMU on CAN delivers what it measured lag_steps ago
-                km = k - lag_steps
-                imu = imu_buf.pop(km) if km >= 0 else imu_first
-                self._store_imu(rec, tr, i, imu, mech)
+                    tr[f"friction_{c.name}"][i] = self._last["friction"][j]
+                    tr[f"force_{c.name}"][i] = self._last["force"][j]
+                tr["bearing_friction_j1"][i] = self._last["bearing"]
             if pbar is not None and k % 1000 == 0:
-                pbar.update(1000)
+                pbar.update(min(1000, total_steps - k))
         if pbar is not None:
             pbar.close()
+        time = np.arange(n_out) * n_sub * dt
+        # true signals at the output instants (truth) and through the sensor models (recording)
+        rec: dict[str, np.ndarray] = {}
+        for j, key in enumerate(f"p_{f}_{s}" for f in self.functions for s in "ab"):
+            tr[f"{key}_sensor_true"][:] = np.interp(time, t_true, buf_p[:, j])
+            rec[key] = self.pressure_sensors[key].measure(t_true, buf_p[:, j], t_out=time)
+        for i, s in enumerate(mach.imus):
+            key = s.name.lower()
+            for j, ax in enumerate(("ax", "ay", "az", "gx", "gy", "gz")):
+                tr[f"{key}_{ax}_true"][:] = np.interp(time, t_true, buf_imu[:, i, j])
+            out = self.imus[s.name].measure(t_true, buf_imu[:, i, :3], buf_imu[:, i, 3:], t_out=time)
+            for ax, val in out.items():
+                if ax != "t":
+                    rec[f"{key}_{ax}"] = val
+        rec["oil_temp"] = np.full(n_out, self.hyd_state[self.functions[0]].temperature)
         meta = {
             "machine": mach.name,
             "sample_rate": self.output_rate,
@@ -619,33 +601,31 @@ class Plant:
             "scenario": sc.name,
             "seed": self.seed,
             "effects": effects_summary(self.effects),
-            "as_built": self.mech.as_built,
-            "payload": {"name": payload0.name, "mass": payload0.mass, "tool_mass": payload0.tool_mass,
-                        "swing_length": payload0.swing_length},
-            "terrain": effects_summary(mech.terrain),
-            "imu_errors": {k: {kk: (vv.tolist() if isinstance(vv, np.ndarray) else vv) for kk, vv in v.items()}
-                           for k, v in self.imu_errors.items()},
-            "imu_lag": lag_steps * dt,
+            "effects_on": list(self.effects.enabled_effects()),
+            "not_modelled": [n for n in NOT_MODELLED if self.effects.is_on(n)],
+            "as_built": _jsonable(self.as_built),
+            "as_built_draw": _jsonable(mech.as_built),
+            "payload": _jsonable(mech.payload),
+            "terrain": _jsonable(mech.terrain),
+            "imu_params": {n: _jsonable(s.params) for n, s in self.imus.items()},
+            "pressure_sensor_params": {n: _jsonable(s.params) for n, s in self.pressure_sensors.items()},
             "gravity": mech.gravity,
             "timestep": dt,
+            "true_rate": self.true_rate,
         }
-        return (Recording(time, rec, meta=meta),
-                GroundTruth(time, tr, meta=truth_meta, units=tr_units))
+        return Recording(time, rec, meta=meta), GroundTruth(time, tr, meta=truth_meta, units=units)
 
-    def _sample_state(self, rec, tr, i, cmds, v_travel, sc, t) -> None:
-        """Pressures (sensor taps) and truth at output sample i (state before the step)."""
-        mech = self.mech
-        mach = self.machine
-        for key, val in self._pressure_measure().items():
-            rec[key][i] = val
-        rec["oil_temp"][i] = self.hyd_state[self.functions[0]].temperature
+    def _sample_truth(self, tr, i, cmds, v_travel, sc, t) -> None:
+        """Ground truth at output sample i (state at t, before the step)."""
+        mech, mach = self.mech, self.machine
+        d = mech.data
         tr["payload_mass"][i] = mech.load_mass()
         tr["tool_mass"][i] = mech.payload.tool_mass
         tr["payload_cog_x"][i], tr["payload_cog_y"][i], tr["payload_cog_z"][i] = mech.load_cog_k4()
         tr["phi_bm"][i] = mech.phi_bm
         tr["phi_4"][i] = mech.phi_4
-        tr["phi_bm_rate"][i] = mech.data.qvel[mech.vadr[mach.j1]]
-        tr["phi_4_rate"][i] = mech.data.qvel[mech.vadr[mach.j2]]
+        tr["phi_bm_rate"][i] = d.qvel[mech.vadr[mach.j1]]
+        tr["phi_4_rate"][i] = d.qvel[mech.vadr[mach.j2]]
         p0, R = mech.chassis_pose()
         tr["chassis_pitch"][i] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
         tr["chassis_roll"][i] = math.atan2(R[2, 1], R[2, 2])
@@ -662,24 +642,3 @@ class Plant:
             tr[f"p_{f}_b_chamber"][i] = self.hyd_state[f].p_b
             tr[f"valve_{f}"][i] = cmds[f]
             tr[f"stroke_ref_{f}"][i] = sc.stroke_reference(f, t)[0]
-
-    def _store_imu(self, rec, tr, i, imu, mech) -> None:
-        for s in self.machine.imus:
-            vals = imu[s.name]
-            key = s.name.lower()
-            for j, ax in enumerate(_IMU_AXES):
-                if ax in s.axes:
-                    rec[f"{key}_{ax}"][i] = vals[j]
-            if "gy" in s.axes:
-                rec[f"{key}_dgy"][i] = vals[7]
-        tru = mech.imu_true()
-        for s in self.machine.imus:
-            for j, ax in enumerate(("ax", "ay", "az")):
-                tr[f"{s.name.lower()}_{ax}_true"][i] = tru[s.name]["acc"][j]
-
-
-def _asdict(dc) -> dict:
-    return {f.name: getattr(dc, f.name) for f in fields(dc)}
-
-
-_ = field  # keep the import for dataclass users

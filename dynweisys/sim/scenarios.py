@@ -44,6 +44,7 @@ __all__ = [
     "SCENARIOS",
     "THESIS_TEST_WEIGHTS",
     "simulate_main",
+    "resolve_effects",
     "configuration_1",
     "configuration_2",
     "configuration_3",
@@ -172,7 +173,7 @@ class ScenarioBuilder:
     >>> _ = b.hold(1.0).move(0.05, boom=0.8).hold(1.0)
     >>> sc = b.build("demo")
     >>> round(sc.duration, 2)
-    9.96
+    8.84
     """
 
     def __init__(self, machine: MachineSpec, start: dict[str, float]):
@@ -615,17 +616,22 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
 """Scenario name → function (keyword arguments: the function's parameters, plus ``seed``)."""
 
 
-def _resolve_effects(effects):
+def resolve_effects(effects):
+    """A :class:`~dynweisys.sim.effects.PlantEffects` from an object or a string.
+
+    Strings: ``"none"`` (all off), ``"realistic"`` (all on at default magnitudes) or a
+    comma-separated list of effect names to switch on (``"seal_friction,line_pressure_drop"``).
+    """
+    from .effects import PlantEffects
+
     if effects is None or not isinstance(effects, str):
         return effects
-    try:
-        from .effects import PlantEffects  # type: ignore
-    except ImportError:
-        from .plant import PlantEffectsLocal as PlantEffects
-    ctor = getattr(PlantEffects, effects, None)
-    if ctor is None:
-        raise ValueError(f"unknown effects preset {effects!r}")
-    return ctor() if callable(ctor) else ctor
+    key = effects.strip()
+    if key in ("", "none", "off"):
+        return PlantEffects()
+    if key == "realistic":
+        return PlantEffects.realistic()
+    return PlantEffects().enable(*[n.strip() for n in key.split(",") if n.strip()])
 
 
 def simulate_main(scenario_name: str, seed: int = 0, out_dir: str | Path = ".", urdf_path=None,
@@ -644,7 +650,8 @@ def simulate_main(scenario_name: str, seed: int = 0, out_dir: str | Path = ".", 
     urdf_path : str or Path, optional
         Machine description (default: the reference loader).
     effects : PlantEffects, str or None
-        Effects object, or the name of a preset classmethod (``"none"``, ``"realistic"``…).
+        Effects object or a string for :func:`resolve_effects` (``"none"``, ``"realistic"``,
+        ``"seal_friction,imu_bias"``); None = the scenario's (default: all off).
     as_built : AsBuilt, optional
         Perturbation (default: the plant's).
     **kw
@@ -661,7 +668,7 @@ def simulate_main(scenario_name: str, seed: int = 0, out_dir: str | Path = ".", 
     if scenario_name not in SCENARIOS:
         raise KeyError(f"unknown scenario {scenario_name!r}; known: {sorted(SCENARIOS)}")
     sc = SCENARIOS[scenario_name](seed=seed, urdf_path=urdf_path, **kw)
-    eff = _resolve_effects(effects) if effects is not None else sc.effects
+    eff = resolve_effects(effects) if effects is not None else sc.effects
     plant = Plant(urdf_path, effects=eff, as_built=as_built or sc.as_built, payload=sc.payload,
                   terrain=sc.terrain, seed=seed)
     t0 = _time.perf_counter()

@@ -1,0 +1,262 @@
+"""Tests of the plant (dynweisys.sim.mechanics / plant / scenarios).
+
+Independent references: the estimator's Pinocchio model (LoaderModel) for the statics, the
+analytic hydraulic spring of sim.hydraulics with MuJoCo's own mass matrix for the oscillation
+frequency, and each effect's physics for its sign. Default-run tests simulate a few seconds.
+
+The slow benchmark at the end is marked ``@pytest.mark.slow`` and only runs with
+``DYNWEISYS_SLOW=1`` (register the marker in pyproject: ``markers = ["slow: long simulations"]``).
+Run it directly with ``python tests/test_plant.py`` to print seconds per simulated minute.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from dynweisys.model import LoaderModel
+from dynweisys.recording import load_ground_truth, load_recording
+from dynweisys.sim import scenarios as S
+from dynweisys.sim.effects import PlantEffects
+from dynweisys.sim.mechanics import AsBuilt, Terrain, build_mechanics
+from dynweisys.sim.mechanics import known_weight as weight
+from dynweisys.sim.plant import Plant
+
+POSE = (-0.3, 0.2)  # phi_bm, phi_4 [rad]: boom slightly up, tool carrier slightly dumped
+
+
+@pytest.fixture(scope="module")
+def loader_model():
+    return LoaderModel()
+
+
+def _function_forces(plant: Plant, pressures: np.ndarray) -> dict[str, float]:
+    """p_A ΣA_A − p_B ΣA_B per function from (p_A, p_B) pairs in function order [N]."""
+    out = {}
+    for i, f in enumerate(plant.functions):
+        P = plant.hyd[f].params
+        out[f] = pressures[2 * i] * P.area_a.sum() - pressures[2 * i + 1] * P.area_b.sum()
+    return out
+
+
+@pytest.mark.parametrize("mass", [0.0, 1024.0])
+def test_rest_pressures_match_static_equilibrium(loader_model, mass):
+    """Every effect off, nominal as-built: after settling on its tyres, the pressures at the
+    sensors give the cylinder forces that LoaderModel.static_equilibrium (Pinocchio, a
+    different engine and formulation) predicts for the pose and gravity direction, to 0.5 %."""
+    p = Plant(effects=PlantEffects(), as_built=AsBuilt.nominal(), payload=weight(mass) if mass else None, seed=3)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    for _ in range(500):
+        p.step({"boom": 0.0, "bucket": 0.0})
+    mech = p.mech
+    assert abs(mech.phi_bm - POSE[0]) < 2e-4 and abs(mech.phi_4 - POSE[1]) < 2e-4
+    cog = mech.load_cog_k4() if mass else (0.0, 0.0, 0.0)
+    want = loader_model.static_equilibrium(mech.phi_bm, mech.phi_4, mass, cog, mech.gravity_k2())
+    got = _function_forces(p, p.true_pressures())
+    for f in p.functions:
+        assert got[f] == pytest.approx(want[f], rel=5e-3, abs=50.0), f
+    # the chassis stands level-ish on its tyres and every tyre carries load
+    assert np.all(mech.tyre_force[:, 2] > 0)
+
+
+def test_mujoco_statics_equal_pinocchio_statics(loader_model):
+    """The plant's own static solver (virtual work on MuJoCo's closure Jacobian) against
+    Pinocchio's reduction: both exact, so 1e-6 relative."""
+    mech = build_mechanics(loader_model.spec, payload=weight(1524), fixed_base=True)
+    q = loader_model.solve(-0.5, 0.6)
+    guess = {loader_model.model.names[i]: float(q[loader_model.model.joints[i].idx_q])
+             for i in range(1, loader_model.model.njoints)}
+    err = mech.assemble({"J1": -0.5, "J2": 0.6}, guess)
+    assert err < 1e-10
+    got = mech.static_cylinder_forces()
+    want = loader_model.static_equilibrium(-0.5, 0.6, 1524, loader_model.payload_point_k4)
+    for f in want:
+        assert got[f] == pytest.approx(want[f], rel=1e-6)
+
+
+def test_closure_error_while_moving():
+    """Boom up and bucket in at high speed (and the end stops): loop closures stay < 0.1 mm."""
+    p = Plant(effects=PlantEffects(), payload=weight(1024), seed=1)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    errs, s0 = [], p.mech.strokes().copy()
+    for k in range(1500):
+        p.step({"boom": 1.0, "bucket": -1.0 if k < 800 else 1.0})
+        errs.append(p.mech.closure_error())
+    assert max(errs) < 1e-4
+    moved = p.mech.strokes() - s0
+    assert moved[0] > 0.1  # the boom really moved (≈ 0.13 m/s)
+
+
+def test_hydraulic_stiffness_frequency():
+    """Valves closed: the small oscillation frequencies equal sqrt(eig(M_s⁻¹ K_h)), with K_h the
+    analytic hydraulic springs k_h = β(A_A²/V_A + A_B²/V_B) of sim.hydraulics per function and
+    M_s the loader's reduced mass matrix in stroke coordinates taken from MuJoCo's own joint
+    inertia matrix (mj_fullM) and the closure null space. Tolerance 10 % (measured ≈0.5 %)."""
+    p = Plant(effects=PlantEffects(), payload=weight(1024), fixed_base=True, seed=0)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    s = p.mech.strokes()
+    K = np.diag([p.hyd[f].stiffness(s[p._fn_cyl[f]]) for f in p.functions])
+    M = p.reduced_mass_matrix()
+    w2, V = np.linalg.eig(np.linalg.solve(M, K))
+    order = np.argsort(w2.real)
+    f_pred = np.sqrt(w2.real[order]) / (2 * np.pi)
+    V = V.real[:, order]
+    T, vadr = p.stroke_coordinates()
+    dt = p.timestep
+    for mode in range(2):
+        p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+        p.mech.data.qvel[vadr] = T @ (V[:, mode] / np.abs(V[:, mode]).max() * 2e-3)
+        n = int(round(4.0 / f_pred[mode] / dt))  # four periods
+        x = np.empty(n)
+        j = int(np.argmax(np.abs(V[:, mode])))
+        for k in range(n):
+            p.step({f: 0.0 for f in p.functions})
+            x[k] = p.mech.strokes()[p._fn_cyl[p.functions[j]][0]]
+        x -= x.mean()
+        zc = np.flatnonzero(np.diff(np.sign(x)) != 0)
+        f_meas = (len(zc) - 1) / 2 / ((zc[-1] - zc[0]) * dt)
+        assert f_meas == pytest.approx(f_pred[mode], rel=0.10), (mode, f_meas, f_pred[mode])
+
+
+@pytest.fixture(scope="module")
+def boom_up_runs():
+    """A 3-s boom-up movement with 1024 kg, simulated once per effect switched on alone."""
+    sc = S.configuration_1(payload_mass=1024.0, speeds=(0.08,), low=0.2, high=0.45, dwell=0.4)
+    sc.duration = 3.0
+    runs = {}
+    for name in (None, "seal_friction", "line_pressure_drop", "imu_bias", "imu_scale", "sensor_time_lag"):
+        fx = PlantEffects() if name is None else PlantEffects().enable(name)
+        p = Plant(effects=fx, as_built=AsBuilt.nominal(), payload=sc.payload, seed=5)
+        runs[name] = p.run(sc)
+    return sc, runs
+
+
+def _moving(truth, function="boom"):
+    v = truth[f"stroke_rate_{function}_cyl_l"]
+    return np.abs(v) > 0.03
+
+
+def test_effect_seal_friction_raises_lift_pressure(boom_up_runs):
+    """Seal friction opposes the extension: the piston-side pressure needed to lift is higher,
+    by about the friction force / A_A."""
+    _, runs = boom_up_runs
+    rec0, tr0 = runs[None]
+    rec1, tr1 = runs["seal_friction"]
+    mv = _moving(tr0) & _moving(tr1)
+    assert mv.sum() > 50
+    dp = np.median(rec1["p_boom_a"][mv] - rec0["p_boom_a"][mv])
+    fr = np.median(tr1["friction_boom_cyl_l"][mv])
+    assert fr > 500.0  # thesis eq. 4.10 gives ≥ 700 N per cylinder
+    assert np.all(tr0["friction_boom_cyl_l"] == 0.0)
+    area_a = np.pi / 4 * 0.08**2
+    assert dp > 0.0
+    assert dp == pytest.approx(fr / area_a, rel=0.5)
+
+
+def test_effect_line_drop(boom_up_runs):
+    """With a sensor line, the sensor reads above the chamber on the side oil flows into (A,
+    extending) and below it on the side oil leaves (B); without it they are equal."""
+    _, runs = boom_up_runs
+    rec0, tr0 = runs[None]
+    rec1, tr1 = runs["line_pressure_drop"]
+    mv = _moving(tr1)
+    np.testing.assert_allclose(rec0["p_boom_a"], tr0["p_boom_a_sensor_true"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(tr0["p_boom_a_sensor_true"], tr0["p_boom_a_chamber"], rtol=1e-12, atol=1e-3)
+    assert np.median((rec1["p_boom_a"] - tr1["p_boom_a_chamber"])[mv]) > 0.05e5
+    assert np.median((rec1["p_boom_b"] - tr1["p_boom_b_chamber"])[mv]) < -0.05e5
+
+
+def test_effect_imu_bias_and_scale(boom_up_runs):
+    """IMU bias shifts and scale error multiplies the reading by the realised parameters
+    (stored in the truth's meta); without errors the reading is the true specific force."""
+    _, runs = boom_up_runs
+    rec0, tr0 = runs[None]
+    np.testing.assert_allclose(rec0["s3_az"], tr0["s3_az_true"], atol=1e-9)
+    rec1, tr1 = runs["imu_bias"]
+    b = tr1.meta["imu_params"]["S3"]["accel_bias"]
+    assert abs(b[2]) > 0
+    np.testing.assert_allclose(rec1["s3_az"] - tr1["s3_az_true"], b[2], atol=1e-9)
+    rec2, tr2 = runs["imu_scale"]
+    s = tr2.meta["imu_params"]["S3"]["accel_scale"]
+    np.testing.assert_allclose(rec2["s3_az"], (1 + s[2]) * tr2["s3_az_true"], rtol=1e-9, atol=1e-9)
+
+
+def test_effect_time_lag(boom_up_runs):
+    """With the CAN delay on, the IMU reading equals the true signal shifted by the delay."""
+    _, runs = boom_up_runs
+    rec, tr = runs["sensor_time_lag"]
+    delay = tr.meta["imu_params"]["S3"]["delay"]
+    assert delay > 0.005
+    t = tr.time
+    shifted = np.interp(t - delay, t, tr["s3_gy_true"])
+    err_shifted = np.nanmax(np.abs(rec["s3_gy"] - shifted)[t > delay + 0.05])
+    err_plain = np.nanmax(np.abs(rec["s3_gy"] - tr["s3_gy_true"])[t > delay + 0.05])
+    assert err_plain > 5 * err_shifted
+
+
+def test_terrain_slope_tilts_gravity():
+    """On a 5° uphill slope the chassis pitches nose up: gravity in K2 gets a −x component
+    g·sin(5°) (within the tyre deflection's share)."""
+    import math
+
+    p = Plant(effects=PlantEffects(), terrain=Terrain(slope_x=math.radians(5.0)), seed=0)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    g = p.mech.gravity_k2()
+    assert g[0] == pytest.approx(-9.80665 * math.sin(math.radians(5.0)), rel=0.1)
+    for _ in range(300):
+        p.step({"boom": 0.0, "bucket": 0.0})
+    assert abs(p.mech.data.qpos[0]) < 0.01  # held on the slope by the tyre/ground springs
+
+
+def test_simulate_main_writes_recording_and_separate_truth(tmp_path):
+    """simulate_main: a recording without truth channels and a separate truth file."""
+    out = S.simulate_main("hold", seed=2, out_dir=tmp_path, duration=0.5, payload_mass=306.0,
+                          effects="imu_noise")
+    rec = load_recording(out["recording"])
+    truth = load_ground_truth(out["recording"])
+    assert rec.meta["sample_rate"] == 100.0 and len(rec) == 51
+    assert not any(k.startswith(("payload", "force_", "friction_", "phi_")) for k in rec.channels)
+    assert set(rec.channels) >= {"p_boom_a", "p_boom_b", "p_bucket_a", "p_bucket_b", "s3_ax", "s3_az", "s3_gy",
+                                 "s3_dgy", "s2_gz"}
+    assert np.all(truth["payload_mass"] == 306.0)
+    assert "imu_noise" in truth.meta["effects_on"]
+    assert np.std(rec["s2_az"]) > 0.01  # noise is on
+
+
+def test_scenario_registry_builds():
+    """Every registered scenario builds with its defaults and references stay in stroke range."""
+    lm = LoaderModel()
+    for name, fn in S.SCENARIOS.items():
+        sc = fn(seed=1)
+        assert sc.duration > 0, name
+        for f, pts in sc.waypoints.items():
+            c = lm.spec.cylinders_of(f)[0]
+            assert all(c.stroke_min <= s <= c.stroke_max for _, s in pts), (name, f)
+
+
+def benchmark_working_cycle(duration: float = 60.0, effects: str = "realistic") -> float:
+    """Seconds of wall time per 60 simulated seconds of working cycles (prints and returns)."""
+    sc = S.working_cycle(cycles=2)
+    sc.duration = min(sc.duration, duration)
+    plant = Plant(effects=S.resolve_effects(effects), payload=sc.payload, terrain=sc.terrain, seed=0)
+    t0 = time.perf_counter()
+    plant.run(sc, progress=False)
+    wall = time.perf_counter() - t0
+    per_min = wall / sc.duration * 60.0
+    print(f"working cycle, effects={effects}: {wall:.1f} s wall for {sc.duration:.1f} s simulated "
+          f"-> {per_min:.1f} s per simulated minute")
+    return per_min
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"), reason="slow: set DYNWEISYS_SLOW=1")
+def test_benchmark_working_cycle():
+    assert benchmark_working_cycle() < 600.0
+
+
+if __name__ == "__main__":
+    benchmark_working_cycle(effects="none")
+    benchmark_working_cycle(effects="realistic")
