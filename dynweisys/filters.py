@@ -63,6 +63,7 @@ __all__ = [
     "BandSettling",
     "time_to_band",
     "settling_times",
+    "settling_curve",
 ]
 
 #: Segment length of thesis 5.6.2 [s].
@@ -635,3 +636,56 @@ def settling_times(t, m, reference, band: float, lifted, valid=None, filt: str =
             raise ValueError(f"unknown filt {filt!r}; use 'continuous_median', 'low_pass' or 'raw'")
         out.append(time_to_band(tt, y, float(ref[sl.start]), band))
     return np.array(out, dtype=float)
+
+
+def settling_curve(t, m, reference, lifted, valid=None, t_max: float = 5.0, dt: float = 0.01):
+    """Deviation of the continuous median over the time since lift-off, per lift and as RMS.
+
+    The benchmark curve of thesis fig. 5.13 ("error_RMS" over the lifting time for several
+    loading cycles of one payload): each lifted phase restarts at t = 0; its continuous median
+    minus the reference is sampled on a common grid; the RMS is taken across phases.
+
+    Parameters
+    ----------
+    t, m : array_like (n,)
+        Time [s] and raw payload [kg].
+    reference : float or array_like (n,)
+        True payload [kg] (per sample allowed: the value at each phase's first sample is used).
+    lifted : array_like of bool (n,)
+        Lifted phases.
+    valid : array_like of bool (n,), optional
+    t_max : float
+        Length of the grid [s].
+    dt : float
+        Grid step [s].
+
+    Returns
+    -------
+    grid : ndarray (k,)
+        Time since lift-off [s].
+    deviation : ndarray (n_phases, k)
+        Continuous median − reference [kg] (held at each sample until the next; NaN before a
+        phase's first value and after its end).
+    rms : ndarray (k,)
+        RMS over the phases that have a value at that time [kg] (NaN where none has).
+
+    Notes
+    -----
+    ``time_to_band(grid, rms, 0.0, band)`` is the settling time of the RMS curve.
+    """
+    t, m, v, lf = _arrays(t, m, valid, lifted)
+    ref = np.broadcast_to(np.asarray(reference, dtype=float), t.shape)
+    grid = np.arange(int(round(t_max / dt)) + 1) * dt
+    phases = lift_phases(lf)
+    dev = np.full((len(phases), grid.size), np.nan)
+    for j, sl in enumerate(phases):
+        tt = t[sl] - t[sl.start]
+        y = continuous_median(t[sl], m[sl], v[sl]) - ref[sl.start]
+        idx = np.searchsorted(tt, grid + 1e-9, side="right") - 1
+        ok = (idx >= 0) & (grid <= tt[-1] + 1e-9)
+        dev[j, ok] = y[idx[ok]]
+    with np.errstate(invalid="ignore"):
+        cnt = np.sum(np.isfinite(dev), axis=0)
+        rms = np.sqrt(np.nansum(dev**2, axis=0) / np.where(cnt, cnt, 1))
+    rms[cnt == 0] = np.nan
+    return grid, dev, rms

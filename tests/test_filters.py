@@ -193,3 +193,24 @@ def test_stream_equals_batch_property(values, lifted_bits):
     if fin.size:  # a median never leaves the range of its inputs
         ok = np.isfinite(s_cm)
         assert np.all((np.array(s_cm)[ok] >= fin.min()) & (np.array(s_cm)[ok] <= fin.max()))
+
+
+def test_settling_curve_rms_over_cycles():
+    # two lifts with a decaying oscillation of different amplitude: the curve of each lift is
+    # its continuous median − truth, the RMS is sqrt(mean of squares) across the lifts
+    dt = 0.01
+    k = np.arange(0, 4, dt)
+    lift = lambda a: 1024 + a * np.exp(-k / 0.5) * np.cos(2 * np.pi * 2.5 * k)  # noqa: E731
+    m = np.concatenate([np.zeros(100), lift(300.0), np.zeros(100), lift(150.0), np.zeros(50)])
+    t = np.arange(m.size) * dt
+    lifted = m > 0
+    grid, dev, rms = F.settling_curve(t, m, 1024.0, lifted, t_max=3.0)
+    assert dev.shape == (2, grid.size)
+    sl = F.lift_phases(lifted)
+    for j in range(2):
+        cm = F.continuous_median(t[sl[j]], m[sl[j]]) - 1024.0
+        np.testing.assert_allclose(dev[j], cm[: grid.size], atol=1e-12)
+    np.testing.assert_allclose(rms, np.sqrt((dev[0] ** 2 + dev[1] ** 2) / 2))
+    t_in = F.time_to_band(grid, rms, 0.0, 20.0)
+    assert 0.0 < t_in < 3.0
+    assert np.all(rms[grid >= t_in] <= 20.0)
