@@ -54,7 +54,8 @@ Set-down (LIFTED → GROUND)
     The net reading below ``lift_off`` (or not available) for ``confirm_time`` and, when the
     boom stroke is known, the boom below ``low_stroke``.
 Trucks and jobs
-    Dumps add to the current truck and job. A truck is closed by :meth:`WeighingLogic.new_truck`
+    Dumps add to the current truck and job (a lift in subtract mode,
+    :meth:`WeighingLogic.subtract_next`, takes material back out: its dumps count negative). A truck is closed by :meth:`WeighingLogic.new_truck`
     or when no dump happened for ``truck_pause`` seconds (:class:`TruckDone`). With a target,
     :class:`Overload` warns when a weighed lift *would* exceed it (``would_exceed``), when the
     total reaches it within ``overload_tolerance`` (``target_reached``) and when it exceeds it
@@ -409,6 +410,7 @@ class LiftRecord:
     n_dumps: int = 0
     residual: float = math.nan
     outcome: str = "open"
+    subtract: bool = False
 
 
 @dataclass
@@ -599,6 +601,7 @@ class WeighingLogic:
         self._lifts_since_zero = 0
         self._reminded: set[str] = set()
         self._last_empty = math.nan  # gross
+        self._subtract_next = False
 
     # ------------------------------------------------------------------ public actions
     @property
@@ -651,6 +654,22 @@ class WeighingLogic:
         self.job_total = 0.0
         self._job_warned = []
         return out
+
+    def subtract_next(self, t: float | None = None) -> list[Event]:
+        """Subtract mode: the current lift (or, on the ground, the next one) takes material back
+        *out of* the truck; its dumped amounts are subtracted from the truck and job totals
+        (correcting an overload, thesis 6: "accumulates or subtracts the payload").
+
+        Returns
+        -------
+        list of Event
+            Always empty (the effect shows in the later :class:`Dumped` with a negative amount).
+        """
+        if self._lift is not None:
+            self._lift.subtract = True
+        else:
+            self._subtract_next = True
+        return []
 
     def zero(self, t: float | None = None, value: float | None = None) -> list[Event]:
         """Set the tare (zero the empty bucket or tool).
@@ -775,7 +794,8 @@ class WeighingLogic:
             Motion hints [m], [m/s], [m].
         actions : sequence of (float, str, dict)
             Operator actions ``(time, name, kwargs)`` with ``name`` one of "new_truck",
-            "new_job", "zero"; applied before the first sample at or after ``time``.
+            "new_job", "zero", "subtract_next"; applied before the first sample at or after
+            ``time``.
         finish : bool
             Call :meth:`finish` after the last sample.
 
@@ -802,8 +822,9 @@ class WeighingLogic:
         bs, bv, ks = arr(boom_stroke, math.nan), arr(boom_velocity, math.nan), arr(bucket_stroke, math.nan)
         acts = sorted(actions, key=lambda a: a[0])
         for a in acts:
-            if a[1] not in ("new_truck", "new_job", "zero"):
-                raise ValueError(f"unknown action {a[1]!r}; use 'new_truck', 'new_job' or 'zero'")
+            if a[1] not in ("new_truck", "new_job", "zero", "subtract_next"):
+                raise ValueError(f"unknown action {a[1]!r}; use 'new_truck', 'new_job', 'zero' "
+                                 "or 'subtract_next'")
         start = len(self.events)
         k = 0
         for i in range(n):
@@ -865,7 +886,8 @@ class WeighingLogic:
 
     def _start_lift(self, t0, by, out):
         k = len(self.lifts)
-        self._lift = LiftRecord(k, self.truck.index, t0, by)
+        self._lift = LiftRecord(k, self.truck.index, t0, by, subtract=self._subtract_next)
+        self._subtract_next = False
         self.lifts.append(self._lift)
         self.state = _LIFTED
         self._armed = False
@@ -959,7 +981,7 @@ class WeighingLogic:
             self._reminded.add("lifts")
             out.append(CheckZero(t, "lifts", math.nan))
         tr = self.truck
-        if tr.target is not None and math.isfinite(value):
+        if tr.target is not None and math.isfinite(value) and not lift.subtract:
             would = tr.total + value
             if would > tr.target + c.overload_tolerance:
                 out.append(Overload(t, "truck", "would_exceed", would, tr.target, would - tr.target))
@@ -1018,6 +1040,8 @@ class WeighingLogic:
                 self._begin_segment(t)
                 self._ref = r_gross
             return
+        if lift.subtract:  # material taken back out of the truck
+            amount = -amount
         tr = self.truck
         tr.total += amount
         tr.n_dumps += 1

@@ -442,3 +442,30 @@ def test_digging_at_the_low_pose_is_not_a_lift():
     assert len(starts) == 1 and starts[0].t_lift_off >= 4.0
     (d,) = _of(events, Dumped)
     assert d.amount == pytest.approx(1024.0, abs=10.0)
+
+
+def test_subtract_mode_takes_material_back_out():
+    # truck target 1500: 1000 + 800 exceeds it; the operator lifts 300 kg back out of the truck
+    s = JobSignal(seed=12)
+    s.ground(1.0)
+    for p in (1000.0, 800.0):
+        s.lift(p)
+        s.dump(p)
+        s.lower()
+        s.ground(1.0)
+    t_sub = s.now
+    s.lift(300.0)
+    s.dump(300.0)
+    s.lower()
+    s.ground(1.0)
+    t, m, f, boom, bucket = s.arrays()
+    logic = WeighingLogic(_config(truck_target=1500.0))
+    events = logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket,
+                       actions=[(t_sub, "subtract_next", {})])
+    amounts = [e.amount for e in _of(events, Dumped)]
+    np.testing.assert_allclose(amounts, [1000.0, 800.0, -300.0], atol=10.0)
+    assert logic.totals().trucks[0].total == pytest.approx(1500.0, abs=20.0)
+    assert [r.subtract for r in logic.totals().lifts] == [False, False, True]
+    ov = [e.level for e in _of(events, Overload)]
+    # no would_exceed for the subtracting lift; back at the target after it
+    assert ov == ["would_exceed", "exceeded", "target_reached"]
