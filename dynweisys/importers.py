@@ -325,7 +325,7 @@ def read_csv(source, mapping: Mapping[str, Any], time: str | tuple[str, str] = (
                          skiprows=skiprows, skipinitialspace=True, engine="c")
     except (pd.errors.ParserError, pd.errors.EmptyDataError, ValueError) as exc:
         raise ImportFormatError(f"{name}: cannot parse as CSV (sep={sep!r}): {exc}") from exc
-    df.columns = [str(c).strip() for c in df.columns]
+    df.columns = [str(c).strip().lstrip("\ufeff").strip() for c in df.columns]
     cols = list(df.columns)
     tcol, tunit = (time, "s") if isinstance(time, str) else time
     if tcol not in cols:

@@ -134,6 +134,12 @@ def test_csv_bad_cells_become_nan_with_warning_and_bad_time_raises():
         I.read_csv(io.StringIO("time,PressureBoomA\n1,1\n0,2\n"), {"p_boom_a": ("PressureBoomA", "bar")})
 
 
+def test_csv_utf8_bom_header(tmp_path):
+    p = tmp_path / "bom.csv"
+    p.write_bytes("\ufefftime,PressureBoomA\n0,1\n".encode("utf-8"))
+    assert I.read_csv(p, {"p_boom_a": ("PressureBoomA", "bar")})["p_boom_a"][0] == 1e5
+
+
 def test_csv_datetime_time_column():
     text = "stamp,PressureBoomA\n2024-05-01T10:00:00.00,1\n2024-05-01T10:00:00.25,2\n"
     rec = I.read_csv(io.StringIO(text), {"p_boom_a": ("PressureBoomA", "bar")}, time=("stamp", "datetime"))
