@@ -183,8 +183,8 @@ def orifice_flow(dp: float, area: float, discharge_coefficient: float = 0.7,
     density : float
         ρ [kg/m³].
     transition_pressure : float
-        p_tr [Pa]: below about this Δp the relation turns linear (laminar); the flow is within
-        ``sqrt(p_tr/|Δp|)`` relative of the turbulent law above.
+        p_tr [Pa]: below about this Δp the relation turns linear (laminar); above it the flow
+        is lower than the turbulent law by about ``½ sqrt(p_tr/|Δp|)`` (relative).
 
     Returns
     -------
@@ -561,7 +561,12 @@ class HydraulicFunction:
     # --- state ----------------------------------------------------------------------------
     def initial_state(self, stroke=None, p_a: float | None = None, p_b: float | None = None,
                       temperature: float | None = None) -> HydraulicState:
-        """A state at rest: closed valve, given (default: tank) pressures, oil temperature [K]."""
+        """A state at rest: closed valve, given (default: tank) pressures [Pa], oil temperature [K].
+
+        ``stroke`` is accepted for symmetry with :meth:`step` and not needed (the volumes are
+        evaluated at every step). For a state in equilibrium with a load, solve
+        ``p_A ΣA_A − p_B ΣA_B = F_load`` for p_A at the wanted p_B.
+        """
         pt = self.params.supply.tank_pressure
         return HydraulicState(
             p_a=pt if p_a is None else float(p_a),
