@@ -92,6 +92,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from .filters import ContinuousMedian, RunningMedian
+from .flags import SampleFlag
 
 __all__ = [
     "LogicConfig",
@@ -166,6 +167,10 @@ class LogicConfig:
         Tolerance around a target [kg].
     velocity_window : float
         Window for stroke velocities derived from strokes [s].
+    accept_flags : int
+        :class:`~dynweisys.flags.SampleFlag` bits that do *not* exclude a finite reading
+        (default: ``STANDSTILL``, a load held still is the usual weighing situation; the
+        friction-direction caveat of A.6 is the weigher's to handle). Any other bit excludes it.
     """
 
     capacity: float = THESIS_CAPACITY
@@ -199,6 +204,7 @@ class LogicConfig:
     job_target: float | None = None
     overload_tolerance: float = 50.0
     velocity_window: float = 0.2
+    accept_flags: int = int(SampleFlag.STANDSTILL)
 
     #: fields in kg that scale with the capacity in :meth:`for_capacity`
     _KG_FIELDS: ClassVar[tuple[str, ...]] = (
@@ -715,7 +721,8 @@ class WeighingLogic:
         m : float
             Gross payload from the weigher [kg] (NaN where not determinable).
         flag : int
-            :class:`~dynweisys.flags.SampleFlag` of the sample (non-zero: not used for values).
+            :class:`~dynweisys.flags.SampleFlag` of the sample (bits outside
+            ``config.accept_flags`` exclude the reading).
         boom_stroke : float, optional
             Boom cylinder stroke [m].
         boom_velocity : float, optional
@@ -734,7 +741,7 @@ class WeighingLogic:
         if math.isnan(self._t_zero):
             self._t_zero = t
         self._t = t
-        valid = int(flag) == 0 and math.isfinite(m)
+        valid = (int(flag) & ~c.accept_flags) == 0 and math.isfinite(m)
         ms_g = self._short.update(t, m, valid)
         self._stable.update(t, m, valid)
         ms = ms_g - self.tare  # net short median (NaN if none)

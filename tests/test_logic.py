@@ -469,3 +469,21 @@ def test_subtract_mode_takes_material_back_out():
     ov = [e.level for e in _of(events, Overload)]
     # no would_exceed for the subtracting lift; back at the target after it
     assert ov == ["would_exceed", "exceeded", "target_reached"]
+
+
+def test_flags_exclude_readings_except_accepted_ones():
+    # a lift whose first 2 s carry a wrong reading flagged END_STROKE: excluded from the value;
+    # STANDSTILL-flagged readings are used (accept_flags default)
+    t = np.arange(0, 12, DT)
+    lifted = (t > 1) & (t < 8)
+    m = np.where(lifted, 1000.0, 0.0)
+    f = np.zeros(t.size, dtype=np.int64)
+    bad = (t > 1) & (t < 3)
+    m[bad] = 1500.0
+    f[bad] = SampleFlag.END_STROKE
+    f[(t > 3) & (t < 8)] = SampleFlag.STANDSTILL
+    events = WeighingLogic().run(t, m, f)
+    (w,) = _of(events, LiftWeighed)
+    assert w.value == 1000.0 and w.t > 3.0
+    strict = WeighingLogic(accept_flags=0).run(t, m, f)
+    assert not _of(strict, LiftStarted)  # nothing valid: no lift
