@@ -321,12 +321,19 @@ class Tyres:
         Horizontal stiffness and damping as multiples of the vertical ones [-].
     friction : float
         Tyre–ground friction coefficient μ [-].
+    ballast_mass : float
+        Rear ballast of the tractor [kg] (front-loader tractors carry rear ballast so that the
+        rear axle keeps load with a raised payload; 0 = none).
+    ballast_offset : float
+        Ballast position behind the rear axle, at axle height [m].
     """
 
     radius: float = 0.75
     horizontal_stiffness_ratio: float = 1.0
     horizontal_damping_ratio: float = 2.0
     friction: float = 0.8
+    ballast_mass: float = 800.0
+    ballast_offset: float = 0.6
 
 
 # ============================================================================ the model
@@ -820,6 +827,13 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
                       mass=as_built.valve_mass, inertia=_box_inertia(as_built.valve_mass, (0.3, 0.3, 0.2)),
                       explicitinertial=True)
         drawn["valve"] = {"mass": as_built.valve_mass, "position_k3": [float(x) for x in np.asarray(pos)]}
+
+    # ---- rear ballast on the chassis (behind the rear axle, from the VehicleSpec)
+    if tyres.ballast_mass > 0:
+        v = spec_m.vehicle
+        root.add_body(name="rear_ballast", ipos=[0.0, 0.0, 0.0], explicitinertial=True,
+                      pos=[v.front_axle_x - v.wheelbase - tyres.ballast_offset, 0.0, v.axle_z],
+                      mass=tyres.ballast_mass, inertia=_box_inertia(tyres.ballast_mass, (0.4, 1.2, 0.6)))
 
     # ---- payload on the tool carrier
     tc_name = _tc_link(spec_m)

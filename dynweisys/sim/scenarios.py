@@ -66,6 +66,38 @@ __all__ = [
 THESIS_TEST_WEIGHTS = (306.0, 1024.0, 1524.0, 1724.0)
 
 
+def _integral(points: list[tuple[float, float]], t: float) -> float:
+    """∫_{t_0}^{t} of the piecewise-linear function through ``points`` (held outside)."""
+    ts = [p[0] for p in points]
+    if t <= ts[0]:
+        return points[0][1] * (t - ts[0])
+    acc = 0.0
+    for (t0, v0), (t1, v1) in zip(points[:-1], points[1:], strict=True):
+        if t <= t0:
+            break
+        te = min(t, t1)
+        if te > t0:
+            slope = (v1 - v0) / (t1 - t0) if t1 > t0 else 0.0
+            acc += (te - t0) * (v0 + 0.5 * slope * (te - t0))
+    if t > ts[-1]:
+        acc += points[-1][1] * (t - ts[-1])
+    return acc
+
+
+def _smoothed(points: list[tuple[float, float]], t: float, width: float) -> tuple[float, float]:
+    """Moving average of width ``width`` [s] of the piecewise-linear reference: value and slope.
+
+    Turns each constant-speed move into a trapezoidal speed profile with acceleration phases of
+    ``width`` (how an operator opens and closes a valve), exactly and cheaply.
+    """
+    if width <= 0.0:
+        return _interp(points, t)
+    h = 0.5 * width
+    val = (_integral(points, t + h) - _integral(points, t - h)) / width
+    slope = (_interp(points, t + h)[0] - _interp(points, t - h)[0]) / width
+    return val, slope
+
+
 def _interp(points: list[tuple[float, float]], t: float) -> tuple[float, float]:
     """Value and slope of a piecewise-linear function through ``points`` at ``t``."""
     ts = [p[0] for p in points]
@@ -113,6 +145,9 @@ class Scenario:
         Closed-valve time before the recording starts [s].
     description : str
         Free text (copied into the recording's notes).
+    smoothing : float
+        Width of the moving average applied to the stroke references [s]: the acceleration
+        phase of each move (0 = abrupt starts and stops, thesis 5.5).
     """
 
     name: str
@@ -127,6 +162,7 @@ class Scenario:
     seed: int = 0
     settle_time: float = 0.5
     description: str = ""
+    smoothing: float = 0.4
 
     def initial_strokes(self) -> dict[str, float]:
         """Stroke per function at t = 0 [m]."""
@@ -134,7 +170,7 @@ class Scenario:
 
     def stroke_reference(self, function: str, t: float) -> tuple[float, float]:
         """(stroke [m], stroke rate [m/s]) the operator aims at for ``function`` at ``t`` [s]."""
-        return _interp(self.waypoints[function], t)
+        return _smoothed(self.waypoints[function], t, self.smoothing)
 
     def travel_speed(self, t: float) -> float:
         """Commanded travel speed at ``t`` [m/s]."""
@@ -165,6 +201,9 @@ class ScenarioBuilder:
         The machine (stroke ranges, function names).
     start : dict[str, float]
         Initial position per function as a fraction of its stroke range [-].
+    margin : float
+        Distance kept from the end stops at fractions 0 and 1 [m] (the operator does not slam
+        the cylinders into the stops).
 
     Examples
     --------
@@ -173,11 +212,12 @@ class ScenarioBuilder:
     >>> _ = b.hold(1.0).move(0.05, boom=0.8).hold(1.0)
     >>> sc = b.build("demo")
     >>> round(sc.duration, 2)
-    8.84
+    8.6
     """
 
-    def __init__(self, machine: MachineSpec, start: dict[str, float]):
+    def __init__(self, machine: MachineSpec, start: dict[str, float], margin: float = 0.015):
         self.machine = machine
+        self.margin = float(margin)
         self.t = 0.0
         self.pos = {}
         self.wp: dict[str, list[tuple[float, float]]] = {}
@@ -191,9 +231,9 @@ class ScenarioBuilder:
         self.v = 0.0
 
     def stroke(self, function: str, fraction: float) -> float:
-        """Stroke [m] at a fraction of the range, kept 5 mm off the end stops."""
+        """Stroke [m] at a fraction of the range, kept ``margin`` (15 mm) off the end stops."""
         c = self.machine.cylinders_of(function)[0]
-        margin = 0.005
+        margin = self.margin
         frac = min(max(fraction, 0.0), 1.0)
         return c.stroke_min + margin + frac * (c.stroke_max - c.stroke_min - 2 * margin)
 
@@ -502,6 +542,7 @@ def rough_start_stop(payload_mass: float = 1724.0, speed: float = 0.11, moves: i
     b.hold(2.0)
     for i in range(moves):
         b.move(speed, **{fb: 0.75 if i % 2 == 0 else 0.25}).hold(dwell)
+    kw.setdefault("smoothing", 0.0)
     return b.build("rough_start_stop", payload=known_weight(payload_mass), seed=seed,
                    description="abrupt boom starts/stops (5.5)", **kw)
 
