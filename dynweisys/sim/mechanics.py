@@ -130,6 +130,12 @@ class Payload:
         below the hinge (a swinging load) [m].
     swing_damping : float
         Hinge damping of the swinging load [N m s/rad].
+    ground_clearance : float or None
+        If given, the load rests on the ground when lowered: its bottom lies this far below its
+        CoG [m] and a unilateral spring–damper (``ground_stiffness``, ``ground_damping``)
+        carries it while the bottom is below the terrain (lift-off, thesis 5.5/5.6.1).
+    ground_stiffness, ground_damping : float
+        [N/m], [N s/m].
     """
 
     name: str = "none"
@@ -141,6 +147,9 @@ class Payload:
     tool_inertia: tuple[float, float, float] = (0.0, 0.0, 0.0)
     swing_length: float = 0.0
     swing_damping: float = 20.0
+    ground_clearance: float | None = None
+    ground_stiffness: float = 2.0e6
+    ground_damping: float = 4.0e4
 
 
 def _box_inertia(mass: float, size) -> tuple[float, float, float]:
@@ -488,6 +497,28 @@ class Mechanics:
                 m.body_pos[b] = np.asarray(cog_k4, dtype=float)
             else:
                 m.body_pos[b] = np.asarray(cog_k4, dtype=float)
+
+    def apply_ground_support(self) -> float:
+        """Vertical ground force on a load resting on the terrain (``Payload.ground_clearance``).
+
+        Adds the force at the load's CoG to ``xfrc_applied`` and returns it [N] (0 when the
+        load is lifted or has no ground contact model).
+        """
+        pl = self.payload
+        if pl.ground_clearance is None or self.model.body_mass[self.load_body] <= 0:
+            return 0.0
+        d = self.data
+        b = self.load_body
+        c = d.xipos[b]
+        pen = float(self.terrain.height(c[0], c[1])) - (c[2] - pl.ground_clearance)
+        if pen <= 0.0:
+            return 0.0
+        res = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, d, mujoco.mjtObj.mjOBJ_BODY, b, res, 0)
+        # res: [angular, linear at the body frame origin]; the load body's origin is its CoG
+        fz = max(pl.ground_stiffness * pen - pl.ground_damping * res[5], 0.0)
+        d.xfrc_applied[b, 2] += fz
+        return fz
 
     def load_mass(self) -> float:
         """Current load mass [kg]."""

@@ -297,7 +297,7 @@ class Plant:
         self.time = 0.0
         self.travel_speed = 0.0
         n = len(self.machine.cylinders)
-        self._last = {"friction": np.zeros(n), "force": np.zeros(n), "bearing": 0.0}
+        self._last = {"friction": np.zeros(n), "force": np.zeros(n), "bearing": 0.0, "ground": 0.0}
         mujoco.mj_forward(m, d)
         if settle_time > 0:
             for _ in range(int(round(settle_time / self.timestep))):
@@ -408,7 +408,8 @@ class Plant:
             d.qfrc_applied[mech.vadr[self.machine.j1]] -= self.hose[0] * (mech.phi_bm - self._q_hose[0])
             d.qfrc_applied[mech.vadr[self.machine.j2]] -= self.hose[1] * (mech.phi_4 - self._q_hose[1])
         mech.apply_tyre_forces(dt)
-        self._last = {"friction": fr, "force": force, "bearing": tq_b}
+        f_ground = mech.apply_ground_support()
+        self._last = {"friction": fr, "force": force, "bearing": tq_b, "ground": f_ground}
         mujoco.mj_step2(m, d)
         s_new = d.qpos[mech.cyl_qadr]
         v_new = d.qvel[mech.cyl_vadr]
@@ -515,7 +516,8 @@ class Plant:
                            ("payload_cog_y", "m"), ("payload_cog_z", "m"), ("phi_bm", "rad"), ("phi_4", "rad"),
                            ("phi_bm_rate", "rad/s"), ("phi_4_rate", "rad/s"), ("chassis_pitch", "rad"),
                            ("chassis_roll", "rad"), ("chassis_x", "m"), ("travel_speed", "m/s"),
-                           ("closure_error", "m"), ("bearing_friction_j1", "Nm")):
+                           ("closure_error", "m"), ("bearing_friction_j1", "Nm"),
+                           ("load_ground_force", "N"), ("payload_supported", "1")):
             tch(name, unit)
         for c in mach.cylinders:
             tch(f"stroke_{c.name}", "m")
@@ -569,6 +571,9 @@ class Plant:
                     tr[f"friction_{c.name}"][i] = self._last["friction"][j]
                     tr[f"force_{c.name}"][i] = self._last["force"][j]
                 tr["bearing_friction_j1"][i] = self._last["bearing"]
+                tr["load_ground_force"][i] = self._last["ground"]
+                w = mech.load_mass() * mech.gravity
+                tr["payload_supported"][i] = 1.0 - min(self._last["ground"] / w, 1.0) if w > 0 else 1.0
             if pbar is not None and k % 1000 == 0:
                 pbar.update(min(1000, total_steps - k))
         if pbar is not None:

@@ -20,7 +20,7 @@ import bisect
 import math
 import time as _time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -32,6 +32,7 @@ from .mechanics import (
     Bump,
     Payload,
     Terrain,
+    Tyres,
     bucket_load,
     known_weight,
     no_payload,
@@ -325,6 +326,28 @@ def _payload_point(machine: MachineSpec) -> tuple[float, float, float]:
     return (0.0, 0.0, 0.0)
 
 
+def ground_clearance(machine: MachineSpec, builder: ScenarioBuilder, boom: float, bucket: float,
+                     cog_k4, tyres: Tyres | None = None, sag: float = 0.03) -> float:
+    """Height of a load's CoG above flat ground at a pose (fractions), for
+    ``Payload.ground_clearance``: below this pose the load rests on the ground [m].
+
+    Uses the estimator's kinematics (LoaderModel) only to place the scenario; ``sag`` is the
+    tyres' static deflection [m], ``tyres.radius`` the axle height above ground.
+    """
+    from ..model import LoaderModel
+
+    lm = LoaderModel(machine.urdf_path)
+    fb, fk = machine.functions[0], machine.functions[1]
+    phi_bm, phi_4 = lm.angles_from_strokes(builder.stroke(fb, boom), builder.stroke(fk, bucket))
+    q = lm.solve(phi_bm, phi_4)
+    lm.frame_placement(q, machine.payload_frame)  # forward kinematics: updates oMi
+    oMk4 = lm.data.oMi[lm.model.getJointId(machine.j2)]
+    z_cog = float((oMk4.rotation @ np.asarray(cog_k4, dtype=float) + oMk4.translation)[2])
+    t = tyres or Tyres()
+    z_ground = machine.vehicle.axle_z - t.radius + sag
+    return z_cog - z_ground
+
+
 def _b(machine, **start):
     fns = machine.functions
     st = {fns[0]: start.get("boom", 0.2), fns[1]: start.get("bucket", 0.0)}
@@ -475,9 +498,11 @@ def configuration_5(payload_mass: float = 1024.0, speed: float = 0.06, cycles: i
 
 def working_cycle(payload_mass: float = 1524.0, travel_speed: float = 1.5, travel_time: float = 8.0,
                   lift_speed: float = 0.06, dump_speed: float = 0.08, dump_load: bool = False,
-                  cycles: int = 1, bumps: bool = True, seed: int = 0, urdf_path=None, **kw) -> Scenario:
-    """A loading cycle (thesis 5.6.1): lift the payload off the ground, travel forward while
-    raising the boom fully, dump (bucket cylinders out), bucket back, travel back, lower.
+                  cycles: int = 1, bumps: bool = True, on_ground: bool = True, touch: float = 0.06,
+                  seed: int = 0, urdf_path=None, **kw) -> Scenario:
+    """A loading cycle (thesis 5.6.1): set the payload down, lift it off the ground, travel
+    forward while raising the boom fully, dump (bucket cylinders out), bucket back, travel
+    back; finally set it down again.
 
     Parameters
     ----------
@@ -496,14 +521,24 @@ def working_cycle(payload_mass: float = 1524.0, travel_speed: float = 1.5, trave
         Number of cycles.
     bumps : bool
         Put a few 3–6 cm bumps on the travel path.
+    on_ground : bool
+        The load rests on the ground below the boom position ``touch`` (fraction) and is lifted
+        off it (truth: ``load_ground_force``, ``payload_supported``).
+    touch : float
+        Boom fraction at which the load touches the ground [-].
     """
     m = _machine(urdf_path)
-    b, fb, fk = _b(m, boom=0.02, bucket=0.0)
+    b, fb, fk = _b(m, boom=0.12, bucket=0.0)
     ppt = _payload_point(m)
     pl = bucket_load(1.0, payload_mass) if dump_load else known_weight(payload_mass)
+    if on_ground:
+        clearance = ground_clearance(m, b, touch, 0.0, pl.cog if pl.cog is not None else ppt)
+        pl = replace(pl, ground_clearance=clearance, ground_stiffness=2.0e5, ground_damping=2.0e4)
     b.with_payload(pl, ppt)
-    b.hold(2.0)
+    b.hold(1.0)
+    low = max(touch - 0.02, 0.0) if on_ground else 0.05
     for i in range(cycles):
+        b.move(lift_speed, **{fb: low}).hold(1.5)  # set down: the load rests on the ground
         if dump_load and i > 0:
             b.load(mass=payload_mass, duration=2.0)  # fill at the pile
         b.move(lift_speed, **{fb: 0.25}).hold(0.5)  # lift off the ground
@@ -514,7 +549,7 @@ def working_cycle(payload_mass: float = 1524.0, travel_speed: float = 1.5, trave
             b.load(mass=0.0, duration=1.5)
         b.hold(0.5).move(dump_speed, **{fk: 0.0}).hold(0.5)
         b.drive(-travel_speed, travel_time, **{fb: 0.25, f"speed_{fb}": lift_speed})
-        b.move(lift_speed, **{fb: 0.02}).hold(1.5)
+    b.move(lift_speed, **{fb: low}).hold(1.5)
     terrain = Terrain()
     if bumps:
         d = travel_speed * travel_time
