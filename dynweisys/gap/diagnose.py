@@ -1,0 +1,1049 @@
+"""The gap diagnosis: where the residual sits, which effect explains it, how far a correction goes.
+
+Input is a :class:`~dynweisys.gap.residuals.ResidualTable` (one or several recordings with a known
+payload: a test weight, or the empty loader). The target is the instantaneous payload error
+``e = r_diff / D`` [kg] (:func:`~dynweisys.gap.residuals.stage_residuals`).
+
+Where
+    :func:`where_table` (mean/RMS of the stage residuals per operating regime),
+    :func:`residual_spectrum` (Welch) and :func:`cross_correlations` (residual vs inputs; a
+    peak at a non-zero lag says time misalignment), :func:`torque_lag` (lag between the
+    measured and modelled torque rates).
+Which
+    Every signature of :data:`~dynweisys.gap.signatures.SIGNATURES` is fitted by least squares
+    in the payload domain (``e ≈ (X / D) @ beta``) and scored on held-out *time blocks*
+    (:func:`block_folds`): contiguous blocks of ``block_s`` seconds, assigned to ``n_folds``
+    folds at random (seeded); a fold's fit never sees a sample of its held-out blocks nor of a
+    guard band of ``guard_s`` seconds around them (derivatives and filters reach across block
+    edges). A greedy forward selection adds, at each step, the candidate with the largest
+    held-out gain if it is significant — or, by the one-standard-error rule, a candidate with
+    fewer columns whose block gains are not clearly below it (so that a superset signature
+    does not win on noise). A backward pass then drops effects that the others make
+    redundant and swaps in leaner equivalents (:func:`_swap_pass`). Indistinguishable candidates and unexplained residual
+    are reported.
+How far
+    :class:`~dynweisys.gap.signatures.Correction` of the selected effects (fitted on all
+    data), and a shrink table of held-out payload errors before and after, per effect alone
+    and cumulatively.
+
+Statistics
+----------
+Held-out gain of a model M over the current model C, per block b:
+``g_b = Σ_{i∈b} (y_i − ŷ_C,i)² − (y_i − ŷ_M,i)²`` with out-of-fold predictions ŷ. The held-out
+explained variance (EV) gain is ``Σ g_b / Σ y²`` (baseline: no correction, so a constant offset
+counts as explainable). Blocks of ``block_s`` ≫ the residual's correlation time are close to
+independent, so the effective sample size is the number B of blocks, not of samples. The
+one-sided p-value is a sign-flip randomisation test of mean(g_b) > 0 over the B block gains
+(a t-test was too conservative with gains that differ between recordings of different
+payloads). A candidate is significant if p < ``alpha`` / (number of candidates) (Bonferroni)
+and its EV gain ≥ ``min_gain``. The smallest p is 2^−B, so B should be ≳ 12 (two minutes of
+data at ``block_s`` = 10 s).
+
+Two candidates A, B cannot be told apart when B's columns reproduce A's fitted contribution:
+``R²(Â | span X_B) ≥ indistinguishable_r2`` (default 0.9) on the table. The report also
+gives the first canonical correlation between the candidates' column spaces (cosine of the
+smallest principal angle; uncentred, in the payload domain).
+
+The residual is *left unexplained* if nothing is significant while the residual is well above
+its white-noise floor, or if the structured part of the remaining held-out variance
+(remaining mean square minus the white-noise floor, estimated from first differences) exceeds
+``unexplained_threshold`` of the initial mean square.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+
+from .residuals import GRAVITY, ResidualTable, stage_residuals, time_derivative
+from .signatures import SIGNATURES, Correction, CorrectionTerm, Signature, signature_columns
+
+__all__ = [
+    "Fold",
+    "block_folds",
+    "cycle_ids",
+    "where_table",
+    "residual_spectrum",
+    "cross_correlations",
+    "torque_lag",
+    "CandidateScore",
+    "Diagnosis",
+    "diagnose",
+    "error_metrics",
+]
+
+
+# ------------------------------------------------------------------------------------------
+# samples, blocks, cycles
+# ------------------------------------------------------------------------------------------
+def _usable(table: ResidualTable, e: np.ndarray, min_denominator: float) -> np.ndarray:
+    return (table.valid & np.isfinite(e) & np.isfinite(table.denominator)
+            & (np.abs(table.denominator) > min_denominator) & np.isfinite(table.payload_true))
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One cross-validation fold (indices into the table).
+
+    Attributes
+    ----------
+    train : ndarray of int
+        Samples the fit may use.
+    test : ndarray of int
+        Held-out samples (whole blocks).
+    test_blocks : ndarray of int
+        Ids of the held-out blocks.
+    """
+
+    train: np.ndarray
+    test: np.ndarray
+    test_blocks: np.ndarray
+
+
+def block_ids(table: ResidualTable, block_s: float = 10.0) -> np.ndarray:
+    """Contiguous time-block id per sample (blocks never span two recordings)."""
+    out = np.zeros(len(table), int)
+    offset = 0
+    for r in np.unique(table.recording_id):
+        sel = np.flatnonzero(table.recording_id == r)
+        t = table.time[sel]
+        b = np.floor((t - np.nanmin(t)) / block_s).astype(int)
+        out[sel] = b + offset
+        offset += int(b.max()) + 1
+    return out
+
+
+def block_folds(table: ResidualTable, mask: np.ndarray | None = None, *, block_s: float = 10.0,
+                n_folds: int = 5, guard_s: float = 1.0, seed: int = 0) -> list[Fold]:
+    """Blocked cross-validation folds with guard bands.
+
+    Parameters
+    ----------
+    table : ResidualTable
+    mask : ndarray of bool (n,), optional
+        Usable samples (default all).
+    block_s : float
+        Block length [s].
+    n_folds : int
+        Number of folds (blocks are shuffled with ``seed`` and dealt round-robin).
+    guard_s : float
+        Training samples closer than this to a held-out sample of the same recording are
+        dropped from that fold's training set [s].
+    seed : int
+
+    Returns
+    -------
+    list of Fold
+        Every usable sample is held out in exactly one fold.
+    """
+    n = len(table)
+    mask = np.ones(n, bool) if mask is None else np.asarray(mask, bool)
+    blocks = block_ids(table, block_s)
+    used = np.unique(blocks[mask])
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(used)
+    n_folds = max(2, min(n_folds, used.size))
+    fold_of = {int(b): i % n_folds for i, b in enumerate(order)}
+    fold = np.array([fold_of.get(int(b), -1) for b in blocks])
+    out = []
+    for k in range(n_folds):
+        test = mask & (fold == k)
+        near = np.zeros(n, bool)
+        if guard_s > 0:
+            for r in np.unique(table.recording_id[test]):
+                sel = np.flatnonzero(table.recording_id == r)
+                tt = np.sort(table.time[sel][test[sel]])
+                ts = table.time[sel]
+                j = np.searchsorted(tt, ts)
+                d_lo = np.abs(ts - tt[np.clip(j - 1, 0, tt.size - 1)])
+                d_hi = np.abs(tt[np.clip(j, 0, tt.size - 1)] - ts)
+                near[sel] = np.minimum(d_lo, d_hi) < guard_s
+        train = mask & (fold != k) & ~near
+        out.append(Fold(np.flatnonzero(train), np.flatnonzero(test),
+                        np.unique(blocks[test])))
+    return out
+
+
+def cycle_ids(table: ResidualTable, mask: np.ndarray, cycle_s: float = 20.0) -> np.ndarray:
+    """Working-cycle id per sample (−1 where not usable).
+
+    A cycle is a contiguous run of usable samples of one recording with one known payload,
+    cut into pieces of at most ``cycle_s`` seconds. Used for the per-cycle median error
+    (the thesis' accuracy measure, 5.6).
+    """
+    n = len(table)
+    out = np.full(n, -1)
+    cid = 0
+    i = 0
+    m = np.asarray(mask, bool)
+    while i < n:
+        if not m[i]:
+            i += 1
+            continue
+        j = i
+        t0 = table.time[i]
+        while (j + 1 < n and m[j + 1] and table.recording_id[j + 1] == table.recording_id[i]
+               and table.payload_true[j + 1] == table.payload_true[i]
+               and table.time[j + 1] - t0 < cycle_s):
+            j += 1
+        out[i:j + 1] = cid
+        cid += 1
+        i = j + 1
+    return out
+
+
+def error_metrics(err: np.ndarray, cycles: np.ndarray, capacity: float) -> dict[str, float]:
+    """RMS, mean and worst per-cycle median of a payload error [kg] and in % of capacity."""
+    ok = np.isfinite(err) & (cycles >= 0)
+    e = err[ok]
+    c = cycles[ok]
+    rms = float(np.sqrt(np.mean(e ** 2))) if e.size else np.nan
+    med = [abs(float(np.median(e[c == k]))) for k in np.unique(c)]
+    worst = max(med) if med else np.nan
+    return {"rms_kg": rms, "mean_kg": float(np.mean(e)) if e.size else np.nan,
+            "worst_cycle_median_kg": worst, "rms_pct": 100 * rms / capacity,
+            "worst_cycle_median_pct": 100 * worst / capacity}
+
+
+# ------------------------------------------------------------------------------------------
+# where
+# ------------------------------------------------------------------------------------------
+#: Regime thresholds: stroke velocity [m/s], angular acceleration [rad/s²], tilt [rad].
+REGIME_THRESHOLDS = {"v_still": 0.003, "v_fast": 0.05, "acc_low": 0.2, "acc_high": 1.0,
+                     "tilt_small": np.radians(2.0), "tilt_large": np.radians(5.0)}
+
+
+def regimes(table: ResidualTable) -> dict[str, np.ndarray]:
+    """Operating-regime labels per sample (factor → array of str labels)."""
+    th = REGIME_THRESHOLDS
+    out: dict[str, np.ndarray] = {}
+    moving = np.zeros(len(table), bool)
+    for fn in table.functions:
+        v = table.stroke_velocity[fn]
+        mv = np.abs(v) >= th["v_still"]
+        moving |= mv
+        out[f"{fn} direction"] = np.where(~mv, "still", np.where(v > 0, "extend", "retract"))
+        out[f"{fn} speed"] = np.where(~mv, "still", np.where(np.abs(v) < th["v_fast"], "slow",
+                                                             "fast"))
+    a = np.abs(table.ddphi_bm)
+    out["boom acceleration"] = np.where(a < th["acc_low"], "low",
+                                        np.where(a < th["acc_high"], "medium", "high"))
+    for name, ang in (("boom angle", table.phi_bm), ("tool angle", table.phi_4)):
+        deg = np.degrees(ang)
+        edges = np.arange(np.floor(np.nanmin(deg) / 15) * 15, np.nanmax(deg) + 15, 15)
+        k = np.clip(np.digitize(deg, edges) - 1, 0, max(len(edges) - 2, 0))
+        out[name] = np.array([f"{edges[i]:+.0f}..{edges[i] + 15:+.0f} deg" for i in k])
+    out["payload"] = np.array([f"{m:.0f} kg" if np.isfinite(m) else "unknown"
+                               for m in table.payload_true])
+    ti = np.abs(table.tilt)
+    out["tilt"] = np.where(ti < th["tilt_small"], "<2 deg",
+                           np.where(ti < th["tilt_large"], "2-5 deg", ">5 deg"))
+    out["state"] = np.where(moving, "motion", "standstill")
+    return out
+
+
+def where_table(table: ResidualTable, mask: np.ndarray | None = None,
+                e: np.ndarray | None = None) -> list[dict]:
+    """Mean and RMS of the stage residuals per regime.
+
+    Parameters
+    ----------
+    table : ResidualTable
+    mask : ndarray of bool, optional
+        Samples to use (default: valid and finite).
+    e : ndarray, optional
+        Payload error to tabulate instead of the stage residual ``e`` [kg].
+
+    Returns
+    -------
+    list of dict
+        Rows with ``factor``, ``level``, ``n``, ``mean_kg``, ``rms_kg`` (payload error e),
+        ``mean_r_diff``, ``rms_r_diff`` [N m], ``mean_r_j1``, ``mean_r_j2`` [N m] (NaN where not
+        available).
+    """
+    st = stage_residuals(table)
+    e = st["e"] if e is None else e
+    mask = (table.valid & np.isfinite(e)) if mask is None else mask
+    rows = []
+    for factor, lab in regimes(table).items():
+        for level in sorted(set(lab[mask])):
+            s = mask & (lab == level)
+            if not s.any():
+                continue
+
+            def mean(x, s=s):
+                x = x[s]
+                x = x[np.isfinite(x)]
+                return float(np.mean(x)) if x.size else np.nan
+            rows.append({"factor": factor, "level": str(level), "n": int(s.sum()),
+                         "mean_kg": mean(e), "rms_kg": float(np.sqrt(np.mean(e[s] ** 2))),
+                         "mean_r_diff": mean(st["r_diff"]),
+                         "rms_r_diff": float(np.sqrt(np.nanmean(st["r_diff"][s] ** 2))),
+                         "mean_r_j1": mean(st["r_j1"]), "mean_r_j2": mean(st["r_j2"])})
+    return rows
+
+
+def _sample_rate(table: ResidualTable) -> float:
+    dts = []
+    for r in np.unique(table.recording_id):
+        t = table.time[table.recording_id == r]
+        if t.size > 1:
+            dts.append(np.median(np.diff(t)))
+    return 1.0 / float(np.median(dts)) if dts else 1.0
+
+
+def _filled(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """x with unusable samples replaced by linear interpolation (0 if none usable)."""
+    if not ok.any():
+        return np.zeros_like(x)
+    idx = np.arange(x.size)
+    return np.interp(idx, idx[ok], x[ok])
+
+
+def residual_spectrum(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
+                      nperseg: int = 1024) -> dict:
+    """Welch power spectral density of the payload error, averaged over recordings.
+
+    Returns
+    -------
+    dict
+        ``f`` [Hz], ``psd`` [kg²/Hz], ``peak_hz`` (largest peak above 0.1 Hz),
+        ``pendulum_band`` (f range [Hz] of rope pendulums 0.2–5 m), ``pendulum_band_power``
+        (fraction of the power in that band), ``fs`` [Hz].
+    """
+    fs = _sample_rate(table)
+    acc, weight, f = None, 0.0, None
+    for r in np.unique(table.recording_id):
+        sel = table.recording_id == r
+        x = _filled(e[sel], mask[sel])
+        if x.size < 16:
+            continue
+        fr, p = signal.welch(x - np.mean(x), fs=fs, nperseg=min(nperseg, x.size))
+        if f is None:
+            f = fr
+        elif fr.shape != f.shape:
+            p = np.interp(f, fr, p)
+        acc = p * x.size if acc is None else acc + p * x.size
+        weight += x.size
+    if acc is None:
+        return {"f": np.zeros(0), "psd": np.zeros(0), "peak_hz": np.nan,
+                "pendulum_band": (np.nan, np.nan), "pendulum_band_power": np.nan, "fs": fs}
+    psd = acc / weight
+    band = (np.sqrt(GRAVITY / 5.0) / (2 * np.pi), np.sqrt(GRAVITY / 0.2) / (2 * np.pi))
+    df = f[1] - f[0] if f.size > 1 else 1.0
+    total = float(np.sum(psd) * df)
+    inb = (f >= band[0]) & (f <= band[1])
+    hi = f > 0.1
+    peak = float(f[hi][np.argmax(psd[hi])]) if hi.any() else np.nan
+    return {"f": f, "psd": psd, "peak_hz": peak, "pendulum_band": band,
+            "pendulum_band_power": float(np.sum(psd[inb]) * df / total) if total > 0 else 0.0,
+            "fs": fs}
+
+
+def _xcorr(a: np.ndarray, b: np.ndarray, ok: np.ndarray, rid: np.ndarray, max_lag: int):
+    """Pearson correlation of a(t) with b(t − lag) pooled over recordings, lags −L..L."""
+    lags = np.arange(-max_lag, max_lag + 1)
+    num = np.zeros(lags.size)
+    na = np.zeros(lags.size)
+    nb = np.zeros(lags.size)
+    for r in np.unique(rid):
+        sel = np.flatnonzero(rid == r)
+        x, y, o = a[sel], b[sel], ok[sel]
+        x = np.where(o, x - np.mean(x[o]) if o.any() else 0, 0.0)
+        y = np.where(o, y - np.mean(y[o]) if o.any() else 0, 0.0)
+        m = x.size
+        for i, lag in enumerate(lags):
+            if abs(lag) >= m:
+                continue
+            if lag >= 0:
+                xs, ys = x[lag:], y[:m - lag]
+            else:
+                xs, ys = x[:m + lag], y[-lag:]
+            num[i] += np.dot(xs, ys)
+            na[i] += np.dot(xs, xs)
+            nb[i] += np.dot(ys, ys)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rho = num / np.sqrt(na * nb)
+    return lags, np.nan_to_num(rho)
+
+
+def _inputs(table: ResidualTable) -> dict[str, np.ndarray]:
+    out = {f"v_{fn}": table.stroke_velocity[fn] for fn in table.functions}
+    out["ddphi_bm"] = table.ddphi_bm
+    out["ddphi_4"] = table.ddphi_4
+    for k in sorted(table.pressure):
+        out[f"d/dt {k}"] = time_derivative(table, np.nan_to_num(table.pressure[k]))
+    return out
+
+
+def cross_correlations(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
+                       max_lag_s: float = 1.0, min_rho: float = 0.2) -> list[dict]:
+    """Cross-correlation of the payload error with the inputs.
+
+    For each input x (stroke velocities, angular accelerations, pressure rates) the Pearson
+    correlation of e(t) with x(t − lag) for |lag| ≤ ``max_lag_s``. A peak at a non-zero lag
+    that is clearly stronger than at lag 0 (``|ρ_peak| ≥ min_rho`` and ≥ 1.5·|ρ_0|, lag ≥ 2
+    samples and inside 80 % of the window: slow inputs correlate at any lag) is flagged
+    ``misaligned``: the residual follows that input late (lag > 0) or early. A heuristic for
+    the "where" page; the time-lag candidate and :func:`torque_lag` quantify it.
+
+    Returns
+    -------
+    list of dict
+        ``input``, ``lags_s`` [s], ``rho``, ``best_lag_s`` [s], ``rho_best``, ``rho_0``,
+        ``misaligned``.
+    """
+    fs = _sample_rate(table)
+    L = max(1, int(round(max_lag_s * fs)))
+    rows = []
+    for name, x in _inputs(table).items():
+        ok = mask & np.isfinite(x)
+        lags, rho = _xcorr(e, np.nan_to_num(x), ok, table.recording_id, L)
+        i = int(np.argmax(np.abs(rho)))
+        r0 = float(rho[L])
+        rows.append({"input": name, "lags_s": lags / fs, "rho": rho,
+                     "best_lag_s": float(lags[i] / fs), "rho_best": float(rho[i]), "rho_0": r0,
+                     "misaligned": bool(2 <= abs(lags[i]) < 0.8 * L and abs(rho[i]) >= min_rho
+                                        and abs(rho[i]) >= 1.5 * abs(r0))})
+    return rows
+
+
+def _lowpass(table: ResidualTable, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """Zero-phase Butterworth low-pass within each recording (no lag is introduced)."""
+    fs = _sample_rate(table)
+    if cutoff_hz >= 0.5 * fs:
+        return x
+    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
+
+    def f(t, a):
+        return signal.sosfiltfilt(sos, a) if a.size > 15 else a
+    from .residuals import per_recording
+    return per_recording(table, f, np.nan_to_num(x))
+
+
+def torque_lag(table: ResidualTable, mask: np.ndarray, max_lag_s: float = 0.2,
+               cutoff_hz: float = 3.0) -> float:
+    """Lag of the measured against the modelled torque rate [s] (> 0: measured is late).
+
+    Cross-correlates d/dt(TQ1_meas − TQ2_meas) with d/dt(TQ1_model − TQ2_model + m·D), both
+    low-passed at ``cutoff_hz`` without phase shift (the derivative of sensor noise would
+    swamp the peak), and refines the peak by a parabola through its neighbours.
+    """
+    fs = _sample_rate(table)
+    L = max(2, int(round(max_lag_s * fs)))
+    a = time_derivative(table, _lowpass(table, table.tq1_meas - table.tq2_meas, cutoff_hz))
+    b = time_derivative(table, _lowpass(table, table.tq1_model - table.tq2_model
+                                        + table.load * table.denominator, cutoff_hz))
+    lags, rho = _xcorr(a, b, mask, table.recording_id, L)
+    i = int(np.argmax(rho))
+    if 0 < i < rho.size - 1:
+        y0, y1, y2 = rho[i - 1], rho[i], rho[i + 1]
+        d = y0 - 2 * y1 + y2
+        off = 0.5 * (y0 - y2) / d if d != 0 else 0.0
+    else:
+        off = 0.0
+    return float((lags[i] + off) / fs)
+
+
+# ------------------------------------------------------------------------------------------
+# which
+# ------------------------------------------------------------------------------------------
+@dataclass
+class _Design:
+    name: str
+    params: dict
+    X: np.ndarray          # (n_usable, k) payload domain [kg per coefficient unit]
+    names: list
+
+
+def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Signature]
+             ) -> dict[str, list[_Design]]:
+    D = table.denominator[rows]
+    out: dict[str, list[_Design]] = {}
+    for name, sig in candidates.items():
+        lst = []
+        for params in sig.grid:
+            X, names = signature_columns(sig, table, params)
+            X = X[rows] / D[:, None]
+            keep = np.sqrt(np.mean(X ** 2, axis=0)) > 0 if X.size else np.zeros(0, bool)
+            if not keep.any():
+                continue
+            lst.append(_Design(name, dict(params), X[:, keep], [n for n, k in zip(
+                names, keep, strict=True) if k]))
+        if lst:
+            out[name] = lst
+    return out
+
+
+def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares by scaled normal equations (pseudo-inverse for rank deficiency)."""
+    if X.shape[1] == 0:
+        return np.zeros(0)
+    s = np.sqrt(np.mean(X ** 2, axis=0))
+    s[s == 0] = 1.0
+    Z = X / s
+    G = Z.T @ Z
+    b, *_ = np.linalg.lstsq(G, Z.T @ y, rcond=1e-12)
+    return b / s
+
+
+class _CrossValidator:
+    """Least-squares fits per fold from Gram matrices summed over sample *atoms*.
+
+    An atom is the set of usable samples with the same held-out fold and the same training
+    membership in every fold (guard bands make the latter differ from "not held out"). A fold's
+    training Gram matrix is the sum over the atoms that are in its training set, so one pass
+    over the data serves all folds; no held-out or guard sample enters a fold's fit.
+    """
+
+    def __init__(self, y: np.ndarray, folds, fit_log=None):
+        self.y = y
+        n, K = y.size, len(folds)
+        self.K = K
+        self.test = [np.asarray(te) for _, te in folds]
+        member = np.zeros((n, K), bool)
+        test_fold = np.full(n, -1)
+        for k, (tr, te) in enumerate(folds):
+            member[tr, k] = True
+            test_fold[te] = k
+        key = test_fold + 1 + (K + 1) * (member @ (1 << np.arange(K)))
+        uk, inv = np.unique(key, return_inverse=True)
+        self.atoms = [np.flatnonzero(inv == i) for i in range(uk.size)]
+        self.atom_in_train = np.array([member[a[0]] for a in self.atoms]).reshape(-1, K)
+        self.yy = np.array([float(np.dot(y[a], y[a])) for a in self.atoms])
+        self.fit_log = fit_log
+        self.train_sets = [np.flatnonzero(member[:, k]) for k in range(K)]
+
+    def _stats(self, Z):
+        G = np.array([Z[a].T @ Z[a] for a in self.atoms])
+        g = np.array([Z[a].T @ self.y[a] for a in self.atoms])
+        return G, g
+
+    @staticmethod
+    def _solve(G, g):
+        d = np.sqrt(np.clip(np.diag(G), 0, None))
+        d[d == 0] = 1.0
+        b, *_ = np.linalg.lstsq(G / np.outer(d, d), g / d, rcond=1e-12)
+        return b / d
+
+    def predict(self, Xs: Sequence[np.ndarray]):
+        """Out-of-fold predictions and the summed training SSE of the joint design."""
+        Z = np.hstack(Xs) if len(Xs) > 1 else Xs[0]
+        G, g = self._stats(Z)
+        pred = np.zeros(self.y.size)
+        sse = 0.0
+        for k in range(self.K):
+            w = self.atom_in_train[:, k]
+            Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
+            b = self._solve(Gk, gk)
+            if self.fit_log is not None:
+                self.fit_log.append(self.train_sets[k])
+            pred[self.test[k]] = Z[self.test[k]] @ b
+            sse += float(self.yy[w].sum() - 2 * b @ gk + b @ Gk @ b)
+        return pred, sse
+
+    def fit_all(self, Xs: Sequence[np.ndarray]):
+        """Coefficients and SSE of the joint design on all usable samples."""
+        Z = np.hstack(Xs) if len(Xs) > 1 else Xs[0]
+        G, g = self._stats(Z)
+        Ga, ga = G.sum(axis=0), g.sum(axis=0)
+        b = self._solve(Ga, ga)
+        return b, float(self.yy.sum() - 2 * b @ ga + b @ Ga @ b)
+
+    def cv_candidate(self, fixed: Sequence[np.ndarray], cand: Sequence[_Design]):
+        """Out-of-fold predictions of fixed + candidate, the grid value chosen per fold on the
+        training data (training SSE)."""
+        if len(cand) == 1:
+            return self.predict(list(fixed) + [cand[0].X])[0]
+        best_pred = np.zeros(self.y.size)
+        best_sse = np.full(self.K, np.inf)
+        for d in cand:
+            Z = np.hstack(list(fixed) + [d.X])
+            G, g = self._stats(Z)
+            for k in range(self.K):
+                w = self.atom_in_train[:, k]
+                Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
+                b = self._solve(Gk, gk)
+                if self.fit_log is not None:
+                    self.fit_log.append(self.train_sets[k])
+                sse = float(self.yy[w].sum() - 2 * b @ gk + b @ Gk @ b)
+                if sse < best_sse[k]:
+                    best_sse[k] = sse
+                    best_pred[self.test[k]] = Z[self.test[k]] @ b
+        return best_pred
+
+    def best_design(self, fixed: Sequence[np.ndarray], cand: Sequence[_Design]) -> _Design:
+        """The grid value with the smallest SSE on all usable samples."""
+        if len(cand) == 1:
+            return cand[0]
+        return min(cand, key=lambda d: self.fit_all(list(fixed) + [d.X])[1])
+
+
+@dataclass
+class CandidateScore:
+    """Held-out score of one candidate at one step of the selection.
+
+    Attributes
+    ----------
+    effect : str
+    params : dict
+        Grid parameters chosen on all data (for the report).
+    gain : float
+        Held-out explained-variance gain over the current model (fraction of Σe²).
+    p_value : float
+        One-sided block t-test p-value of the gain.
+    significant : bool
+    n_columns : int
+    """
+
+    effect: str
+    params: dict
+    gain: float
+    p_value: float
+    significant: bool
+    n_columns: int
+
+
+def _block_gain(y, pred_old, pred_new, blocks):
+    r_old = (y - pred_old) ** 2
+    r_new = (y - pred_new) ** 2
+    ub, inv = np.unique(blocks, return_inverse=True)
+    g = np.bincount(inv, weights=r_old - r_new, minlength=ub.size)
+    return g
+
+
+def _p_value(g: np.ndarray, n_draws: int = 20000, seed: int = 12345) -> float:
+    """One-sided sign-flip randomisation p-value of mean(g) > 0 (block gains g).
+
+    Under the null the candidate carries no information about held-out blocks, so each
+    block's gain is as likely negative as positive (out-of-sample it is even biased
+    negative: the test is conservative). The smallest attainable p is 1/(n_draws + 1), and
+    not below 2**-B for B blocks.
+    """
+    g = np.asarray(g, float)
+    if g.size < 3:
+        return 1.0
+    obs = float(np.mean(g))
+    if obs <= 0:
+        return 1.0
+    rng = np.random.default_rng(seed)
+    signs = rng.choice(np.array([-1.0, 1.0]), size=(n_draws, g.size))
+    null = signs @ g / g.size
+    return float((1 + np.count_nonzero(null >= obs - 1e-12 * abs(obs))) / (n_draws + 1))
+
+
+def _r2_in_span(c: np.ndarray, X: np.ndarray) -> float:
+    ss = float(np.dot(c, c))
+    if ss == 0 or X.shape[1] == 0:
+        return 0.0
+    b = _lstsq(X, c)
+    r = c - X @ b
+    return 1.0 - float(np.dot(r, r)) / ss
+
+
+def canonical_correlation(XA: np.ndarray, XB: np.ndarray) -> float:
+    """First canonical correlation (uncentred) between two column spaces, in [0, 1].
+
+    Computed from the Gram matrices: the largest singular value of
+    G_AA^{-1/2} G_AB G_BB^{-1/2} (pseudo-inverse square roots for rank-deficient sets).
+    """
+    if XA.shape[1] == 0 or XB.shape[1] == 0:
+        return 0.0
+
+    def isqrt(X):
+        Z = X / (np.sqrt(np.mean(X ** 2, axis=0)) + 1e-300)
+        w, V = np.linalg.eigh(Z.T @ Z)
+        keep = w > w.max() * 1e-10
+        return Z, V[:, keep] / np.sqrt(w[keep])
+    ZA, WA = isqrt(XA)
+    ZB, WB = isqrt(XB)
+    M = WA.T @ (ZA.T @ ZB) @ WB
+    return float(min(1.0, np.linalg.svd(M, compute_uv=False)[0]))
+
+
+def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
+    """Backward elimination, then swaps: drop a selected effect, or replace it by a candidate
+    with fewer columns, when the joint model's held-out block errors are not clearly worse
+    (one-standard-error rule).
+
+    Greedy selection with an effect still missing can prefer a superset signature that soaks
+    up part of the missing effect; with all effects in, the leaner one is as good.
+    """
+    selected = list(selected)
+
+    def block_sse(ds):
+        p = cv.predict([d.X for d in ds])[0] if ds else np.zeros(y.size)
+        ub, inv = np.unique(blocks, return_inverse=True)
+        return np.bincount(inv, weights=(y - p) ** 2, minlength=ub.size)
+
+    def not_worse(diff):
+        se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
+        return float(np.mean(diff)) <= se
+
+    # backward elimination: drop an effect the others make redundant
+    while len(selected) > 1:
+        base = block_sse(selected)
+        drops = []
+        for i in range(len(selected)):
+            diff = block_sse(selected[:i] + selected[i + 1:]) - base
+            if not_worse(diff):
+                drops.append((float(diff.mean()), i))
+        if not drops:
+            break
+        selected.pop(min(drops)[1])
+    for i in range(len(selected)):
+        base = block_sse(selected)
+        others = selected[:i] + selected[i + 1:]
+        best = None
+        for name, cand in designs.items():
+            if any(d.name == name for d in selected):
+                continue
+            d_new = cv.best_design([d.X for d in others], cand)
+            if d_new.X.shape[1] >= selected[i].X.shape[1]:
+                continue
+            trial = selected[:i] + [d_new] + selected[i + 1:]
+            diff = block_sse(trial) - base
+            if not_worse(diff) and (best is None or diff.sum() < best[1]):
+                best = (d_new, float(diff.sum()))
+        if best is not None:
+            selected[i] = best[0]
+    return selected
+
+
+def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray]) -> str:
+    """One-standard-error rule: the significant candidate with the fewest columns among
+    those whose block gains are not clearly below the best's (mean difference < its standard
+    error over blocks); ties by gain."""
+    best = scores[0]
+    gb = gains[best.effect]
+    pool = []
+    for c in scores:
+        if not c.significant:
+            continue
+        diff = gb - gains[c.effect]
+        se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
+        if float(np.mean(diff)) <= se:
+            pool.append(c)
+    return min(pool, key=lambda c: (c.n_columns, -c.gain)).effect
+
+
+@dataclass
+class Diagnosis:
+    """Result of :func:`diagnose` (data only; :func:`~dynweisys.gap.report.write_report` draws it).
+
+    Attributes
+    ----------
+    capacity : float
+        Machine capacity [kg] for the % figures.
+    stages : dict
+        RMS of the stage residuals (``r_j1``, ``r_j2``, ``r_diff`` [N m], ``e``,
+        ``payload_error`` [kg]).
+    where : list of dict
+        :func:`where_table` rows.
+    spectrum : dict
+        :func:`residual_spectrum`.
+    xcorr : list of dict
+        :func:`cross_correlations`.
+    torque_lag_s : float
+        :func:`torque_lag` [s].
+    ranking : list of CandidateScore
+        All candidates alone against no correction, best first.
+    steps : list of list of CandidateScore
+        The scores at each step of the greedy selection.
+    selected : list of str
+        Effects selected, in order.
+    correction : Correction
+        Fitted on all usable data (jointly for the selected effects).
+    magnitudes : list of dict
+        Per selected effect: ``effect``, ``params``, ``coefficients`` (dict column → value),
+        ``rms_kg`` and ``max_kg`` of its contribution to the payload error.
+    indistinguishable : dict
+        Selected effect → list of (candidate, R²) whose columns reproduce its contribution.
+    collinear_groups : list of list of str
+        Each selected effect with the candidates it cannot be told apart from.
+    cca : ndarray (k, k) and cca_names : list of str
+        First canonical correlation between candidate column spaces.
+    unexplained_fraction : float
+        Held-out remaining Σe² / initial Σe² after the selected corrections.
+    structured_unexplained_fraction : float
+        Same with the white-noise floor removed.
+    noise_floor_kg : float
+        Estimated white-noise RMS of e [kg].
+    left_unexplained : bool
+    messages : list of str
+        Plain-language findings.
+    shrink : list of dict
+        Held-out payload errors before/after per effect alone and cumulatively.
+    series : dict
+        ``time``, ``recording_id``, ``e``, ``e_corrected`` (held-out), ``usable`` for the plots.
+    settings : dict
+    """
+
+    capacity: float
+    stages: dict
+    where: list
+    spectrum: dict
+    xcorr: list
+    torque_lag_s: float
+    ranking: list
+    steps: list
+    selected: list
+    correction: Correction
+    magnitudes: list
+    indistinguishable: dict
+    collinear_groups: list
+    cca: np.ndarray
+    cca_names: list
+    unexplained_fraction: float
+    structured_unexplained_fraction: float
+    noise_floor_kg: float
+    left_unexplained: bool
+    messages: list
+    shrink: list
+    series: dict = field(default_factory=dict)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def top(self) -> list[str]:
+        """Candidates by single-candidate held-out gain, best first."""
+        return [c.effect for c in self.ranking]
+
+
+def _white_noise_var(e: np.ndarray, ok: np.ndarray, rid: np.ndarray) -> float:
+    """Variance of the white part of e from first differences of adjacent usable samples."""
+    d = np.diff(e)
+    good = ok[1:] & ok[:-1] & (rid[1:] == rid[:-1])
+    return float(np.mean(d[good] ** 2) / 2) if good.any() else 0.0
+
+
+def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 2000.0, *,
+             candidates: Mapping[str, Signature] | Iterable[str] | None = None,
+             block_s: float = 10.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
+             min_gain: float = 0.01, max_effects: int = 3, indistinguishable_r2: float = 0.9,
+             unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
+             cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None) -> Diagnosis:
+    """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
+
+    Parameters
+    ----------
+    tables : ResidualTable or iterable of ResidualTable
+        Recordings with known payload (test weight or 0 for empty); concatenated.
+    capacity : float
+        Machine capacity for the % figures [kg].
+    candidates : mapping name → Signature, or names, optional
+        Default: all of :data:`~dynweisys.gap.signatures.SIGNATURES`.
+    block_s, n_folds, guard_s, seed
+        Block cross-validation (:func:`block_folds`) [s, -, s, -].
+    alpha : float
+        Family-wise significance level (Bonferroni over the candidates).
+    min_gain : float
+        Smallest held-out EV gain worth selecting (fraction).
+    max_effects : int
+        Most effects the greedy selection adds.
+    indistinguishable_r2 : float
+        R² above which a candidate reproduces a selected effect's contribution.
+    unexplained_threshold : float
+        Structured remaining fraction above which the residual is left unexplained.
+    min_denominator : float
+        Samples with |D| below this are not used [N m/kg].
+    cycle_s : float
+        Longest working cycle for the per-cycle median [s].
+    fit_log : list, optional
+        If given, every training index set used by a held-out fit is appended (indices into
+        the usable samples' order; see ``settings['usable_index']``): the tests prove the
+        held-out blocks stay out of every fit.
+
+    Returns
+    -------
+    Diagnosis
+
+    Examples
+    --------
+    >>> from dynweisys.gap.harness import synthetic_table, inject
+    >>> base = synthetic_table(seed=1, n_recordings=2, duration=60.0)
+    >>> tb = inject(base, "extra_boom_mass", [1.0, -0.4], magnitude_kg=15.0, seed=2)
+    >>> d = diagnose(tb, 2000.0)
+    >>> d.selected[0]
+    'extra_boom_mass'
+    """
+    table = ResidualTable.concat([tables] if isinstance(tables, ResidualTable) else list(tables))
+    if candidates is None:
+        cands = dict(SIGNATURES)
+    elif isinstance(candidates, Mapping):
+        cands = dict(candidates)
+    else:
+        cands = {k: SIGNATURES[k] for k in candidates}
+    st = stage_residuals(table)
+    e_all = st["e"]
+    usable = _usable(table, e_all, min_denominator)
+    rows = np.flatnonzero(usable)
+    y = e_all[rows]
+    ss0 = float(np.sum(y ** 2))
+    folds_full = block_folds(table, usable, block_s=block_s, n_folds=n_folds, guard_s=guard_s,
+                             seed=seed)
+    pos = np.full(len(table), -1)
+    pos[rows] = np.arange(rows.size)
+    folds = [(pos[f.train], pos[f.test]) for f in folds_full]
+    blocks = block_ids(table, block_s)[rows]
+    designs = _designs(table, rows, cands)
+    cycles = cycle_ids(table, usable, cycle_s)[rows]
+
+    # -- single-candidate ranking and greedy selection ------------------------------------
+    selected: list[_Design] = []
+    pred_sel = np.zeros(y.size)
+    steps: list[list[CandidateScore]] = []
+    single_pred: dict[str, np.ndarray] = {}
+    cumulative: list[tuple[str, np.ndarray]] = []
+    n_cand = max(1, len(designs))
+    cv = _CrossValidator(y, folds, fit_log)
+    for step in range(max(1, max_effects)):
+        fixed = [d.X for d in selected]
+        scores, preds = [], {}
+        for name, cand in designs.items():
+            if any(d.name == name for d in selected):
+                continue
+            p = cv.cv_candidate(fixed, cand)
+            g = _block_gain(y, pred_sel, p, blocks)
+            gain = float(np.sum(g)) / ss0 if ss0 > 0 else 0.0
+            pv = _p_value(g)
+            best = cv.best_design(fixed, cand)
+            scores.append(CandidateScore(name, best.params, gain, pv,
+                                         bool(pv < alpha / n_cand and gain >= min_gain),
+                                         best.X.shape[1]))
+            preds[name] = (p, best, g)
+            if step == 0:
+                single_pred[name] = p
+        scores.sort(key=lambda s: -s.gain)
+        steps.append(scores)
+        if not scores or not scores[0].significant or len(selected) >= max_effects:
+            break
+        top = _parsimonious(scores, {k: v[2] for k, v in preds.items()})
+        pred_sel, best, _ = preds[top]
+        selected.append(best)
+        cumulative.append((top, pred_sel.copy()))
+    ranking = steps[0] if steps else []
+    if len(selected) > 1:
+        selected = _swap_pass(cv, y, blocks, selected, designs)
+        cumulative = []
+        for i in range(len(selected)):
+            p, _ = cv.predict([d.X for d in selected[:i + 1]])
+            cumulative.append((selected[i].name, p))
+        pred_sel = cumulative[-1][1]
+
+    # -- final joint fit -------------------------------------------------------------------
+    Xs = [d.X for d in selected]
+    beta = cv.fit_all(Xs)[0] if Xs else np.zeros(0)
+    terms, magnitudes, k0 = [], [], 0
+    full_cols = {}
+    for d in selected:
+        X_full, names_full = signature_columns(cands[d.name], table, d.params)
+        full_cols[d.name] = names_full
+        b_sel = beta[k0:k0 + d.X.shape[1]]
+        k0 += d.X.shape[1]
+        coef = np.zeros(len(names_full))
+        for nm, b in zip(d.names, b_sel, strict=True):
+            coef[names_full.index(nm)] = b
+        terms.append(CorrectionTerm(d.name, d.params, coef, tuple(names_full)))
+        contrib = d.X @ b_sel
+        magnitudes.append({"effect": d.name, "params": d.params,
+                           "coefficients": dict(zip(names_full, coef.tolist(), strict=True)),
+                           "rms_kg": float(np.sqrt(np.mean(contrib ** 2))),
+                           "max_kg": float(np.max(np.abs(contrib)))})
+    correction = Correction(tuple(terms))
+
+    # -- indistinguishable candidates ------------------------------------------------------
+    indist: dict[str, list] = {}
+    k0 = 0
+    for d in selected:
+        contrib = d.X @ beta[k0:k0 + d.X.shape[1]]
+        k0 += d.X.shape[1]
+        lst = []
+        for name, cand in designs.items():
+            if name == d.name:
+                continue
+            r2 = max(_r2_in_span(contrib, c.X) for c in cand)
+            if r2 >= indistinguishable_r2:
+                lst.append((name, r2))
+        indist[d.name] = sorted(lst, key=lambda t: -t[1])
+    groups = [[k] + [n for n, _ in v] for k, v in indist.items() if v]
+    names = list(designs)
+    reps = {nm: cv.best_design([], designs[nm]).X for nm in names}
+    cca = np.eye(len(names))
+    for i in range(len(names)):
+        for j in range(i + 1, len(names)):
+            cca[i, j] = cca[j, i] = canonical_correlation(reps[names[i]], reps[names[j]])
+
+    # -- unexplained -----------------------------------------------------------------------
+    ok_all = np.zeros(len(table), bool)
+    ok_all[rows] = True
+    noise_var = _white_noise_var(e_all, ok_all, table.recording_id)
+    remaining = float(np.mean((y - pred_sel) ** 2)) if y.size else 0.0
+    ms0 = ss0 / y.size if y.size else 0.0
+    unexpl = remaining / ms0 if ms0 > 0 else 0.0
+    struct = max(0.0, remaining - noise_var) / ms0 if ms0 > 0 else 0.0
+    messages = []
+    n_blocks = int(np.unique(blocks).size)
+    if 2.0 ** -n_blocks >= alpha / n_cand:
+        messages.append(f"Only {n_blocks} time blocks: no candidate can reach significance "
+                        f"(p ≥ 2^-{n_blocks} > α/k = {alpha / n_cand:.2g}); record more or "
+                        "shorten block_s.")
+    if not selected:
+        messages.append("No candidate explains a significant part of the held-out residual.")
+    left = struct > unexplained_threshold
+    if left:
+        messages.append(f"{100 * struct:.0f} % of the residual's mean square is structured "
+                        "(above the white-noise floor) and unexplained by the candidates.")
+    for k, v in indist.items():
+        if v:
+            messages.append(f"{k} cannot be told apart from " + ", ".join(
+                f"{n} (R²={r:.2f})" for n, r in v) + " on these data.")
+    xc = cross_correlations(table, e_all, ok_all)
+    for r in sorted([r for r in xc if r["misaligned"]], key=lambda r: -abs(r["rho_best"]))[:2]:
+        if r["misaligned"]:
+            messages.append(f"Residual correlates best with {r['input']} at a lag of "
+                            f"{1000 * r['best_lag_s']:.0f} ms (ρ={r['rho_best']:.2f} vs "
+                            f"{r['rho_0']:.2f} at 0): time misalignment?")
+
+    # -- shrink ----------------------------------------------------------------------------
+    before = error_metrics(y, cycles, capacity)
+    shrink = [{"step": "before", "effect": "-", "mode": "none", **before,
+               "closed_kg": 0.0, "closed_pct": 0.0}]
+
+    def row(label, mode, pred):
+        m = error_metrics(y - pred, cycles, capacity)
+        return {"step": label, "effect": label, "mode": mode, **m,
+                "closed_kg": before["rms_kg"] - m["rms_kg"],
+                "closed_pct": 100 * (1 - m["rms_kg"] / before["rms_kg"])
+                if before["rms_kg"] > 0 else 0.0}
+    for name, _ in cumulative:
+        shrink.append(row(name, "alone", single_pred[name]))
+    for i, (name, p) in enumerate(cumulative):
+        shrink.append(row(" + ".join(n for n, _ in cumulative[:i + 1]), "cumulative", p))
+        shrink[-1]["effect"] = name
+
+    e_corr = np.full(len(table), np.nan)
+    e_corr[rows] = y - pred_sel
+    stages = {k: float(np.sqrt(np.nanmean(v[usable] ** 2))) if np.isfinite(v[usable]).any()
+              else np.nan for k, v in st.items() if k in ("r_j1", "r_j2", "r_diff", "e",
+                                                           "payload_error")}
+    return Diagnosis(
+        capacity=capacity, stages=stages, where=where_table(table, usable),
+        spectrum=residual_spectrum(table, e_all, usable), xcorr=xc,
+        torque_lag_s=torque_lag(table, usable), ranking=ranking, steps=steps,
+        selected=[d.name for d in selected], correction=correction, magnitudes=magnitudes,
+        indistinguishable=indist, collinear_groups=groups, cca=cca, cca_names=names,
+        unexplained_fraction=unexpl, structured_unexplained_fraction=struct,
+        noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
+        messages=messages, shrink=shrink,
+        series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
+                "e_corrected": e_corr, "usable": usable,
+                "recording_names": table.recording_names},
+        settings={"block_s": block_s, "n_folds": n_folds, "guard_s": guard_s, "alpha": alpha,
+                  "min_gain": min_gain, "max_effects": max_effects, "seed": seed,
+                  "indistinguishable_r2": indistinguishable_r2, "n_samples": int(rows.size),
+                  "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
+                  "folds": folds},
+    )

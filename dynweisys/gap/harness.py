@@ -1,0 +1,441 @@
+"""Withheld-effect evaluation of the gap diagnosis.
+
+A run switches one effect (or two) on at a random magnitude that the diagnosis is not told,
+weighs the recording, diagnoses the residual table and checks whether the diagnosis names the
+effect. "No effect" runs must not be blamed on anything. The harness is written against two
+callables so that it can be driven by the real plant and Weigher, or by a fake plant:
+
+``simulate(effects, magnitude, seed) -> recording``
+    ``effects`` is a tuple of effect names (empty: no effect), ``magnitude`` a draw in
+    ``magnitude_range`` that the callable interprets (the fake plant: RMS payload error [kg];
+    :func:`plant_simulator`: position in the registry's parameter ranges, 0…1).
+``weigh(recording) -> ResidualTable``
+    The estimator with known test payload (what a user has).
+
+This is the only module of :mod:`dynweisys.gap` that may run the plant (:func:`plant_simulator`
+imports :mod:`dynweisys.sim` inside the function); the diagnosis itself never sees the truth
+beyond the known payload.
+
+Targets (:data:`TARGETS`): top-1 identification ≥ 90 %, held-out shrink ≥ 50 %, both effects of a
+pair among the first two selected ≥ 80 %, no-effect runs blamed on nothing ≥ 90 %.
+
+Examples
+--------
+>>> res = run_benchmark(*fake_plant(duration=60.0, n_recordings=3),
+...                     effects=["inertia_error"], n_null=1, pairs=(), seed=3)
+>>> res.summary()["top1"]
+1.0
+"""
+
+from __future__ import annotations
+
+import time as _time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .diagnose import Diagnosis, diagnose
+from .residuals import GRAVITY, ResidualTable
+from .signatures import SIGNATURES, signature_columns
+
+__all__ = [
+    "TARGETS",
+    "synthetic_table",
+    "inject",
+    "fake_plant",
+    "plant_simulator",
+    "BenchmarkRun",
+    "BenchmarkResult",
+    "run_benchmark",
+    "benchmark_main",
+]
+
+#: Benchmark targets (fractions).
+TARGETS = {"top1": 0.90, "shrink": 0.50, "pairs_top2": 0.80, "null_clean": 0.90}
+
+#: Reduced-model constants of the synthetic loader (Table A.2, eq. A.13): m_Sum [kg],
+#: CoG distance from J1 [m], Θ_Sum [kg m²], |r_N| [m].
+_M_SUM, _R_COG, _THETA, _R_N = 541.5, 1.776, 339.98, 2.95
+
+
+def _moves(rng, t, low, high, speed_range, hold_range):
+    """Piecewise holds and smooth (cosine) moves between random targets [rad]."""
+    x = np.empty_like(t)
+    cur = rng.uniform(low, high)
+    i = 0
+    n = t.size
+    dt = t[1] - t[0]
+    while i < n:
+        h = int(rng.uniform(*hold_range) / dt)
+        x[i:i + h] = cur
+        i += h
+        if i >= n:
+            break
+        tgt = rng.uniform(low, high)
+        dur = max(abs(tgt - cur) / rng.uniform(*speed_range), 0.3)
+        m = int(dur / dt)
+        s = 0.5 - 0.5 * np.cos(np.pi * np.arange(1, m + 1) / m)
+        x[i:i + m] = cur + (tgt - cur) * s[:max(0, min(m, n - i))]
+        i += m
+        cur = tgt
+    return x
+
+
+def synthetic_table(seed: int = 0, n_recordings: int = 3, duration: float = 60.0,
+                    rate: float = 100.0, payloads: Sequence[float] = (0.0, 1024.0, 306.0, 1524.0),
+                    white_kg: float = 4.0, colored_kg: float = 2.0, colored_tau: float = 0.5
+                    ) -> ResidualTable:
+    """A plausible residual table of an ideal estimator (no effect) plus noise.
+
+    The loader is the thesis' reduced model (m_Sum, Θ_Sum, eq. A.13) moving its boom and tool
+    between random poses; the noise on the payload error is white (``white_kg`` RMS) plus
+    AR(1) with time constant ``colored_tau`` (``colored_kg`` RMS) [kg, s].
+
+    Returns
+    -------
+    ResidualTable
+        ``payload_true`` from ``payloads`` (one per recording, cycled), levers of 0.4 m (boom)
+        and 0.25 m (bucket, at J2), seal loads from the pressures.
+    """
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in range(n_recordings):
+        t = np.arange(0.0, duration, 1.0 / rate)
+        n = t.size
+        m = float(payloads[r % len(payloads)])
+        pbm = _moves(rng, t, -0.6, 0.5, (0.15, 0.45), (0.8, 3.0))
+        p4 = _moves(rng, t, -0.5, 0.6, (0.2, 0.6), (1.0, 4.0))
+        tilt = np.radians(2.0) * np.sin(2 * np.pi * t / rng.uniform(20, 40) + rng.uniform(0, 6))
+        dpbm, dp4 = np.gradient(pbm, t), np.gradient(p4, t)
+        ddpbm, ddp4 = np.gradient(dpbm, t), np.gradient(dp4, t)
+        pg = pbm + tilt
+        D = _R_N * (GRAVITY * np.cos(pg) + _R_N * 0.2 * ddpbm)
+        tq1m = _M_SUM * GRAVITY * _R_COG * np.cos(pg + 0.17) + _THETA * ddpbm
+        tq2m = 150.0 * GRAVITY * 0.45 * np.cos(pg + p4 + 0.3) + 25.0 * (ddpbm + ddp4)
+        a = np.exp(-1.0 / (rate * colored_tau))
+        w = rng.normal(0, colored_kg * np.sqrt(1 - a * a), n)
+        c = np.empty(n)
+        c[0] = rng.normal(0, colored_kg)
+        for i in range(1, n):
+            c[i] = a * c[i - 1] + w[i]
+        noise = rng.normal(0, white_kg, n) + c
+        n2 = rng.normal(0, 30.0, n)
+        tq2 = tq2m + n2
+        tq1 = tq1m + m * D + n2 + D * noise
+        v_b = -0.45 * dpbm
+        v_u = 0.35 * dp4
+        F_b = (tq1 - tq2) / 0.4
+        F_u = tq2 / 0.25
+        A_a, A_b = 2 * np.pi * 0.04 ** 2, 2 * np.pi * (0.04 ** 2 - 0.025 ** 2)
+        pr = {}
+        slow = 1.0 + 0.5 * np.sin(2 * np.pi * t / rng.uniform(7, 13) + rng.uniform(0, 6))
+        for fn, F, v in (("boom", F_b, v_b), ("bucket", F_u, v_u)):
+            p_b = 4e5 * slow + 6e5 * np.clip(-v / 0.1, 0, 1.5)
+            pr[f"p_{fn}_a"] = np.clip((F + p_b * A_b) / A_a, 1e5, None)
+            pr[f"p_{fn}_b"] = p_b
+        d = {
+            "time": t, "payload_true": np.full(n, m), "payload_est": m + noise,
+            "tq1_meas": tq1, "tq2_meas": tq2, "tq1_model": tq1m, "tq2_model": tq2m,
+            "denominator": D, "phi_bm": pbm, "phi_4": p4, "dphi_bm": dpbm, "dphi_4": dp4,
+            "ddphi_bm": ddpbm, "ddphi_4": ddp4, "tilt": tilt,
+            "stroke_boom": 1.2 - 0.45 * pbm, "stroke_bucket": 1.4 + 0.35 * p4,
+            "v_boom": v_b, "v_bucket": v_u,
+            "seal_piston_boom": 2.0e-4 * np.abs(pr["p_boom_a"] - pr["p_boom_b"]) * 10,
+            "seal_rod_boom": 1.0e-3 * pr["p_boom_b"],
+            "seal_piston_bucket": 2.0e-4 * np.abs(pr["p_bucket_a"] - pr["p_bucket_b"]) * 10,
+            "seal_rod_bucket": 1.0e-3 * pr["p_bucket_b"],
+            "lever_j1_boom": np.full(n, 0.4), "lever_j2_bucket": np.full(n, 0.25),
+            "s3_ax": GRAVITY * np.sin(pg), "s3_az": GRAVITY * np.cos(pg), "s3_gy": dpbm,
+            **pr,
+        }
+        out.append(ResidualTable.from_dict(d, recording_name=f"synthetic{seed}_{r}"))
+    return ResidualTable.concat(out)
+
+
+def inject(table: ResidualTable, effect: str, coefficients=None, *, params=None,
+           magnitude_kg: float | None = None, seed: int = 0, return_coefficients: bool = False):
+    """Add an effect's signature with known coefficients to a table (the fake plant).
+
+    Parameters
+    ----------
+    table : ResidualTable
+    effect : str
+        Key of :data:`~dynweisys.gap.signatures.SIGNATURES`.
+    coefficients : array_like (k,), optional
+        Direction (or values) of the coefficients; default a seeded random direction.
+    params : dict, optional
+        Grid parameters (default: the middle of the signature's grid).
+    magnitude_kg : float, optional
+        If given, the coefficients are scaled so that the contribution to the payload error has
+        this RMS over the valid samples [kg].
+    seed : int
+    return_coefficients : bool
+        Also return the coefficients actually injected.
+
+    Returns
+    -------
+    ResidualTable (and ndarray (k,) if ``return_coefficients``)
+        TQ1_meas raised by the contribution [N m], payload_est by contribution / D [kg].
+    """
+    sig = SIGNATURES[effect]
+    if params is None:
+        params = sig.grid[len(sig.grid) // 2]
+    X, _ = signature_columns(sig, table, params)
+    if coefficients is None:
+        coefficients = np.random.default_rng(seed).normal(size=X.shape[1])
+    b = np.asarray(coefficients, float).copy()
+    c = X @ b
+    D = table.denominator
+    if magnitude_kg is not None:
+        ok = table.valid & np.isfinite(c / D)
+        rms = float(np.sqrt(np.mean((c[ok] / D[ok]) ** 2)))
+        if rms == 0:
+            raise ValueError(f"signature of {effect!r} is zero on this table")
+        b *= magnitude_kg / rms
+        c = X @ b
+    out = replace(table, tq1_meas=table.tq1_meas + c, payload_est=table.payload_est + c / D)
+    return (out, b) if return_coefficients else out
+
+
+def fake_plant(duration: float = 60.0, n_recordings: int = 3, rate: float = 100.0,
+               noise_kg: float = 4.0, registry: Iterable[str] | None = None
+               ) -> tuple[Callable, Callable]:
+    """``(simulate, weigh)`` for the harness from :func:`synthetic_table` and :func:`inject`.
+
+    ``simulate(effects, magnitude, seed)`` injects each effect's signature (random coefficient
+    direction and grid parameter, drawn from ``seed``) with an RMS payload contribution of
+    ``magnitude`` [kg] and returns the table; ``weigh`` is the identity.
+    """
+    names = list(registry) if registry is not None else list(SIGNATURES)
+
+    def simulate(effects, magnitude, seed):
+        rng = np.random.default_rng(seed)
+        tb = synthetic_table(seed=int(rng.integers(1 << 31)), n_recordings=n_recordings,
+                             duration=duration, rate=rate, white_kg=noise_kg,
+                             colored_kg=noise_kg / 2)
+        for eff in effects:
+            if eff not in names:
+                raise KeyError(eff)
+            grid = SIGNATURES[eff].grid
+            params = grid[int(rng.integers(len(grid)))]
+            tb = inject(tb, eff, params=params, magnitude_kg=magnitude,
+                        seed=int(rng.integers(1 << 31)))
+        return tb
+
+    def weigh(recording):
+        return recording
+
+    return simulate, weigh
+
+
+def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) -> Callable:
+    """``simulate(effects, magnitude, seed)`` running the plant (:mod:`dynweisys.sim`).
+
+    ``magnitude`` in [0, 1] places every parameter of the switched-on effects in the
+    registry's range (log-uniform parameters on a log scale). Returns ``(Recording,
+    GroundTruth)``; the ``weigh`` callable given to :func:`run_benchmark` must build the
+    residual table with only the known payload from it.
+
+    Parameters
+    ----------
+    scenario_factory : callable, optional
+        ``scenario_factory(seed) -> Scenario`` (default :func:`dynweisys.sim.scenarios.working_cycle`).
+    **plant_kwargs
+        Passed to :class:`dynweisys.sim.plant.Plant`.
+    """
+    def simulate(effects, magnitude, seed):
+        from dynweisys.effects import get_effect
+        from dynweisys.sim import scenarios
+        from dynweisys.sim.effects import PlantEffects
+        from dynweisys.sim.plant import Plant
+
+        u = float(np.clip(magnitude, 0.0, 1.0))
+        pe = PlantEffects()
+        for name in effects:
+            vals = {}
+            for p in get_effect(name).parameters:
+                if p.distribution == "loguniform":
+                    vals[p.field] = float(np.exp(np.log(p.low) + u * (np.log(p.high)
+                                                                     - np.log(p.low))))
+                else:
+                    vals[p.field] = p.low + u * (p.high - p.low)
+            pe = pe.enable(**{name: vals})
+        sc = (scenario_factory(seed) if scenario_factory is not None
+              else scenarios.working_cycle())
+        plant = Plant(effects=pe, seed=seed, **plant_kwargs)
+        return plant.run(sc)
+
+    return simulate
+
+
+@dataclass
+class BenchmarkRun:
+    """One withheld-effect run.
+
+    Attributes
+    ----------
+    kind : str
+        ``"single"``, ``"pair"`` or ``"none"``.
+    truth : tuple of str
+    magnitude : float
+    selected : list of str
+    ranking : list of str
+    groups : list of list of str
+    shrink : float
+        1 − RMS_after / RMS_before of the held-out payload error.
+    seconds : float
+    """
+
+    kind: str
+    truth: tuple
+    magnitude: float
+    selected: list
+    ranking: list
+    groups: list
+    shrink: float
+    seconds: float
+
+    @property
+    def top1(self) -> bool:
+        """The first selected effect is the (single) truth."""
+        return bool(self.selected) and self.selected[0] == self.truth[0]
+
+    @property
+    def top1_group(self) -> bool:
+        """The truth is the first selected effect or indistinguishable from it."""
+        if not self.selected:
+            return False
+        grp = next((g for g in self.groups if g[0] == self.selected[0]), [self.selected[0]])
+        return self.truth[0] in grp
+
+    @property
+    def pair_top2(self) -> bool:
+        """Both effects of a pair are among the first two selected."""
+        return set(self.truth) <= set(self.selected[:2])
+
+    @property
+    def clean(self) -> bool:
+        """Nothing selected (for no-effect runs)."""
+        return not self.selected
+
+
+@dataclass
+class BenchmarkResult:
+    """All runs of :func:`run_benchmark` and their scores."""
+
+    runs: list = field(default_factory=list)
+    names: list = field(default_factory=list)
+
+    def summary(self) -> dict[str, float]:
+        """Fractions: ``top1``, ``top1_group``, ``shrink`` (median), ``pairs_top2``,
+        ``null_clean`` (NaN where no run of that kind)."""
+        def frac(kind, attr):
+            rs = [getattr(r, attr) for r in self.runs if r.kind == kind]
+            return float(np.mean(rs)) if rs else np.nan
+        sh = [r.shrink for r in self.runs if r.kind == "single"]
+        return {"top1": frac("single", "top1"), "top1_group": frac("single", "top1_group"),
+                "shrink": float(np.median(sh)) if sh else np.nan,
+                "pairs_top2": frac("pair", "pair_top2"), "null_clean": frac("none", "clean")}
+
+    def confusion(self) -> tuple[list[str], np.ndarray]:
+        """Confusion matrix of single and no-effect runs: truth (rows) × first selected
+        (columns), over the registry names plus ``"none"``."""
+        labels = list(self.names) + ["none"]
+        idx = {k: i for i, k in enumerate(labels)}
+        M = np.zeros((len(labels), len(labels)), int)
+        for r in self.runs:
+            if r.kind == "pair":
+                continue
+            t = r.truth[0] if r.truth else "none"
+            p = r.selected[0] if r.selected else "none"
+            M[idx[t], idx.get(p, idx["none"])] += 1
+        return labels, M
+
+
+def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
+                  runs_per_effect: int = 1, pairs: Sequence[tuple[str, str]] = (),
+                  n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
+                  capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None
+                  ) -> BenchmarkResult:
+    """Withheld-effect benchmark of the diagnosis.
+
+    Parameters
+    ----------
+    simulate : callable
+        ``simulate(effects: tuple[str, ...], magnitude, seed) -> recording``.
+    weigh : callable
+        ``weigh(recording) -> ResidualTable`` (or a list of them).
+    effects : iterable of str, optional
+        Effects to withhold one at a time (default all signatures).
+    runs_per_effect : int
+    pairs : sequence of (str, str)
+        Pairs switched on together.
+    n_null : int
+        Runs with no effect.
+    magnitude_range : (float, float)
+        Range of the magnitude draw (uniform), in the unit ``simulate`` interprets.
+    capacity : float
+        [kg].
+    seed : int
+    diagnose_kwargs : dict, optional
+        Passed to :func:`~dynweisys.gap.diagnose.diagnose`.
+
+    Returns
+    -------
+    BenchmarkResult
+    """
+    names = list(effects) if effects is not None else list(SIGNATURES)
+    rng = np.random.default_rng(seed)
+    jobs = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
+    jobs += [("pair", tuple(p)) for p in pairs]
+    jobs += [("none", ())] * n_null
+    res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}))
+    for kind, truth in jobs:
+        mag = float(rng.uniform(*magnitude_range))
+        s = int(rng.integers(1 << 31))
+        t0 = _time.perf_counter()
+        rec = simulate(truth, mag, s)
+        tb = weigh(rec)
+        d: Diagnosis = diagnose(tb, capacity, seed=s % 1000, **(diagnose_kwargs or {}))
+        last = d.shrink[-1]
+        shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
+        res.runs.append(BenchmarkRun(kind, truth, mag, list(d.selected), d.top,
+                                     [list(g) for g in d.collinear_groups], float(shrink),
+                                     _time.perf_counter() - t0))
+    return res
+
+
+def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = None, *,
+                   effects: Iterable[str] | None = None, runs_per_effect: int = 2,
+                   pairs: Sequence[tuple[str, str]] = (("seal_friction", "imu_scale"),
+                                                        ("extra_boom_mass", "sensor_time_lag"),
+                                                        ("hose_forces", "inertia_error")),
+                   n_null: int = 10, seed: int = 0, print_fn: Callable = print,
+                   **kwargs) -> dict[str, float]:
+    """Run the benchmark and print the scores against :data:`TARGETS`.
+
+    Without ``simulate``/``weigh`` the fake plant (:func:`fake_plant`) is used. Returns the
+    summary dict.
+    """
+    if simulate is None or weigh is None:
+        simulate, weigh = fake_plant()
+    res = run_benchmark(simulate, weigh, effects=effects, runs_per_effect=runs_per_effect,
+                        pairs=pairs, n_null=n_null, seed=seed, **kwargs)
+    s = res.summary()
+    print_fn(f"{'metric':<12} {'value':>7} {'target':>7}  ok")
+    for k, target in TARGETS.items():
+        v = s[k]
+        print_fn(f"{k:<12} {v:7.2f} {target:7.2f}  {'yes' if v >= target else 'NO'}")
+    print_fn(f"{'top1_group':<12} {s['top1_group']:7.2f}   (truth indistinguishable from top-1)")
+    labels, M = res.confusion()
+    print_fn("confusion (rows truth, columns first selected; nonzero cells):")
+    for i, a in enumerate(labels):
+        cells = ", ".join(f"{labels[j]}:{M[i, j]}" for j in np.flatnonzero(M[i]))
+        if cells:
+            print_fn(f"  {a:<22} {cells}")
+    return s
+
+
+if __name__ == "__main__":  # pragma: no cover
+    benchmark_main()

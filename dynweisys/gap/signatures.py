@@ -1,0 +1,516 @@
+"""Signatures of unmodelled effects: how each one shows in the payload torque residual.
+
+Every effect of the registry (DESIGN §7, :mod:`dynweisys.effects`) is a diagnosis candidate. Its
+*signature* is a small set of regressor columns computed from a :class:`ResidualTable` (never from
+the residual itself, nor from measured quantities that contain it in a form that a combination
+of columns could undo): the effect's contribution to the difference-torque residual
+``r_diff = ΔTQ1 − ΔTQ2 − m·D`` [N m] is modelled as ``X(params) @ beta`` with unknown coefficients
+``beta`` and, for some effects, a non-linear parameter chosen from a small grid (a Stribeck
+velocity, a settling time constant, a pendulum length). Dividing by the denominator D gives the
+contribution to the payload error [kg].
+
+The *correction* of an effect is the same signature with fitted coefficients: subtracted from
+TQ1_meas − TQ2_meas (or, divided by D, from the payload), see :class:`Correction`.
+
+Notation in the column formulas: ``th(v) = tanh(v / v_eps)``; ``L_fn = lever_j1[fn] −
+lever_j2[fn]`` the difference-torque lever of function ``fn`` [m] (1 when the table has no
+levers: the coefficient then absorbs a constant lever); ``F_p``, ``F_r`` the piston and rod seal
+loads (eq. 4.7, 4.8) [N]; ``φ_g = φ_BM + tilt``; ``m`` the table's :attr:`ResidualTable.load`
+(the known test weight in the diagnosis, the estimate at weighing time) [kg]; ``g`` standard
+gravity.
+
+========================  ===================================================================
+effect                    columns (contribution to r_diff)
+========================  ===================================================================
+seal_friction             per fn: th(v)·F_p·L, th(v)·F_r·L, th(v)·L (eq. 4.10/4.11 error)
+stribeck                  per fn: th(v)·exp(−(v/v_s)²)·L, v_s in a grid
+asymmetric_rod_seal       per fn: [v>0]·th(v)·F_r·L (rod seal stronger in one direction)
+line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A.19–A.26)
+imu_bias                  1 (boom-frame offset torque), m (offset of the denominator)
+imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error)
+imu_misalignment          quadrature of the model torque, m·(quadrature of D)
+sensor_time_lag           d/dt(TQ1_model − TQ2_model), d/dt(TQ_model diff + m·D)
+extra_boom_mass           g·cos φ_g, g·sin φ_g (gravity lever, J1 only)
+inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
+hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
+oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
+elastic_deflection        m·cos φ_BM, m·sin φ_BM
+swinging_payload          m·ω²·θ, m·ω·θ̇ with θ the response of a pendulum (ω = √(g/l),
+                          ζ = 0.05) to the boom's angular acceleration, l in a grid
+standstill_settling       per fn: exp(−t_since_stop/τ)·sign(last move)·L at standstill, τ in a grid
+bearing_friction          tanh(φ̇_BM/ω_eps)·|TQ1_meas|, tanh(φ̇_4/ω_eps)·|TQ2_meas|
+pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the measured torque)
+oil_temperature           per fn: v·L, th(v)·L (viscosity shifts viscous and Coulomb levels)
+========================  ===================================================================
+
+``imu_noise`` has no signature (noise has no deterministic shape: the diagnosis must blame
+nothing for it).
+
+The *quadrature* of a column c ≈ a·cos φ_g + b·sin φ_g is −a·sin φ_g + b·cos φ_g (a and b fitted
+to the column over the table): the change of a gravity torque when the gravity direction seen by
+the IMU turns by a small angle.
+
+Hooking into the registry
+-------------------------
+``SIGNATURES[name]`` is the ``signature`` slot of ``EFFECTS[name]`` (a :class:`Signature`: call
+``sig.columns(table, **params)``) and ``CORRECTIONS[name]`` the ``correction`` slot (a function
+``(table, coefficients, **params) -> torque [N m]`` to subtract from TQ1_meas − TQ2_meas).
+
+Examples
+--------
+>>> sorted(SIGNATURES)[:3]
+['asymmetric_rod_seal', 'bearing_friction', 'elastic_deflection']
+>>> SIGNATURES["stribeck"].grid[0]
+{'v_s': 0.005}
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy import signal
+
+from .residuals import GRAVITY, ResidualTable, per_recording, time_derivative
+
+__all__ = [
+    "Signature",
+    "SIGNATURES",
+    "CORRECTIONS",
+    "CorrectionTerm",
+    "Correction",
+    "signature_columns",
+    "registry_signature",
+    "registry_correction",
+    "register_all",
+]
+
+#: Velocity scale of the tanh sign approximation for stroke velocities [m/s] (cf. eq. 4.11).
+V_EPS = 0.005
+#: Velocity below which a cylinder counts as standing [m/s].
+V_STILL = 0.003
+#: Angular-rate scale of the tanh sign approximation at the joints [rad/s].
+W_EPS = 0.01
+
+
+@dataclass(frozen=True)
+class Signature:
+    """A diagnosis candidate: regressor columns of one effect.
+
+    Attributes
+    ----------
+    name : str
+        Effect name (registry key).
+    columns : callable
+        ``columns(table, **params) -> (X, names)``: X ndarray (n, k), the contribution to
+        r_diff [N m] per unit coefficient; names the k column names.
+    grid : tuple of dict
+        Values of the non-linear parameters to try (``({},)`` if none).
+    description : str
+        One line for the report.
+    """
+
+    name: str
+    columns: Callable[..., tuple[np.ndarray, list[str]]]
+    grid: tuple = ({},)
+    description: str = ""
+
+
+def _lever(table: ResidualTable, fn: str) -> np.ndarray:
+    n = len(table)
+    l1 = table.lever_j1.get(fn)
+    l2 = table.lever_j2.get(fn)
+    if l1 is None and l2 is None:
+        return np.ones(n)
+    return (np.zeros(n) if l1 is None else l1) - (np.zeros(n) if l2 is None else l2)
+
+
+def _seal(table: ResidualTable, fn: str) -> tuple[np.ndarray, np.ndarray]:
+    n = len(table)
+    return (table.seal_load_piston.get(fn, np.zeros(n)), table.seal_load_rod.get(fn, np.zeros(n)))
+
+
+def _stack(cols: Sequence[np.ndarray], names: Sequence[str], n: int):
+    if not cols:
+        return np.zeros((n, 0)), []
+    return np.column_stack(cols), list(names)
+
+
+def _seal_friction(table, v_eps=V_EPS):
+    cols, names = [], []
+    for fn in table.functions:
+        v = table.stroke_velocity[fn]
+        th, L = np.tanh(v / v_eps), _lever(table, fn)
+        fp, fr = _seal(table, fn)
+        cols += [th * fp * L, th * fr * L, th * L]
+        names += [f"{fn}:th*F_p*L", f"{fn}:th*F_r*L", f"{fn}:th*L"]
+    return _stack(cols, names, len(table))
+
+
+def _stribeck(table, v_s=0.01, v_eps=0.001):
+    cols, names = [], []
+    for fn in table.functions:
+        v = table.stroke_velocity[fn]
+        cols.append(np.tanh(v / v_eps) * np.exp(-(v / v_s) ** 2) * _lever(table, fn))
+        names.append(f"{fn}:th*exp(-(v/vs)^2)*L")
+    return _stack(cols, names, len(table))
+
+
+def _asymmetric_rod_seal(table, v_eps=V_EPS):
+    cols, names = [], []
+    for fn in table.functions:
+        v = table.stroke_velocity[fn]
+        _, fr = _seal(table, fn)
+        cols.append((v > 0) * np.tanh(v / v_eps) * fr * _lever(table, fn))
+        names.append(f"{fn}:[v>0]*th*F_r*L")
+    return _stack(cols, names, len(table))
+
+
+def _line_pressure_drop(table):
+    cols, names = [], []
+    for fn in table.functions:
+        v, L = table.stroke_velocity[fn], _lever(table, fn)
+        cols += [v * L, v * np.abs(v) * L]
+        names += [f"{fn}:v*L", f"{fn}:v|v|*L"]
+    return _stack(cols, names, len(table))
+
+
+def _imu_bias(table):
+    return np.column_stack([np.ones(len(table)), table.load]), ["1", "m"]
+
+
+def _imu_scale(table):
+    tqm = table.tq1_model - table.tq2_model
+    return np.column_stack([tqm, table.load * table.denominator]), ["TQ_model", "m*D"]
+
+
+def _quadrature(table: ResidualTable, c: np.ndarray) -> np.ndarray:
+    """−a·sin φ_g + b·cos φ_g for the least-squares fit c ≈ a·cos φ_g + b·sin φ_g."""
+    ph = table.phi_gravity
+    ok = np.isfinite(c) & np.isfinite(ph)
+    if not ok.any():
+        return np.zeros(len(table))
+    A = np.column_stack([np.cos(ph[ok]), np.sin(ph[ok])])
+    (a, b), *_ = np.linalg.lstsq(A, c[ok], rcond=None)
+    return -a * np.sin(ph) + b * np.cos(ph)
+
+
+def _imu_misalignment(table):
+    tq = _quadrature(table, table.tq1_model - table.tq2_model)
+    dq = _quadrature(table, table.denominator)
+    return np.column_stack([tq, table.load * dq]), ["quad(TQ_model)", "m*quad(D)"]
+
+
+def _sensor_time_lag(table):
+    tqm = table.tq1_model - table.tq2_model
+    d1 = time_derivative(table, tqm)
+    d2 = time_derivative(table, tqm + table.load * table.denominator)
+    return np.column_stack([d1, d2]), ["d/dt TQ_model", "d/dt TQ_meas~"]
+
+
+def _extra_boom_mass(table):
+    ph = table.phi_gravity
+    return (np.column_stack([GRAVITY * np.cos(ph), GRAVITY * np.sin(ph)]),
+            ["g*cos(phi_g)", "g*sin(phi_g)"])
+
+
+def _inertia_error(table):
+    return (np.column_stack([table.ddphi_bm, table.ddphi_bm + table.ddphi_4]),
+            ["ddphi_bm", "ddphi_bu"])
+
+
+def _hose_forces(table):
+    a, b = table.phi_bm, table.phi_4
+    return (np.column_stack([np.ones(len(table)), a, b, a * a, a * b, b * b]),
+            ["1", "phi_bm", "phi_4", "phi_bm^2", "phi_bm*phi_4", "phi_4^2"])
+
+
+def _pressure_sensor_errors(table):
+    # The gain term uses the *expected* measured torque TQ_model + m·D, not the pressures:
+    # the measured pressures contain the residual itself, and a signature that contains the
+    # residual "explains" it in combination with the model-torque columns.
+    cols, names = [], []
+    for fn in table.functions:
+        cols.append(_lever(table, fn))
+        names.append(f"{fn}:L")
+    cols.append(table.tq1_model - table.tq2_model + table.load * table.denominator)
+    names.append("TQ_model+m*D")
+    return _stack(cols, names, len(table))
+
+
+def _oil_temperature(table, v_eps=V_EPS):
+    cols, names = [], []
+    for fn in table.functions:
+        v, L = table.stroke_velocity[fn], _lever(table, fn)
+        cols += [v * L, np.tanh(v / v_eps) * L]
+        names += [f"{fn}:v*L", f"{fn}:th*L"]
+    return _stack(cols, names, len(table))
+
+
+def _oil_mass(table):
+    ph = table.phi_gravity
+    cols, names = [], []
+    for fn in sorted(table.stroke):
+        s = table.stroke[fn]
+        cols += [s * GRAVITY * np.cos(ph), s * GRAVITY * np.sin(ph)]
+        names += [f"{fn}:s*g*cos", f"{fn}:s*g*sin"]
+    return _stack(cols, names, len(table))
+
+
+def _elastic_deflection(table):
+    m = table.load
+    return (np.column_stack([m * np.cos(table.phi_bm), m * np.sin(table.phi_bm)]),
+            ["m*cos(phi_bm)", "m*sin(phi_bm)"])
+
+
+def _pendulum_response(t: np.ndarray, u: np.ndarray, omega: float, zeta: float) -> np.ndarray:
+    """θ and θ̇ of θ̈ + 2ζωθ̇ + ω²θ = u (bilinear discretisation at the mean step) [rad, rad/s]."""
+    if t.size < 3:
+        return np.zeros((t.size, 2))
+    dt = float(np.median(np.diff(t)))
+    den = [1.0, 2 * zeta * omega, omega ** 2]
+    b0, a0 = signal.bilinear([1.0], den, fs=1.0 / dt)
+    b1, a1 = signal.bilinear([1.0, 0.0], den, fs=1.0 / dt)
+    u = np.nan_to_num(u)
+    return np.column_stack([signal.lfilter(b0, a0, u), signal.lfilter(b1, a1, u)])
+
+
+def _swinging_payload(table, length=1.0, zeta=0.05):
+    omega = float(np.sqrt(GRAVITY / length))
+    resp = per_recording(table, lambda t, u: _pendulum_response(t, u, omega, zeta),
+                         table.ddphi_bm)
+    m = table.load
+    return (np.column_stack([m * omega ** 2 * resp[:, 0], m * omega * resp[:, 1]]),
+            ["m*w^2*theta", "m*w*dtheta"])
+
+
+def _since_stop(t: np.ndarray, v: np.ndarray, v_still: float) -> tuple[np.ndarray, np.ndarray]:
+    """Time since the last stop [s] (inf before any move) and sign of the last move."""
+    moving = np.abs(v) >= v_still
+    idx = np.arange(t.size)
+    last = np.maximum.accumulate(np.where(moving, idx, -1))
+    has = last >= 0
+    since = np.where(has, t - t[np.clip(last, 0, None)], np.inf)
+    sgn = np.where(has, np.sign(v[np.clip(last, 0, None)]), 0.0)
+    since[moving] = np.inf
+    return since, sgn
+
+
+def _standstill_settling(table, tau=1.0, v_still=V_STILL):
+    cols, names = [], []
+    for fn in table.functions:
+        def feat(t, v):
+            since, sgn = _since_stop(t, v, v_still)
+            return np.exp(-since / tau) * sgn
+        f = per_recording(table, feat, table.stroke_velocity[fn])
+        cols.append(f * _lever(table, fn))
+        names.append(f"{fn}:exp(-t_stop/tau)*sgn")
+    return _stack(cols, names, len(table))
+
+
+def _bearing_friction(table, w_eps=W_EPS):
+    return (np.column_stack([np.tanh(table.dphi_bm / w_eps) * np.abs(table.tq1_meas),
+                             -np.tanh(table.dphi_4 / w_eps) * np.abs(table.tq2_meas)]),
+            ["th(dphi_bm)*|TQ1|", "-th(dphi_4)*|TQ2|"])
+
+
+#: The diagnosis candidates, one per effect of the registry.
+SIGNATURES: dict[str, Signature] = {s.name: s for s in [
+    Signature("seal_friction", _seal_friction, description="seal friction coefficients off "
+              "(eq. 4.10): tanh(v)·seal loads per function"),
+    Signature("stribeck", _stribeck, tuple({"v_s": v} for v in (0.005, 0.01, 0.02, 0.05)),
+              "Stribeck rise at low stroke velocity: tanh(v)·exp(−(v/v_s)²)"),
+    Signature("asymmetric_rod_seal", _asymmetric_rod_seal,
+              description="rod seal friction differs with direction: [v>0]·F_sealRod"),
+    Signature("line_pressure_drop", _line_pressure_drop,
+              description="line pressure drop between sensor and cylinder: v, v|v| per function"),
+    Signature("imu_bias", _imu_bias, description="constant specific-force offset: constant "
+              "torque and denominator offset"),
+    Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
+              "payload torque scale"),
+    Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: rotated "
+              "gravity (quadrature torques)"),
+    Signature("sensor_time_lag", _sensor_time_lag, description="IMU vs pressure time lag: "
+              "d/dt of the torques [coefficient = lag in s]"),
+    Signature("extra_boom_mass", _extra_boom_mass, description="unmodelled mass on the boom: "
+              "gravity lever at J1"),
+    Signature("inertia_error", _inertia_error, description="moment of inertia error: angular "
+              "accelerations"),
+    Signature("hose_forces", _hose_forces, description="hose bending forces: smooth function "
+              "of the pose"),
+    Signature("oil_mass", _oil_mass, description="oil mass in the cylinders: stroke × gravity "
+              "lever"),
+    Signature("elastic_deflection", _elastic_deflection, description="elastic deflection "
+              "under load: load × pose"),
+    Signature("swinging_payload", _swinging_payload,
+              tuple({"length": v} for v in (0.5, 0.8, 1.2, 2.0, 3.0)),
+              "swinging payload: pendulum response at √(g/l) to the boom acceleration"),
+    Signature("standstill_settling", _standstill_settling,
+              tuple({"tau": v} for v in (0.3, 1.0, 3.0)),
+              "settling after stops (A.6): exp(−t/τ)·sign of the last move"),
+    Signature("pressure_sensor_errors", _pressure_sensor_errors, description="pressure "
+              "sensor offset and gain: constant and pressure × lever per function"),
+    Signature("oil_temperature", _oil_temperature, description="oil temperature off the "
+              "calibration: viscous and Coulomb level per function"),
+    Signature("bearing_friction", _bearing_friction, description="joint bearing friction "
+              "(A.9): tanh(joint rate)·|joint torque|"),
+]}
+
+
+def signature_columns(signature: Signature | str, table: ResidualTable,
+                      params: Mapping | None = None) -> tuple[np.ndarray, list[str]]:
+    """Columns of a signature on a table, NaN replaced by 0.
+
+    Parameters
+    ----------
+    signature : Signature or str
+    table : ResidualTable
+    params : mapping, optional
+        Non-linear parameters (one entry of ``signature.grid``).
+
+    Returns
+    -------
+    X : ndarray (n, k)
+        Contribution to r_diff per unit coefficient [N m / coefficient unit].
+    names : list of str
+    """
+    sig = SIGNATURES[signature] if isinstance(signature, str) else signature
+    X, names = sig.columns(table, **dict(params or {}))
+    X = np.nan_to_num(np.asarray(X, float).reshape(len(table), -1), nan=0.0, posinf=0.0,
+                      neginf=0.0)
+    return X, names
+
+
+@dataclass(frozen=True)
+class CorrectionTerm:
+    """One fitted effect: signature × coefficients.
+
+    Attributes
+    ----------
+    effect : str
+    params : dict
+        The chosen non-linear parameters.
+    coefficients : ndarray (k,)
+        Fitted coefficients (units per column of the signature).
+    column_names : tuple of str
+    """
+
+    effect: str
+    params: dict = field(default_factory=dict)
+    coefficients: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    column_names: tuple = ()
+
+
+@dataclass(frozen=True)
+class Correction:
+    """An estimator correction: fitted signatures subtracted from the difference torque.
+
+    Takes the same kind of :class:`ResidualTable` the diagnosis used (filled by the Weigher at
+    weighing time; the payload then comes from the estimate since no truth is known) and
+    returns the torque to subtract from TQ1_meas − TQ2_meas [N m], or the corrected payload
+    [kg].
+
+    Attributes
+    ----------
+    terms : tuple of CorrectionTerm
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from dynweisys.gap.residuals import ResidualTable
+    >>> n = 3
+    >>> tb = ResidualTable.from_dict({k: np.zeros(n) for k in ("payload_true", "payload_est",
+    ...     "tq1_meas", "tq2_meas", "tq1_model", "tq2_model", "phi_bm", "phi_4")}
+    ...     | {"time": np.arange(n) * 0.01, "denominator": np.full(n, 20.0)})
+    >>> c = Correction((CorrectionTerm("imu_bias", {}, np.array([40.0, 0.0]), ("1", "m")),))
+    >>> c.payload(tb).tolist()
+    [-2.0, -2.0, -2.0]
+    """
+
+    terms: tuple = ()
+
+    @property
+    def effects(self) -> tuple[str, ...]:
+        """Names of the corrected effects."""
+        return tuple(t.effect for t in self.terms)
+
+    def torque(self, table: ResidualTable) -> np.ndarray:
+        """Correction of TQ1_meas − TQ2_meas [N m] (subtract it)."""
+        out = np.zeros(len(table))
+        for term in self.terms:
+            X, _ = signature_columns(term.effect, table, term.params)
+            out += X @ np.asarray(term.coefficients, float)
+        return out
+
+    def payload(self, table: ResidualTable) -> np.ndarray:
+        """Corrected payload m_est − torque / D [kg]."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return table.payload_est - self.torque(table) / table.denominator
+
+    def apply(self, table: ResidualTable) -> ResidualTable:
+        """A corrected copy: TQ1_meas reduced by :meth:`torque`, payload by torque / D.
+
+        Only the difference ΔTQ1 − ΔTQ2 is determined by the diagnosis; the whole correction is
+        booked on J1.
+        """
+        tq = self.torque(table)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            m = table.payload_est - tq / table.denominator
+        return replace(table, tq1_meas=table.tq1_meas - tq, payload_est=m)
+
+
+def _make_correction(name: str):
+    def correction(table: ResidualTable, coefficients, **params) -> np.ndarray:
+        X, _ = signature_columns(name, table, params)
+        return X @ np.asarray(coefficients, float)
+    correction.__name__ = f"correct_{name}"
+    correction.__doc__ = (f"Torque correction of {name!r}: signature columns @ coefficients, to "
+                          "subtract from TQ1_meas − TQ2_meas [N m].")
+    return correction
+
+
+#: Correction functions ``(table, coefficients, **params) -> torque [N m]`` per effect.
+CORRECTIONS: dict[str, Callable[..., np.ndarray]] = {k: _make_correction(k) for k in SIGNATURES}
+
+
+def registry_signature(name: str) -> Callable[..., np.ndarray]:
+    """Adapter for the ``signature`` slot of :data:`dynweisys.effects.EFFECTS`.
+
+    Returns ``signature(quantities, **params) -> ndarray (n, k)`` where ``quantities`` is the
+    flat mapping of :meth:`ResidualTable.from_dict`.
+    """
+    def signature_fn(quantities: Mapping[str, np.ndarray], **params) -> np.ndarray:
+        table = (quantities if isinstance(quantities, ResidualTable)
+                 else ResidualTable.from_dict(quantities))
+        return signature_columns(name, table, params)[0]
+    signature_fn.__name__ = f"signature_{name}"
+    return signature_fn
+
+
+def registry_correction(name: str) -> Callable[..., Correction]:
+    """Adapter for the ``correction`` slot: ``factory(coefficients, **params) -> Correction``."""
+    def factory(coefficients, **params) -> Correction:
+        X_names = ()
+        return Correction((CorrectionTerm(name, dict(params), np.asarray(coefficients, float),
+                                          X_names),))
+    factory.__name__ = f"correction_{name}"
+    return factory
+
+
+def register_all() -> list[str]:
+    """Fill the ``signature`` and ``correction`` slots of the effects registry.
+
+    Only effects present in both :data:`SIGNATURES` and :data:`dynweisys.effects.EFFECTS` are
+    registered; returns their names. Call it once (e.g. from ``dynweisys/gap/__init__``'s user
+    or the effects module's end) — importing this module has no side effect.
+    """
+    from dynweisys import effects  # estimator side of the wall: allowed
+
+    done = []
+    for name in SIGNATURES:
+        if name in effects.EFFECTS:
+            effects.register_signature(name, registry_signature(name))
+            effects.register_correction(name, registry_correction(name))
+            done.append(name)
+    return done

@@ -1,0 +1,292 @@
+"""Tests of the gap diagnosis (dynweisys.gap).
+
+Independent truth: synthetic residual tables (:func:`synthetic_table`: the thesis' reduced loader
+moving between random poses, white + AR(1) noise of known size) into which a signature is
+injected with known coefficients (:func:`inject`). The diagnosis must name the effect, recover
+its size, keep held-out blocks out of every fit, blame nothing on pure noise, and say when two
+candidates cannot be told apart.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dynweisys.gap.diagnose import block_folds, diagnose, torque_lag
+from dynweisys.gap.harness import (
+    TARGETS,
+    benchmark_main,
+    fake_plant,
+    inject,
+    run_benchmark,
+    synthetic_table,
+)
+from dynweisys.gap.report import FIGURES, diagnose_main, write_report
+from dynweisys.gap.residuals import ResidualTable, stage_residuals
+from dynweisys.gap.signatures import (
+    SIGNATURES,
+    Correction,
+    CorrectionTerm,
+    Signature,
+    register_all,
+    signature_columns,
+)
+
+GAP = Path(__file__).resolve().parents[1] / "dynweisys" / "gap"
+
+
+@pytest.fixture(scope="module")
+def base():
+    """Three one-minute recordings (0, 1024, 306 kg), noise 4 kg white + 2 kg AR(1)."""
+    return synthetic_table(seed=11, n_recordings=3, duration=60.0)
+
+
+# ------------------------------------------------------------------------------ residuals
+def test_stage_residuals_by_hand():
+    n = 5
+    d = {"time": np.arange(n) * 0.01, "payload_true": np.array([0, 0, 100, 100, 100.0]),
+         "payload_est": np.zeros(n), "tq1_meas": np.full(n, 3000.0), "tq2_meas": np.full(n, 50.0),
+         "tq1_model": np.full(n, 1000.0), "tq2_model": np.full(n, 40.0),
+         "denominator": np.full(n, 20.0), "phi_bm": np.linspace(0, 0.1, n), "phi_4": np.zeros(n),
+         "stroke_boom": np.ones(n), "v_boom": np.zeros(n), "p_boom_a": np.full(n, 1e6),
+         "s3_ax": np.zeros(n)}
+    tb = ResidualTable.from_dict(d)
+    st = stage_residuals(tb)
+    # ΔTQ1 − ΔTQ2 = 2000 − 10 = 1990; minus m·D = 0 or 2000
+    np.testing.assert_allclose(st["r_diff"], [1990, 1990, -10, -10, -10])
+    np.testing.assert_allclose(st["e"], [99.5, 99.5, -0.5, -0.5, -0.5])
+    # without payload torques r_j1 is only defined for the empty loader
+    assert np.isfinite(st["r_j1"][:2]).all() and np.isnan(st["r_j1"][2:]).all()
+    assert tb.functions == ("boom",) and "p_boom_a" in tb.pressure and "s3_ax" in tb.imu
+    np.testing.assert_allclose(tb.dphi_bm, 0.025 / 0.01, rtol=1e-12)   # derived rate
+    with pytest.raises(KeyError, match="missing columns"):
+        ResidualTable.from_dict({"time": np.zeros(2)})
+
+
+def test_concat_keeps_recordings_apart(base):
+    two = ResidualTable.concat([base, base])
+    assert len(two) == 2 * len(base)
+    assert np.unique(two.recording_id).size == 2 * np.unique(base.recording_id).size
+    # a derivative never crosses a boundary: the time-lag column is identical in both halves
+    X, _ = signature_columns("sensor_time_lag", two)
+    np.testing.assert_allclose(X[:len(base)], X[len(base):])
+
+
+# ------------------------------------------------------------------------------ held out
+def test_block_folds_hold_out_whole_blocks_with_guard(base):
+    folds = block_folds(base, base.valid, block_s=10.0, n_folds=5, guard_s=1.0, seed=3)
+    tested = np.concatenate([f.test for f in folds])
+    assert np.array_equal(np.sort(tested), np.arange(len(base)))    # each sample once
+    blocks = (np.floor(base.time / 10.0) + 10 * base.recording_id).astype(int)
+    for f in folds:
+        assert np.intersect1d(f.train, f.test).size == 0
+        # held-out blocks are whole blocks
+        held = np.isin(blocks, blocks[f.test])
+        assert np.array_equal(np.flatnonzero(held), np.sort(f.test))
+        # no training sample within the guard band of a held-out sample of its recording
+        for r in np.unique(base.recording_id):
+            tr = f.train[base.recording_id[f.train] == r]
+            te = f.test[base.recording_id[f.test] == r]
+            if tr.size and te.size:
+                gap = np.min(np.abs(base.time[tr][:, None] - base.time[te][None, ::20]))
+                assert gap >= 1.0 - 0.2 - 1e-9   # subsampled test grid: within 20 samples
+
+
+def test_no_fit_sees_a_held_out_sample(base):
+    log = []
+    d = diagnose(base, candidates=["extra_boom_mass", "stribeck"], fit_log=log)
+    folds = d.settings["folds"]
+    assert log, "no fit logged"
+    for train in log:
+        k = [i for i, (tr, _) in enumerate(folds) if np.array_equal(tr, train)]
+        assert k, "a fit used a training set that is not a fold's"
+        assert np.intersect1d(train, folds[k[0]][1]).size == 0
+
+
+def test_memoriser_is_not_rewarded_out_of_sample(base):
+    # 60 random-walk columns fit noise in sample but carry nothing to held-out blocks
+    rng = np.random.default_rng(5)
+    walks = np.cumsum(rng.normal(size=(len(base), 60)), axis=0)
+
+    def memoriser(table):
+        return walks * table.denominator[:, None], [f"w{i}" for i in range(60)]
+    sig = Signature("memoriser", memoriser)
+    X, _ = signature_columns(sig, base)
+    e = stage_residuals(base)["e"]
+    Z = X / base.denominator[:, None]
+    b, *_ = np.linalg.lstsq(Z, e, rcond=None)
+    in_sample = 1 - np.sum((e - Z @ b) ** 2) / np.sum(e ** 2)
+    assert in_sample > 0.05        # it does fit the noise in sample ...
+    d = diagnose(base, candidates={"memoriser": sig})
+    assert d.ranking[0].gain < 0.0 and not d.ranking[0].significant   # ... but not held out
+    assert d.selected == []
+
+
+# ------------------------------------------------------------------------------ which / how far
+CLEAR = ["extra_boom_mass", "inertia_error", "sensor_time_lag", "stribeck", "imu_misalignment",
+         "standstill_settling", "swinging_payload", "elastic_deflection", "hose_forces"]
+
+
+@pytest.mark.parametrize("effect", CLEAR)
+def test_single_effect_named_first_and_sized(base, effect):
+    sig = SIGNATURES[effect]
+    params = sig.grid[-1]
+    tb, beta = inject(base, effect, params=params, magnitude_kg=12.0, seed=7,
+                      return_coefficients=True)
+    d = diagnose(tb, 2000.0)
+    assert d.selected[0] == effect, d.top[:3]
+    m = d.magnitudes[0]
+    assert m["params"] == params
+    assert abs(m["rms_kg"] - 12.0) < 0.2 * 12.0
+    fitted = np.array(list(m["coefficients"].values()))
+    assert np.linalg.norm(fitted - beta) < 0.2 * np.linalg.norm(beta)
+    # the correction closes most of the held-out gap (noise RMS ≈ 4.5 kg stays)
+    assert d.shrink[-1]["rms_kg"] < 0.6 * d.shrink[0]["rms_kg"]
+
+
+@pytest.mark.parametrize("seed", [21, 22, 23])
+def test_no_effect_blames_nothing(seed):
+    tb = synthetic_table(seed=seed, n_recordings=3, duration=60.0)
+    d = diagnose(tb, 2000.0)
+    assert d.selected == []
+    assert any("No candidate" in m for m in d.messages)
+    # the white-noise floor is found: 4 kg white noise
+    assert d.noise_floor_kg == pytest.approx(4.0, rel=0.15)
+
+
+def test_collinear_candidates_reported_indistinguishable(base):
+    # "twin": the same gravity-lever space in another basis plus a tiny independent part
+    def twin(table):
+        X, _ = SIGNATURES["extra_boom_mass"].columns(table)
+        return np.column_stack([X[:, 0] + X[:, 1], X[:, 0] - X[:, 1]]), ["a", "b"]
+    cands = {"extra_boom_mass": SIGNATURES["extra_boom_mass"], "twin": Signature("twin", twin),
+             "inertia_error": SIGNATURES["inertia_error"]}
+    tb = inject(base, "extra_boom_mass", [1.0, 0.5], magnitude_kg=12.0)
+    d = diagnose(tb, candidates=cands)
+    assert d.selected[0] in ("extra_boom_mass", "twin")
+    assert any(set(g) >= {"extra_boom_mass", "twin"} for g in d.collinear_groups)
+    assert "inertia_error" not in d.collinear_groups[0]
+    i, j = d.cca_names.index("extra_boom_mass"), d.cca_names.index("twin")
+    assert d.cca[i, j] > 0.999
+    assert any("cannot be told apart" in m for m in d.messages)
+
+
+def test_two_effects_selected_and_unexplained_flag(base):
+    tb = inject(base, "extra_boom_mass", magnitude_kg=12.0, seed=1)
+    tb = inject(tb, "inertia_error", magnitude_kg=10.0, seed=2)
+    d = diagnose(tb)
+    assert set(d.selected[:2]) == {"extra_boom_mass", "inertia_error"}
+    assert not d.left_unexplained
+    # a structured residual no candidate has: a slow sine in time
+    t = tb.time
+    odd = inject(base, "imu_bias", [0.0, 0.0])  # copy
+    wave = 15.0 * np.sin(2 * np.pi * t / 7.3 + tb.recording_id)
+    odd = ResidualTable.concat([odd]).with_payload_est(odd.payload_est + wave)
+    odd.tq1_meas = odd.tq1_meas + wave * odd.denominator
+    d2 = diagnose(odd, candidates=["inertia_error", "stribeck"])
+    assert d2.left_unexplained and d2.selected == []
+
+
+def test_correction_subtracts_the_fitted_signature(base):
+    tb, beta = inject(base, "inertia_error", magnitude_kg=10.0, seed=4, return_coefficients=True)
+    c = Correction((CorrectionTerm("inertia_error", {}, beta, ("ddphi_bm", "ddphi_bu")),))
+    fixed = c.apply(tb)
+    np.testing.assert_allclose(stage_residuals(fixed)["e"], stage_residuals(base)["e"],
+                               atol=1e-9)
+    np.testing.assert_allclose(c.payload(tb), base.payload_est, atol=1e-9)
+    d = diagnose(tb, candidates=["inertia_error", "extra_boom_mass"])
+    err = d.correction.payload(tb) - tb.payload_true
+    assert np.sqrt(np.mean(err ** 2)) < 1.05 * np.sqrt(np.mean(stage_residuals(base)["e"] ** 2))
+
+
+def test_torque_lag_of_a_late_imu():
+    tb = synthetic_table(seed=3, n_recordings=2, duration=60.0, payloads=(0.0,))
+    # measured torque = model(t − τ) to first order: r = −τ · d/dt TQ_model
+    late = inject(tb, "sensor_time_lag", [-0.04, 0.0])
+    assert torque_lag(late, late.valid) == pytest.approx(0.04, abs=0.008)
+    assert abs(torque_lag(tb, tb.valid)) < 0.005
+
+
+# ------------------------------------------------------------------------------ report, CLI
+def test_report_builds(tmp_path, base):
+    tb = inject(base, "extra_boom_mass", magnitude_kg=12.0, seed=1)
+    d = diagnose(tb, candidates=["extra_boom_mass", "oil_mass", "inertia_error", "stribeck"])
+    md = write_report(d, tmp_path / "rep")
+    text = md.read_text()
+    for section in ("## Findings", "## Where", "## Which", "## How far", "extra_boom_mass"):
+        assert section in text
+    for f in FIGURES:
+        p = tmp_path / "rep" / f
+        assert p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG"
+        assert f"({f})" in text
+
+
+def test_diagnose_main_with_a_table_callable(tmp_path, base):
+    seen = []
+
+    def make_table(rec, machine, calibration, payload):
+        seen.append((rec, machine, calibration, payload))
+        return inject(synthetic_table(seed=rec, n_recordings=1, duration=60.0,
+                                      payloads=(payload,)), "inertia_error", [300.0, 20.0])
+    lines = []
+    d = diagnose_main([1, 2, 3], "m.urdf", "cal.toml", [0.0, 1024.0, 500.0], tmp_path / "r",
+                      make_table=make_table, print_fn=lines.append,
+                      candidates=["inertia_error", "extra_boom_mass"])
+    assert [s[3] for s in seen] == [0.0, 1024.0, 500.0] and seen[0][1] == "m.urdf"
+    assert d.selected[0] == "inertia_error"
+    assert (tmp_path / "r" / "report.md").exists() and "inertia_error" in lines[0]
+
+
+# ------------------------------------------------------------------------------ harness
+def test_harness_with_fake_plant():
+    sim, weigh = fake_plant(duration=60.0, n_recordings=2)
+    res = run_benchmark(sim, weigh, effects=["extra_boom_mass", "inertia_error",
+                                             "sensor_time_lag"],
+                        pairs=[("extra_boom_mass", "inertia_error")], n_null=2,
+                        magnitude_range=(10.0, 20.0), seed=1)
+    s = res.summary()
+    assert s["top1"] == 1.0 and s["pairs_top2"] == 1.0 and s["null_clean"] == 1.0
+    assert s["shrink"] > TARGETS["shrink"]
+    labels, M = res.confusion()
+    assert M.sum() == 5 and M[labels.index("none"), labels.index("none")] == 2
+    out = []
+    summary = benchmark_main(sim, weigh, effects=["imu_misalignment"], runs_per_effect=1,
+                             pairs=(), n_null=1, seed=2, print_fn=out.append)
+    assert summary["top1"] == 1.0 and any(line.startswith("top1") for line in out)
+
+
+# ------------------------------------------------------------------------------ wall, registry
+def test_diagnosis_never_imports_the_plant():
+    def imported(node):
+        if isinstance(node, ast.Import):
+            return [a.name for a in node.names]
+        return [("." * node.level) + (node.module or "")]
+    for name in ("residuals", "signatures", "diagnose", "report", "__init__", "harness"):
+        tree = ast.parse((GAP / f"{name}.py").read_text())
+        # anywhere in the estimator-side modules; only at module level in the harness
+        nodes = (tree.body if name == "harness" else list(ast.walk(tree)))
+        mods = [m for n in nodes if isinstance(n, ast.Import | ast.ImportFrom)
+                for m in imported(n)]
+        assert not any(m.startswith(("dynweisys.sim", "..sim")) for m in mods), (name, mods)
+    # the harness does run the plant, inside a function
+    assert "from dynweisys.sim.plant import Plant" in (GAP / "harness.py").read_text()
+
+
+def test_register_all_fills_the_registry_slots(base):
+    from dynweisys import effects
+
+    saved = dict(effects.EFFECTS)
+    try:
+        names = register_all()
+        assert "seal_friction" in names and "imu_noise" not in names
+        e = effects.EFFECTS["inertia_error"]
+        X = e.signature(base)
+        np.testing.assert_allclose(X, signature_columns("inertia_error", base)[0])
+        corr = e.correction([1.0, 0.0])
+        np.testing.assert_allclose(corr.torque(base), base.ddphi_bm)
+    finally:
+        effects.EFFECTS.clear()
+        effects.EFFECTS.update(saved)
