@@ -1,0 +1,659 @@
+"""Hydraulic calibrations: seal friction (4.1.2.2), line pressure drop (A.8), common system (A.7).
+
+All three work on the raw function force F_raw = p_A A_A − p_B A_B (eq. 4.3) of the sensor
+pressures over the cylinder stroke, which the position detection (chapter 3, 3.8) gives from
+the recording. Conventions of :mod:`dynweisys.hydraulics`: gauge pressures [Pa], stroke velocity
+positive extending [m/s], forces positive pushing, summed over the cylinders of a function [N].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from dynweisys import hydraulics as hy
+from dynweisys.hydraulics import K_TANH_DEFAULT, FrictionCoefficients, LineDrop
+
+from ._base import (
+    DEFAULT_STANDSTILL_VELOCITY,
+    DEFAULT_STEP,
+    DEFAULT_TRIM,
+    CalibrationProcedure,
+    analyse_recording,
+    as_recordings,
+    binned_mean,
+    movement_segments,
+)
+
+__all__ = ["FrictionCalibration", "LineDropCalibration", "CommonSystemCalibration"]
+
+#: Slowest speed still accepted as the "very slow" reference movement of eq. 4.4 [m/s]: twice
+#: the thesis' ≈ 0.015 m/s (4.1.2.2). Faster references raise a warning.
+DEFAULT_MAX_REFERENCE_SPEED = 0.03
+
+
+def _function_forces(lm, fn: str, p_a, p_b, v, line_drop: LineDrop | None):
+    """(F_raw, p_A, p_B) of a function with the optional line-drop correction (eqs. 4.3, A.22)."""
+    cyl = lm.spec.cylinders_of(fn)
+    if line_drop is not None and not line_drop.is_off(fn):
+        p_a, p_b = hy.chamber_pressures(p_a, p_b, v, sum(c.area_a for c in cyl), sum(c.area_b for c in cyl),
+                                        line_drop.laminar.get(fn, 0.0), line_drop.quadratic.get(fn, 0.0))
+    return hy.function_raw_force(p_a, p_b, cyl), np.asarray(p_a, float), np.asarray(p_b, float)
+
+
+def _friction_regressors(lm, fn: str, p_a, p_b, v, k_tanh: float) -> np.ndarray:
+    """(n, 3) regressors of eq. 4.8 summed over the function's cylinders, times tanh(k v) (4.11):
+    [Σ F_sealPiston, Σ F_sealRod, n_cylinders] (seal loads eq. 4.7, fig. 4.10)."""
+    cyl = lm.spec.cylinders_of(fn)
+    fp = sum(hy.seal_load_piston(p_a, p_b, c.area_seal_piston) for c in cyl)
+    fr = sum(hy.seal_load_rod(p_b, c.area_seal_rod) for c in cyl)
+    th = np.tanh(k_tanh * np.abs(np.asarray(v, float)))
+    return np.column_stack([fp * th, fr * th, len(cyl) * th])
+
+
+def _group_key(kin, fn: str, box: np.ndarray, tol: float) -> tuple:
+    """Pose of the other functions during a movement, rounded to ``tol`` [m] (F_load depends on it)."""
+    key = []
+    for other, s in kin.strokes.items():
+        if other != fn:
+            med = float(np.nanmedian(s[box])) if box.any() else float("nan")
+            key.append(round(med / tol) if math.isfinite(med) else None)
+    return tuple(key)
+
+
+# =============================================================================================
+class FrictionCalibration(CalibrationProcedure):
+    """Seal friction coefficients k1..k3 of eq. 4.8 from up/down movements (4.1.2.2).
+
+    Per hydraulic function and pose of the other functions, the slowest up and the slowest down
+    movement give F_load(stroke) ≈ the mean of their raw forces (eq. 4.4). Every movement's box
+    (fig. 4.6: the smooth middle part) then gives the measured friction
+    F_friction_measured = |F_raw − F_load(stroke)| (eqs. 4.6, 4.9), and a plane over the seal loads
+    (fig. 4.11) fits k1, k2, k3 (eq. 4.10), per cylinder as in
+    :func:`dynweisys.hydraulics.function_friction_force`.
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description.
+    imu_corrections : mapping of IMU name to ImuCorrection, optional
+        From :class:`~dynweisys.calibration.imu.ImuCalibration`.
+    line_drop : LineDrop or None
+        Line pressure drop to correct before computing forces and seal loads (A.8); None = off.
+    functions : sequence of str or None
+        Functions to use (default all of the machine).
+    k_tanh : float
+        tanh gain of eq. 4.11 [s/m] stored with the coefficients (not fitted).
+    nonnegative : bool
+        Constrain k1, k2, k3 ≥ 0 (friction cannot be negative).
+    bin_width : float
+        Stroke bin of the F_load reference [m].
+    pose_tolerance : float
+        Other functions' strokes that differ by less than this share a reference [m].
+    max_reference_speed : float
+        Speed above which the reference movement is "too fast" [m/s].
+    trim, min_duration : float
+        Box trim at both ends and shortest box of a movement [s].
+    step : int
+        Decimation of the evaluation.
+    iterations : int
+        Refinements of the F_load reference after the first fit: F_load = mean of the slow up
+        and down forces *compensated* with the current friction model, which removes the bias of
+        eq. 4.4 when the pressures (and so the friction) differ between up and down. 0 = the
+        thesis' plain mean (eq. 4.4).
+
+    Attributes
+    ----------
+    coefficients_ : FrictionCoefficients
+    f_load_ : dict
+        Reference curves {(function, pose key): (stroke bin centres [m], F_load [N])}.
+    samples_ : dict of str to ndarray
+        The fit's samples: ``function`` index, ``f_measured`` [N], ``f_model`` [N], seal loads
+        ``f_seal_piston``, ``f_seal_rod`` [N], ``speed`` [m/s].
+    report_ : dict
+        ``n_samples``, ``r2``, ``residual_rms`` [N], ``residual_max`` [N], ``n_movements``,
+        ``speeds`` [m/s], ``warnings``.
+    """
+
+    key = "friction"
+    title = "FrictionCalibration (thesis 4.1.2.2, eqs. 4.4-4.10)"
+
+    def __init__(self, machine=None, imu_corrections=None, line_drop: LineDrop | None = None,
+                 functions: Sequence[str] | None = None, k_tanh: float = K_TANH_DEFAULT,
+                 nonnegative: bool = True, bin_width: float = 0.005, pose_tolerance: float = 0.02,
+                 max_reference_speed: float = DEFAULT_MAX_REFERENCE_SPEED, trim: float = DEFAULT_TRIM,
+                 min_duration: float = 1.5, step: int = DEFAULT_STEP, iterations: int = 3):
+        self.machine = machine
+        self.imu_corrections = imu_corrections
+        self.line_drop = line_drop
+        self.iterations = iterations
+        self.functions = functions
+        self.k_tanh = k_tanh
+        self.nonnegative = nonnegative
+        self.bin_width = bin_width
+        self.pose_tolerance = pose_tolerance
+        self.max_reference_speed = max_reference_speed
+        self.trim = trim
+        self.min_duration = min_duration
+        self.step = step
+
+    # -- shared by fit and score
+    def _movements(self, lm, recs, warnings):
+        fns = list(self.functions) if self.functions is not None else list(lm.functions)
+        moves = []  # (fn, key, segment, stroke, f_raw, p_a, p_b, v)
+        for name, rec in recs:
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            for fn in fns:
+                for seg in movement_segments(kin, fn, lm, DEFAULT_STANDSTILL_VELOCITY, self.trim,
+                                             self.min_duration, 0.05):
+                    warnings.extend(seg.warnings)
+                    if not seg.box.any():
+                        continue
+                    b = seg.box
+                    v = kin.stroke_velocity[fn][b]
+                    f, pa, pb = _function_forces(lm, fn, kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
+                                                 v, self.line_drop)
+                    moves.append((fn, _group_key(kin, fn, b, self.pose_tolerance), seg, kin.strokes[fn][b], f, pa, pb, v))
+        return fns, moves
+
+    def _measured(self, lm, moves, f_load):
+        rows = {"function": [], "f_measured": [], "X": [], "speed": [], "movement": []}
+        for k, (fn, key, _seg, s, f, pa, pb, v) in enumerate(moves):
+            ref = f_load.get((fn, key))
+            if ref is None:
+                continue
+            sc, fl = ref
+            ok = np.isfinite(fl)
+            fl_s = np.interp(s, sc[ok], fl[ok], left=np.nan, right=np.nan)
+            fm = np.abs(f - fl_s)  # eq. 4.9
+            X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
+            m = np.isfinite(fm) & np.all(np.isfinite(X), axis=1)
+            rows["function"].append(np.full(np.count_nonzero(m), lm.functions.index(fn)))
+            rows["f_measured"].append(fm[m])
+            rows["X"].append(X[m])
+            rows["speed"].append(np.abs(v[m]))
+            rows["movement"].append(np.full(np.count_nonzero(m), k))
+        if not rows["f_measured"]:
+            return None
+        return {k: np.concatenate(v) for k, v in rows.items()}
+
+    def fit(self, recordings) -> FrictionCalibration:
+        """Fit k1, k2, k3 from boom and bucket up/down movements at several speeds.
+
+        Parameters
+        ----------
+        recordings : Recording, path, or list of them
+            Movements of the empty loader; per function and pose at least one slow up and one
+            slow down movement (the F_load reference) and movements at further speeds.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            If no function has a slow up and down reference movement.
+        """
+        lm = self._loader_model()
+        recs = as_recordings(recordings)
+        warnings: list[str] = []
+        fns, moves = self._movements(lm, recs, warnings)
+        # reference per (function, pose): the slowest up and down movements (eq. 4.4)
+        refs = {}
+        for fn in fns:
+            for key in sorted({m[1] for m in moves if m[0] == fn}, key=str):
+                cand = [m for m in moves if m[0] == fn and m[1] == key]
+                ups = [m for m in cand if m[2].direction > 0]
+                dns = [m for m in cand if m[2].direction < 0]
+                if not ups or not dns:
+                    warnings.append(f"{fn} at pose {key}: no slow up and down movement for the F_load reference; "
+                                    f"{len(cand)} movement(s) not used")
+                    continue
+                up = min(ups, key=lambda m: m[2].speed)
+                dn = min(dns, key=lambda m: m[2].speed)
+                for m in (up, dn):
+                    if m[2].speed > self.max_reference_speed:
+                        warnings.append(f"{m[2].recording}: the {fn} reference movement is too fast "
+                                        f"({m[2].speed * 1e3:.1f} mm/s > {self.max_reference_speed * 1e3:.1f} mm/s): "
+                                        "F_load of eq. 4.4 is biased")
+                lo = max(np.nanmin(up[3]), np.nanmin(dn[3]))
+                hi = min(np.nanmax(up[3]), np.nanmax(dn[3]))
+                if not hi - lo > 2 * self.bin_width:
+                    warnings.append(f"{fn} at pose {key}: slow up and down movements do not overlap in stroke")
+                    continue
+                refs[(fn, key)] = (up, dn, np.arange(lo, hi + self.bin_width, self.bin_width))
+
+        def reference(coef):
+            out = {}
+            for (fn, key), (up, dn, edges) in refs.items():
+                cyl = lm.spec.cylinders_of(fn)
+                fu, fd = up[4], dn[4]
+                if coef is not None:  # compensated forces F_raw − F_friction (eq. 4.2)
+                    fu = fu - hy.function_friction_force(up[5], up[6], up[7], cyl, coef)
+                    fd = fd - hy.function_friction_force(dn[5], dn[6], dn[7], cyl, coef)
+                cu, _ = binned_mean(up[3], fu, edges, 2)
+                cd, _ = binned_mean(dn[3], fd, edges, 2)
+                out[(fn, key)] = (0.5 * (edges[1:] + edges[:-1]), 0.5 * (cu + cd))  # eq. 4.4
+            return out
+
+        coef = None
+        history = []
+        for _ in range(int(self.iterations) + 1):
+            f_load = reference(coef)
+            data = self._measured(lm, moves, f_load)
+            if data is None:
+                break
+            k = self._solve(data["X"], data["f_measured"])
+            coef = FrictionCoefficients(float(k[0]), float(k[1]), float(k[2]), float(self.k_tanh))
+            history.append([coef.k1, coef.k2, coef.k3])
+        if data is None:
+            raise ValueError("FrictionCalibration: no function has a slow up and down reference movement. "
+                             + "; ".join(warnings))
+        X, y = data["X"], data["f_measured"]
+        self.coefficients_ = coef
+        self.history_ = np.array(history)
+        fmod = X @ np.array([coef.k1, coef.k2, coef.k3])
+        res = y - fmod
+        ss_tot = float(np.sum((y - y.mean()) ** 2))
+        self.f_load_ = f_load
+        self.samples_ = {"function": data["function"], "f_measured": y, "f_model": fmod,
+                         "f_seal_piston": X[:, 0], "f_seal_rod": X[:, 1], "speed": data["speed"]}
+        self.recordings_ = [n for n, _ in recs]
+        n_mov = len(np.unique(data["movement"]))
+        self.report_ = {
+            "n_samples": int(y.size),
+            "n_movements": n_mov,
+            "r2": 1.0 - float(np.sum(res**2)) / ss_tot if ss_tot > 0 else float("nan"),
+            "residual_rms": float(np.sqrt(np.mean(res**2))),
+            "residual_max": float(np.max(np.abs(res))),
+            "f_measured_mean": float(np.mean(y)),
+            "speeds": sorted({round(m[2].speed, 4) for m in moves}),
+            "warnings": warnings,
+        }
+        return self
+
+    def _solve(self, X, y):
+        if self.nonnegative:
+            from scipy.optimize import lsq_linear
+
+            return lsq_linear(X, y, bounds=(0.0, np.inf)).x
+        return np.linalg.lstsq(X, y, rcond=None)[0]
+
+    def score(self, recordings) -> float:
+        """R² of the fitted friction model on other movements (eq. 4.9 with the fitted F_load).
+
+        The held-out movements must be at poses of the fit's references.
+
+        Returns
+        -------
+        float
+            1 − SS_res / SS_tot over the held-out friction samples [-].
+        """
+        self._check_fitted()
+        lm = self._loader_model()
+        _, moves = self._movements(lm, as_recordings(recordings), [])
+        data = self._measured(lm, moves, self.f_load_)
+        if data is None:
+            raise ValueError("no held-out movement matches a reference pose of the fit")
+        c = self.coefficients_
+        y = data["f_measured"]
+        res = y - data["X"] @ np.array([c.k1, c.k2, c.k3])
+        return 1.0 - float(np.sum(res**2)) / float(np.sum((y - y.mean()) ** 2))
+
+    def _values(self):
+        c = self.coefficients_
+        return {"k1": (c.k1, "1"), "k2": (c.k2, "1"), "k3": (c.k3, "N"), "k_tanh": (c.k_tanh, "s/m")}
+
+    def _plot(self, plt):
+        s = self.samples_
+        fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.5))
+        lm_fns = None
+        for fi in np.unique(s["function"]):
+            m = s["function"] == fi
+            lm_fns = f"function {fi}"
+            a1.plot(s["f_seal_piston"][m] / 1e3, s["f_measured"][m] / 1e3, ".", ms=2, label=lm_fns)
+        a1.set_xlabel("Σ F_sealPiston [kN]")
+        a1.set_ylabel("|F_raw − F_load| [kN] (eq. 4.9)")
+        a1.set_title("Measured friction over seal load (fig. 4.11)")
+        a1.grid(True, alpha=0.3)
+        a1.legend(fontsize=8)
+        a2.plot(s["f_model"] / 1e3, s["f_measured"] / 1e3, ".", ms=2)
+        lim = [0, max(np.max(s["f_model"]), np.max(s["f_measured"])) / 1e3]
+        a2.plot(lim, lim, "k-", lw=0.8)
+        c = self.coefficients_
+        a2.set_title(f"k1={c.k1:.3f}, k2={c.k2:.3f}, k3={c.k3:.0f} N, R²={self.report_['r2']:.2f}")
+        a2.set_xlabel("model (eq. 4.8) [kN]")
+        a2.set_ylabel("measured [kN]")
+        a2.grid(True, alpha=0.3)
+        fig.tight_layout()
+        return fig
+
+
+# =============================================================================================
+class LineDropCalibration(CalibrationProcedure):
+    """Line pressure drop from a slow and fast lift with unchanged payload (A.8, eq. A.26).
+
+    The slowest lifting movement is the reference (its drop is accounted for with the laminar
+    model, ``identify_line_drop(v_slow=...)``); every faster lift gives Δp_B by eq. A.26 from
+    the pressures at matching strokes. Δp_B over the flow Q_B = A_B v (A_B summed over the
+    function's cylinders, as :class:`dynweisys.hydraulics.LineDrop` applies it) is fitted by a
+    laminar resistance (eq. A.19), optionally plus a quadratic term.
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description.
+    imu_corrections : mapping, optional
+        IMU corrections for the position detection.
+    function : str
+        Hydraulic function whose lines are identified (the thesis: the boom).
+    friction : FrictionCoefficients or None
+        If given, the difference of the (pressure-dependent) friction between the two lifts is
+        removed before eq. A.26, which otherwise assumes equal friction (A.24).
+    quadratic : bool
+        Also fit a quadratic (turbulent) term (needs at least two fast speeds).
+    min_speed_ratio : float
+        A lift counts as "fast" if its speed is at least this multiple of the slow one.
+    bin_width : float
+        Stroke bin for matching positions [m].
+    trim, min_duration : float
+        Box trim and shortest box [s].
+    step : int
+        Decimation.
+
+    Attributes
+    ----------
+    line_drop_ : LineDrop
+    dp_b_ : ndarray
+        Δp_B per fast lift [Pa] (eq. A.26), ``speeds_`` their stroke speeds [m/s].
+    report_ : dict
+        ``n_samples``, ``slow_speed``, ``speeds``, ``dp_b`` [Pa], ``dp_a`` [Pa], ``residual_rms``
+        [Pa], ``warnings``.
+    """
+
+    key = "line_drop"
+    title = "LineDropCalibration (thesis A.8, eq. A.26)"
+
+    def __init__(self, machine=None, imu_corrections=None, function: str = "boom",
+                 friction: FrictionCoefficients | None = None, quadratic: bool = False,
+                 min_speed_ratio: float = 2.0, bin_width: float = 0.01, trim: float = DEFAULT_TRIM,
+                 min_duration: float = 1.0, step: int = DEFAULT_STEP):
+        self.machine = machine
+        self.imu_corrections = imu_corrections
+        self.function = function
+        self.friction = friction
+        self.quadratic = quadratic
+        self.min_speed_ratio = min_speed_ratio
+        self.bin_width = bin_width
+        self.trim = trim
+        self.min_duration = min_duration
+        self.step = step
+
+    def fit(self, recordings) -> LineDropCalibration:
+        """Identify the line drop of ``function`` from lifting movements at different speeds.
+
+        Parameters
+        ----------
+        recordings : Recording, path, or list of them
+            At least one slow and one fast up movement of the function, same payload.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            Without a slow and a fast lift over a common stroke range.
+        """
+        lm = self._loader_model()
+        recs = as_recordings(recordings)
+        fn = self.function
+        cyl = lm.spec.cylinders_of(fn)
+        if not cyl:
+            raise ValueError(f"machine has no hydraulic function {fn!r}")
+        a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
+        alpha = a_a / a_b  # eq. A.17
+        warnings: list[str] = []
+        lifts = []
+        for name, rec in recs:
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            for seg in movement_segments(kin, fn, lm, DEFAULT_STANDSTILL_VELOCITY, self.trim, self.min_duration, 0.05):
+                warnings.extend(seg.warnings)
+                if seg.direction > 0 and seg.box.any():
+                    b = seg.box
+                    lifts.append((seg, kin.strokes[fn][b], kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
+                                  kin.stroke_velocity[fn][b]))
+        if len(lifts) < 2:
+            raise ValueError(f"LineDropCalibration needs a slow and a fast lift of {fn!r}; found {len(lifts)}. "
+                             + "; ".join(warnings))
+        lifts.sort(key=lambda x: x[0].speed)
+        slow = lifts[0]
+        v_slow = slow[0].speed
+        fast = [x for x in lifts[1:] if x[0].speed >= self.min_speed_ratio * v_slow]
+        if not fast:
+            raise ValueError(f"no lift is {self.min_speed_ratio}x faster than the slowest ({v_slow * 1e3:.1f} mm/s)")
+        speeds, dps, n_used = [], [], 0
+        for seg, s, pa, pb, _v in fast:
+            lo = max(np.nanmin(s), np.nanmin(slow[1]))
+            hi = min(np.nanmax(s), np.nanmax(slow[1]))
+            if not hi - lo > 2 * self.bin_width:
+                warnings.append(f"{seg.recording}: lift at {seg.speed * 1e3:.0f} mm/s does not overlap the slow lift")
+                continue
+            edges = np.arange(lo, hi + self.bin_width, self.bin_width)
+            pa1, _ = binned_mean(slow[1], slow[2], edges, 2)
+            pb1, _ = binned_mean(slow[1], slow[3], edges, 2)
+            pa2, _ = binned_mean(s, pa, edges, 2)
+            pb2, _ = binned_mean(s, pb, edges, 2)
+            ok = np.isfinite(pa1) & np.isfinite(pb1) & np.isfinite(pa2) & np.isfinite(pb2)
+            if np.count_nonzero(ok) < 2:
+                continue
+            pa1, pb1, pa2, pb2 = pa1[ok], pb1[ok], pa2[ok], pb2[ok]
+            if self.friction is not None:
+                # remove the friction difference between the lifts from the A-side (A.24 without
+                # the equal-friction assumption): α Δ(p_A) − Δ(p_B) loses ΔF_friction / A_B
+                f1 = hy.function_friction_force(pa1, pb1, v_slow, cyl, self.friction)
+                f2 = hy.function_friction_force(pa2, pb2, seg.speed, cyl, self.friction)
+                pa2 = pa2 - (f2 - f1) / a_a
+            dp_b, _ = hy.identify_line_drop(pa1, pb1, pa2, pb2, alpha, seg.speed, a_b, v_slow)
+            speeds.append(seg.speed)
+            dps.append(dp_b)
+            n_used += int(s.size)
+        if not dps:
+            raise ValueError("no fast lift overlaps the slow lift in stroke")
+        speeds, dps = np.array(speeds), np.array(dps)
+        # Δp_B(v) = R Q + R_q Q|Q| with Q = A_B v: through the increments against the slow lift
+        q_f, q_s = a_b * speeds, a_b * v_slow
+        cols = [q_f]
+        if self.quadratic:
+            if speeds.size < 2:
+                warnings.append("quadratic line drop needs two fast speeds; fitted laminar only")
+            else:
+                cols.append(q_f**2)
+        A = np.column_stack(cols)
+        # identify_line_drop returned the fast lift's drop under the laminar model; refit on the
+        # increments Δp_B,fast − Δp_B,slow so the quadratic term is consistent
+        incr = dps * (1.0 - q_s / q_f)
+        A_incr = np.column_stack([q_f - q_s] + ([q_f**2 - q_s**2] if A.shape[1] > 1 else []))
+        coef, *_ = np.linalg.lstsq(A_incr, incr, rcond=None)
+        r_lam = max(float(coef[0]), 0.0)
+        r_q = max(float(coef[1]), 0.0) if coef.size > 1 else 0.0
+        self.line_drop_ = LineDrop(laminar={fn: r_lam}, quadratic={fn: r_q} if r_q else {})
+        model_dp = hy.line_pressure_drop(q_f, r_lam, r_q)
+        self.speeds_ = speeds
+        self.dp_b_ = dps
+        self.slow_speed_ = v_slow
+        self.recordings_ = [n for n, _ in recs]
+        self.report_ = {
+            "n_samples": n_used + int(slow[1].size),
+            "alpha": alpha,
+            "slow_speed": v_slow,
+            "speeds": speeds.tolist(),
+            "dp_b": dps.tolist(),
+            "dp_a": (alpha * dps).tolist(),
+            "dp_b_model": np.asarray(model_dp).tolist(),
+            "residual_rms": float(np.sqrt(np.mean((dps - model_dp) ** 2))),
+            "warnings": warnings,
+        }
+        return self
+
+    def _values(self):
+        fn = self.function
+        return {f"{fn}_laminar": (self.line_drop_.laminar.get(fn, 0.0), "Pa s/m^3"),
+                f"{fn}_quadratic": (self.line_drop_.quadratic.get(fn, 0.0), "Pa s^2/m^6"),
+                f"{fn}_speeds": (self.speeds_.tolist(), "m/s"),
+                f"{fn}_dp_b": (self.dp_b_.tolist(), "Pa")}
+
+    def _plot(self, plt):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(self.speeds_ * 1e3, self.dp_b_ / 1e5, "o", label="Δp_B by eq. A.26")
+        v = np.linspace(0, max(self.speeds_) * 1.1, 50)
+        cyl = self._loader_model().spec.cylinders_of(self.function)
+        q = sum(c.area_b for c in cyl) * v
+        fn = self.function
+        ax.plot(v * 1e3, hy.line_pressure_drop(q, self.line_drop_.laminar.get(fn, 0.0),
+                                               self.line_drop_.quadratic.get(fn, 0.0)) / 1e5, "-", label="fit")
+        ax.set_xlabel("stroke velocity [mm/s]")
+        ax.set_ylabel("Δp_B [bar]")
+        ax.set_title(f"Line pressure drop, {fn} (A.8)")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        return fig
+
+
+# =============================================================================================
+class CommonSystemCalibration(CalibrationProcedure):
+    """Two-point calibration of the common weighing system (A.7, eq. A.16).
+
+    m_common = a F_BMcyl_raw@position + b: the raw boom force (eq. 4.3, no friction
+    compensation) is averaged where the boom stroke passes ``stroke_boom ± window/2`` during a
+    boom-up movement with the bucket at ``stroke_bucket``; two (or more) known payloads give a
+    and b by a straight line.
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description.
+    stroke_boom, stroke_bucket : float
+        Calibrated measuring position [m] (thesis A.7: 1.167 m and 1.202 m).
+    window : float
+        Width of the boom-stroke window [m].
+    bucket_tolerance : float
+        Largest accepted deviation of the bucket stroke from ``stroke_bucket`` [m].
+    imu_corrections : mapping, optional
+        IMU corrections for the position detection.
+    function : str
+        The lifting function (boom).
+    step : int
+        Decimation (1 = every sample; the window is short).
+
+    Attributes
+    ----------
+    a_, b_ : float
+        [kg/N], [kg].
+    forces_ : ndarray
+        F_raw at the position per recording [N]; ``payloads_`` the known masses [kg].
+    report_ : dict
+    """
+
+    key = "common_system"
+    title = "CommonSystemCalibration (thesis A.7, eq. A.16)"
+
+    def __init__(self, machine=None, stroke_boom: float = 1.167, stroke_bucket: float = 1.202,
+                 window: float = 0.02, bucket_tolerance: float = 0.02, imu_corrections=None,
+                 function: str = "boom", step: int = 2):
+        self.machine = machine
+        self.stroke_boom = stroke_boom
+        self.stroke_bucket = stroke_bucket
+        self.window = window
+        self.bucket_tolerance = bucket_tolerance
+        self.imu_corrections = imu_corrections
+        self.function = function
+        self.step = step
+
+    def fit(self, recordings, payloads: Sequence[float] | None = None) -> CommonSystemCalibration:
+        """Fit a, b from boom-up recordings with known payloads.
+
+        Parameters
+        ----------
+        recordings : list of Recording or paths
+            One boom-up movement through the measuring position per known payload.
+        payloads : sequence of float, optional
+            The known payloads [kg], one per recording; default ``meta['known_payload']`` of
+            each recording (what the operator typed in).
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            Fewer than two recordings, unknown payloads, equal forces, or a recording that does
+            not pass the measuring position while lifting.
+        """
+        lm = self._loader_model()
+        recs = as_recordings(recordings)
+        if payloads is None:
+            try:
+                payloads = [float(r.meta["known_payload"]) for _, r in recs]
+            except KeyError as exc:
+                raise ValueError("give payloads=[...] or meta['known_payload'] in every recording") from exc
+        payloads = [float(p) for p in payloads]
+        if len(payloads) != len(recs) or len(recs) < 2:
+            raise ValueError(f"need >= 2 recordings with one known payload each, got {len(recs)} / {len(payloads)}")
+        fn = self.function
+        others = [f for f in lm.functions if f != fn]
+        cyl = lm.spec.cylinders_of(fn)
+        forces, warnings, n = [], [], 0
+        for (name, rec), _m in zip(recs, payloads, strict=True):
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            s, v = kin.strokes[fn], kin.stroke_velocity[fn]
+            with np.errstate(invalid="ignore"):
+                sel = (np.abs(s - self.stroke_boom) <= 0.5 * self.window) & (v > DEFAULT_STANDSTILL_VELOCITY)
+            if not sel.any():
+                raise ValueError(f"{name}: the {fn} does not pass stroke {self.stroke_boom} m while lifting")
+            for o in others:
+                dev = float(np.nanmedian(kin.strokes[o][sel])) - self.stroke_bucket
+                if abs(dev) > self.bucket_tolerance:
+                    warnings.append(f"{name}: {o} stroke is {dev * 1e3:+.0f} mm off the calibrated position")
+            f = hy.function_raw_force(kin.pressures[f"{fn}_a"][sel], kin.pressures[f"{fn}_b"][sel], cyl)
+            forces.append(float(np.nanmean(f)))
+            n += int(np.count_nonzero(sel))
+        F, M = np.array(forces), np.array(payloads)
+        if np.ptp(F) <= 0:
+            raise ValueError("the raw forces of the calibration lifts are equal: a, b not determinable")
+        a, b = np.polyfit(F, M, 1)  # two points: a = Δm/ΔF, b = m0 − a F0 (A.7)
+        self.a_, self.b_ = float(a), float(b)
+        self.forces_, self.payloads_ = F, M
+        self.recordings_ = [nm for nm, _ in recs]
+        res = M - (a * F + b)
+        self.report_ = {"n_samples": n, "forces": F.tolist(), "payloads": M.tolist(),
+                        "residual_rms": float(np.sqrt(np.mean(res**2))), "warnings": warnings}
+        return self
+
+    def predict(self, f_raw):
+        """Payload of the common system, eq. A.16 [kg], from F_raw at the position [N]."""
+        self._check_fitted()
+        return self.a_ * np.asarray(f_raw, dtype=float) + self.b_
+
+    def _values(self):
+        return {"a": (self.a_, "kg/N"), "b": (self.b_, "kg"), "stroke_boom": (float(self.stroke_boom), "m"),
+                "stroke_bucket": (float(self.stroke_bucket), "m"), "window": (float(self.window), "m")}
+
+    def _plot(self, plt):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(self.forces_ / 1e3, self.payloads_, "o", label="calibration lifts")
+        f = np.linspace(min(self.forces_) * 0.9, max(self.forces_) * 1.1, 10)
+        ax.plot(f / 1e3, self.predict(f), "-", label=f"a={self.a_:.4g} kg/N, b={self.b_:.0f} kg")
+        ax.set_xlabel("F_BMcyl_raw at the position [kN]")
+        ax.set_ylabel("payload [kg]")
+        ax.set_title("Common system (A.7)")
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        return fig

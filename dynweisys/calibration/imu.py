@@ -1,0 +1,339 @@
+"""IMU mounting (3.5) and output (3.6) calibration from static poses.
+
+At standstill an IMU measures only gravity's reaction: in sensor axes, with the part at absolute
+pitch ψ (R_y sense) and the sensor mounted at φ_mount on it (``v_part = R_y(−φ_mount) v_sensor``,
+eq. 3.4), the true specific force is
+
+    f_sensor = R_y(φ_mount − ψ) [0, 0, g]ᵀ = g [sin(φ_mount − ψ), 0, cos(φ_mount − ψ)]ᵀ,
+
+and the raw output per axis is ``f_raw = f_sensor / scale + offset`` (the inverse of
+:class:`dynweisys.position.ImuCorrection`, 3.6). The parts' pitches are tied together by the
+machine: ψ_chassis = φ_tilt, ψ_boom = φ_tilt + φ_BM, ψ_tool = φ_tilt + φ_BM + φ_4.
+
+The fit is a least-squares problem over all static poses at once: unknowns are, per IMU, φ_mount,
+the x and z offsets and scales, and per pose the angles that are not known. What is known
+comes with the pose: the machine levelled (φ_tilt), the boom horizontal (ψ_boom = 0, thesis
+3.5), cylinders at an end stop (φ_BM, φ_4 from the machine description's stroke limits, thesis
+3.5 for S2/S4), or joint angles measured otherwise. Free pose angles leave only |f| = g, which
+still constrains offsets and scales; known angles fix the mounting angles. Weak priors (nominal
+mounting angle, zero offset, unit scale) keep directions the poses cannot see at their nominal
+value, and the report says which parameters the poses determined (posterior standard deviation
+well below the prior's). Gyro offsets are the mean rates at standstill.
+
+Not calibrated: the y axis (the thesis' IMUs measure x and z only, Table A.4), cross-axis
+misalignment (roll of the sensor), and the absolute tilt reference (it must come from a pose).
+
+Recording meta
+--------------
+Each static recording describes its pose in ``meta['pose']`` (or pass ``poses=`` to ``fit``), a
+mapping with any of: ``tilt`` [rad], ``boom_pitch`` [rad], ``tool_pitch`` [rad], ``phi_bm``
+[rad], ``phi_4`` [rad], ``boom_stroke`` and ``bucket_stroke`` ("min", "max" or a length [m]).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from dynweisys.model import GRAVITY
+from dynweisys.position import ImuCorrection, loader_geometry
+
+from ._base import CalibrationProcedure, as_recordings
+
+__all__ = ["ImuCalibration", "pose_angles"]
+
+_PARTS = ("chassis", "boom", "tool_carrier")
+_KNOWN_SIGMA = 1e-5  # [rad] weight of a known pose angle (a hard constraint in practice)
+
+
+def pose_angles(pose: Mapping, loader_model) -> dict[str, float]:
+    """Known angles of a static pose: ``tilt``, ``phi_bm``, ``phi_4``, ``boom_pitch``, ``tool_pitch``.
+
+    End-stop strokes (``boom_stroke``/``bucket_stroke`` = "min"/"max" or a length [m]) are turned
+    into joint angles with the machine description (thesis 3.5: "known angle φ_BM and φ_BU at the
+    cylinder end-stroke position").
+
+    Raises
+    ------
+    ValueError
+        On unknown keys or a bucket stroke without a known boom angle.
+    """
+    known = {"tilt", "boom_pitch", "tool_pitch", "phi_bm", "phi_4", "boom_stroke", "bucket_stroke"}
+    unknown = set(pose) - known
+    if unknown:
+        raise ValueError(f"unknown pose key(s) {sorted(unknown)}; expected {sorted(known)}")
+    out = {k: float(pose[k]) for k in ("tilt", "boom_pitch", "tool_pitch", "phi_bm", "phi_4") if k in pose}
+    fns = list(loader_model.functions)
+    strokes = {}
+    for key, fn in (("boom_stroke", fns[0]), ("bucket_stroke", fns[1] if len(fns) > 1 else None)):
+        if key in pose and fn is not None:
+            c = loader_model.spec.cylinders_of(fn)[0]
+            v = pose[key]
+            strokes[fn] = c.stroke_min if v == "min" else c.stroke_max if v == "max" else float(v)
+    if fns[0] in strokes and fns[1] in strokes:
+        phi_bm, phi_4 = loader_model.angles_from_strokes(strokes[fns[0]], strokes[fns[1]])
+        out.setdefault("phi_bm", phi_bm)
+        out.setdefault("phi_4", phi_4)
+    elif fns[0] in strokes:
+        c = loader_model.spec.cylinders_of(fns[1])[0]
+        out.setdefault("phi_bm", loader_model.angles_from_strokes(strokes[fns[0]], 0.5 * (c.stroke_min + c.stroke_max))[0])
+    elif len(fns) > 1 and fns[1] in strokes:
+        if "phi_bm" not in out:
+            raise ValueError("a bucket end-stroke pose needs the boom angle too (boom_stroke or phi_bm)")
+        from scipy.optimize import brentq
+
+        lo, hi = loader_model.limits[loader_model.spec.j2]
+
+        def err(p4):
+            return loader_model.strokes(out["phi_bm"], p4)[fns[1]] - strokes[fns[1]]
+
+        grid = np.linspace(lo, hi, 41)
+        vals = []
+        for p4 in grid:
+            try:
+                vals.append(err(p4))
+            except ValueError:
+                vals.append(np.nan)
+        vals = np.array(vals)
+        for i in range(grid.size - 1):
+            if np.isfinite(vals[i]) and np.isfinite(vals[i + 1]) and vals[i] * vals[i + 1] <= 0:
+                out.setdefault("phi_4", brentq(err, grid[i], grid[i + 1], xtol=1e-12))
+                break
+        else:
+            raise ValueError("no tool-carrier angle reaches the given bucket stroke at this boom angle")
+    return out
+
+
+class ImuCalibration(CalibrationProcedure):
+    """Mounting angles, accelerometer offsets/scales and gyro offsets of the IMUs (3.5, 3.6).
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description (IMU names, nominal mounting angles).
+    prior_mount : float
+        Prior standard deviation of a mounting angle about its nominal value [rad] (3°).
+    prior_offset : float
+        Prior standard deviation of an accelerometer offset [m/s²] (0.5).
+    prior_scale : float
+        Prior standard deviation of a scale factor about 1 [-] (0.05).
+    noise_floor : float
+        Smallest standard deviation assumed for a pose's mean reading [m/s²]: covers drift,
+        vibration and model error beyond the white noise averaged over the recording.
+    max_rate : float
+        Largest gyro rate at "standstill" [rad/s]; a faster recording gets a warning.
+    min_duration : float
+        Shortest static recording [s] (warning below).
+    fit_scale : bool
+        Fit the x/z scale factors (else fixed at 1).
+
+    Attributes
+    ----------
+    corrections_ : dict of str to ImuCorrection
+        Per IMU name (``S2``, ``S3``, ``S4``) — pass to ``PositionDetector(corrections=...)``.
+    std_ : dict of str to dict
+        Posterior standard deviations of mount_angle [rad], offset_x/z [m/s²], scale_x/z [-].
+    determined_ : dict of str to dict of bool
+        Whether the poses determined each parameter (posterior std < half the prior's).
+    pose_angles_ : list of dict
+        Fitted tilt, φ_BM, φ_4 per pose [rad].
+    report_ : dict
+        ``n_samples``, ``n_poses``, ``residual_rms`` [m/s²], ``residual_max`` [m/s²],
+        ``gravity_error_rms`` (|f| − g after correction) [m/s²], ``warnings``.
+    """
+
+    key = "imu"
+    title = "ImuCalibration (thesis 3.5, 3.6)"
+
+    def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.5,
+                 prior_scale: float = 0.05, noise_floor: float = 0.002, max_rate: float = 0.01,
+                 min_duration: float = 1.0, fit_scale: bool = True):
+        self.machine = machine
+        self.prior_mount = prior_mount
+        self.prior_offset = prior_offset
+        self.prior_scale = prior_scale
+        self.noise_floor = noise_floor
+        self.max_rate = max_rate
+        self.min_duration = min_duration
+        self.fit_scale = fit_scale
+
+    def fit(self, recordings, poses: Sequence[Mapping] | None = None) -> ImuCalibration:
+        """Fit the IMU corrections from static pose recordings.
+
+        Parameters
+        ----------
+        recordings : Recording, path, or list of them
+            One static pose per recording (the machine at rest).
+        poses : sequence of mapping, optional
+            Known angles per recording (see the module docstring); default ``meta['pose']``.
+
+        Returns
+        -------
+        self
+
+        Raises
+        ------
+        ValueError
+            If no pose carries an absolute reference (tilt, boom_pitch or tool_pitch) or no
+            pose has two IMU readings.
+        """
+        from scipy.optimize import least_squares
+
+        lm = self._loader_model()
+        geo = loader_geometry(lm)
+        recs = as_recordings(recordings)
+        if poses is None:
+            poses = [dict(r.meta.get("pose", {})) for _, r in recs]
+        if len(poses) != len(recs):
+            raise ValueError(f"{len(recs)} recordings but {len(poses)} poses")
+        imus = [geo.imus[p] for p in _PARTS]
+        warnings: list[str] = []
+        means, sigmas, gyro, n_samples = [], [], {i.name: [] for i in imus}, 0
+        known = []
+        for (name, rec), pose in zip(recs, poses, strict=True):
+            dur = float(rec.time[-1] - rec.time[0]) if len(rec) > 1 else 0.0
+            if dur < self.min_duration:
+                warnings.append(f"{name}: static recording too short ({dur:.1f} s < {self.min_duration:.1f} s)")
+            m, s = np.full((3, 2), np.nan), np.full((3, 2), np.nan)
+            for k, imu in enumerate(imus):
+                for j, ax in enumerate(("ax", "az")):
+                    ch = f"{imu.prefix}_{ax}"
+                    if ch in rec.channels:
+                        x = rec.channels[ch][np.isfinite(rec.channels[ch])]
+                        if x.size:
+                            m[k, j] = float(np.mean(x))
+                            s[k, j] = max(float(np.std(x)) / math.sqrt(x.size), self.noise_floor)
+                for axn in ("gx", "gy", "gz"):
+                    ch = f"{imu.prefix}_{axn}"
+                    if ch in rec.channels and np.isfinite(rec.channels[ch]).any():
+                        w = rec.channels[ch]
+                        if np.nanmax(np.abs(w - np.nanmean(w))) > self.max_rate:
+                            warnings.append(f"{name}: {imu.name} {axn} varies by more than "
+                                            f"{self.max_rate:.3f} rad/s: the machine is not at rest")
+                gyro[imu.name].append([float(np.nanmean(rec.channels[f"{imu.prefix}_{a}"]))
+                                       if f"{imu.prefix}_{a}" in rec.channels else np.nan
+                                       for a in ("gx", "gy", "gz")])
+            means.append(m)
+            sigmas.append(s)
+            known.append(pose_angles(pose, lm))
+            n_samples += len(rec)
+        means, sigmas = np.array(means), np.array(sigmas)  # (K, 3, 2)
+        if not any(("tilt" in k) or ("boom_pitch" in k) or ("tool_pitch" in k) for k in known):
+            raise ValueError("no pose gives an absolute reference (tilt, boom_pitch or tool_pitch): the "
+                             "mounting angles are only known up to a common rotation")
+        K = len(recs)
+        nom = np.array([i.mount_angle for i in imus])
+        # initial pose pitches from the nominal mounts: ψ = φ_mount − π/2 + atan2(f_z, f_x) (eq. 3.4)
+        psi0 = nom[None, :] - 0.5 * math.pi + np.arctan2(means[:, :, 1], means[:, :, 0])
+        th0 = np.nan_to_num(psi0[:, 0])
+        pb0 = np.nan_to_num(psi0[:, 1] - psi0[:, 0])
+        p40 = np.nan_to_num(psi0[:, 2] - psi0[:, 1])
+        n_imu = 5
+        x0 = np.concatenate([np.concatenate([[nom[k], 0.0, 0.0, 1.0, 1.0] for k in range(3)]), th0, pb0, p40])
+
+        def unpack(x):
+            P = x[: 3 * n_imu].reshape(3, n_imu)
+            th, pb, p4 = x[3 * n_imu: 3 * n_imu + K], x[3 * n_imu + K: 3 * n_imu + 2 * K], x[3 * n_imu + 2 * K:]
+            return P, th, pb, p4
+
+        prior_sd = np.array([self.prior_mount, self.prior_offset, self.prior_offset,
+                             self.prior_scale if self.fit_scale else 1e-9,
+                             self.prior_scale if self.fit_scale else 1e-9])
+        prior_mu = np.array([[nom[k], 0.0, 0.0, 1.0, 1.0] for k in range(3)])
+        ok = np.isfinite(means)
+
+        def residuals(x):
+            P, th, pb, p4 = unpack(x)
+            psi = np.column_stack([th, th + pb, th + pb + p4])  # (K, 3)
+            ang = P[None, :, 0] - psi
+            pred = np.stack([GRAVITY * np.sin(ang) / P[None, :, 3] + P[None, :, 1],
+                             GRAVITY * np.cos(ang) / P[None, :, 4] + P[None, :, 2]], axis=-1)
+            r_data = ((pred - means) / sigmas)[ok]
+            r_prior = ((P - prior_mu) / prior_sd[None, :]).ravel()
+            r_known = []
+            for k, kn in enumerate(known):
+                for key, val in kn.items():
+                    cur = {"tilt": th[k], "phi_bm": pb[k], "phi_4": p4[k], "boom_pitch": th[k] + pb[k],
+                           "tool_pitch": th[k] + pb[k] + p4[k]}[key]
+                    r_known.append((cur - val) / _KNOWN_SIGMA)
+            return np.concatenate([r_data, r_prior, np.asarray(r_known)])
+
+        sol = least_squares(residuals, x0, method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
+                            max_nfev=2000)
+        P, th, pb, p4 = unpack(sol.x)
+        J = sol.jac
+        try:
+            cov = np.linalg.inv(J.T @ J)
+            sd = np.sqrt(np.clip(np.diag(cov), 0, None))[: 3 * n_imu].reshape(3, n_imu)
+        except np.linalg.LinAlgError:
+            sd = np.full((3, n_imu), np.nan)
+        names = ("mount_angle", "offset_x", "offset_z", "scale_x", "scale_z")
+        self.corrections_, self.std_, self.determined_ = {}, {}, {}
+        for k, imu in enumerate(imus):
+            g = np.array(gyro[imu.name], dtype=float).reshape(-1, 3)
+            goff = tuple(float(np.mean(col[np.isfinite(col)])) if np.isfinite(col).any() else 0.0 for col in g.T)
+            self.corrections_[imu.name] = ImuCorrection(float(math.remainder(P[k, 0], 2 * math.pi)),
+                                                        (float(P[k, 1]), 0.0, float(P[k, 2])),
+                                                        (float(P[k, 3]), 1.0, float(P[k, 4])), goff)
+            self.std_[imu.name] = {n: float(v) for n, v in zip(names, sd[k], strict=True)}
+            det = {n: bool(sd[k, j] < 0.5 * prior_sd[j]) for j, n in enumerate(names)}
+            if not self.fit_scale:
+                det["scale_x"] = det["scale_z"] = False
+            self.determined_[imu.name] = det
+            und = [n for n, d in det.items() if not d and (self.fit_scale or not n.startswith("scale"))]
+            if und:
+                warnings.append(f"{imu.name}: {', '.join(und)} not determined by the poses (kept near the "
+                                "prior); add poses with other orientations of this part")
+        self.pose_angles_ = [{"tilt": float(th[k]), "phi_bm": float(pb[k]), "phi_4": float(p4[k])} for k in range(K)]
+        r = residuals(sol.x)[: int(np.count_nonzero(ok))] * sigmas[ok]
+        gerr = []
+        for k, imu in enumerate(imus):
+            c = self.corrections_[imu.name]
+            for kk in range(K):
+                if np.all(np.isfinite(means[kk, k])):
+                    f = c.specific_force([means[kk, k, 0], 0.0, means[kk, k, 1]])
+                    gerr.append(math.hypot(f[0], f[2]) - GRAVITY)
+        self.means_ = means
+        self.recordings_ = [n for n, _ in recs]
+        self.report_ = {
+            "n_samples": n_samples,
+            "n_poses": K,
+            "residual_rms": float(np.sqrt(np.mean(r**2))),
+            "residual_max": float(np.max(np.abs(r))),
+            "gravity_error_rms": float(np.sqrt(np.mean(np.square(gerr)))) if gerr else float("nan"),
+            "std": self.std_,
+            "determined": self.determined_,
+            "warnings": warnings,
+        }
+        return self
+
+    def _values(self):
+        out = {}
+        for name, c in self.corrections_.items():
+            p = name.lower()
+            out[f"{p}_mount_angle"] = (c.mount_angle, "rad")
+            out[f"{p}_offset"] = (list(c.offset), "m/s^2")
+            out[f"{p}_scale"] = (list(c.scale), "1")
+            out[f"{p}_gyro_offset"] = (list(c.gyro_offset), "rad/s")
+        return out
+
+    def _plot(self, plt):
+        fig, axes = plt.subplots(1, 3, figsize=(12, 4))
+        t = np.linspace(0, 2 * math.pi, 200)
+        for ax, (name, c) in zip(axes, self.corrections_.items(), strict=False):
+            k = list(self.corrections_).index(name)
+            m = self.means_[:, k, :]
+            ax.plot(m[:, 0], m[:, 1], "o", label="raw mean per pose")
+            fx = GRAVITY * np.cos(t) / c.scale[0] + c.offset[0]
+            fz = GRAVITY * np.sin(t) / c.scale[2] + c.offset[2]
+            ax.plot(fx, fz, "-", lw=0.8, label="|f| = g (fitted)")
+            ax.set_aspect("equal")
+            ax.set_title(f"{name}: mount {math.degrees(c.mount_angle):.2f}°")
+            ax.set_xlabel("a_x raw [m/s²]")
+            ax.set_ylabel("a_z raw [m/s²]")
+            ax.grid(True, alpha=0.3)
+        axes[0].legend(fontsize=7)
+        fig.tight_layout()
+        return fig

@@ -1,0 +1,497 @@
+"""Tests of the calibration procedures (dynweisys.calibration, thesis 3.5, 3.6, 4.1.2.2, 4.6, A.7, A.8).
+
+The recordings come from a small quasi-static "machine" written here, independent of the
+procedures: an as-built machine description (link masses ±3 %, CoGs ±20 mm, a 25-kg valve block
+on the boom, seeded) whose closed-chain statics (``LoaderModel.static_equilibrium`` of the
+*as-built* URDF) give the load force; the true friction (eq. 4.11 with known k1..k3), a return
+line whose back pressure grows with the flow (fig. 4.7), a laminar line drop (A.19) and the IMUs
+(specific force from the twice-differentiated IMU positions, mounting angle, offsets, scales,
+white noise) are added on top. The procedures see only the recording and the *nominal* URDF and
+are judged against the as-built truth.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from scipy.interpolate import CubicSpline
+
+from dynweisys import hydraulics as hy
+from dynweisys.calibration.procedures import (
+    PROCEDURES,
+    CommonSystemCalibration,
+    FrictionCalibration,
+    ImuCalibration,
+    LineDropCalibration,
+    NotFittedError,
+    ReducedModelCalibration,
+    build_record,
+    calibrate_main,
+    friction_from_record,
+    imu_corrections_from_record,
+    line_drop_from_record,
+)
+from dynweisys.calibration.record import CalibrationRecord
+from dynweisys.hydraulics import FrictionCoefficients, LineDrop
+from dynweisys.machine import reference_urdf
+from dynweisys.model import LoaderModel
+from dynweisys.position import loader_geometry, rot_y
+from dynweisys.recording import Recording, save_recording
+
+G = 9.80665
+DT = 0.01
+TRUE_FRICTION = FrictionCoefficients(0.12, 0.07, 700.0)  # eq. 4.10 (per cylinder)
+RETURN_RESISTANCE = 2.7e9  # back pressure per return flow [Pa s/m³]: ≈ 20 bar at 0.1 m/s boom (fig. 4.7)
+LINE_RESISTANCE = 4.0e8  # sensor line [Pa s/m³] on the summed flow: Δp_B ≈ 3 bar at 0.1 m/s
+TRUE_LINE_DROP = LineDrop(laminar={"boom": LINE_RESISTANCE, "bucket": LINE_RESISTANCE})
+P0 = 3.0e5  # idle back pressure [Pa]
+PRESSURE_NOISE = 0.1e5  # [Pa]
+IMU_NOISE = 0.03  # [m/s²]
+
+
+# ------------------------------------------------------------------------------------------------
+# the as-built machine and the quasi-static recording generator (independent of the procedures)
+# ------------------------------------------------------------------------------------------------
+def _as_built_urdf(path, seed=7, valve_mass=25.0, valve_k3=(1.2, 0.0, 0.25)):
+    tree = ET.parse(reference_urdf())
+    rng = np.random.default_rng(seed)
+    for link in tree.getroot().iter("link"):
+        if link.get("name") == "chassis":
+            continue
+        inert = link.find("inertial")
+        if inert is None:
+            continue
+        m_el, o_el = inert.find("mass"), inert.find("origin")
+        m = float(m_el.get("value")) * (1 + rng.uniform(-0.03, 0.03))
+        xyz = np.array([float(v) for v in o_el.get("xyz").split()]) + rng.uniform(-0.02, 0.02, 3) * [1, 0, 1]
+        if link.get("name") == "boom" and valve_mass:
+            xyz = (m * xyz + valve_mass * np.array(valve_k3)) / (m + valve_mass)
+            m += valve_mass
+        m_el.set("value", f"{m:.10g}")
+        o_el.set("xyz", " ".join(f"{v:.10g}" for v in xyz))
+    tree.write(path)
+    return path
+
+
+def _profile(s0, s1, speed, ramp=0.4):
+    """Stroke samples from s0 to s1 with a trapezoidal velocity (ramp [s]) at ``speed`` [m/s]."""
+    T = abs(s1 - s0) / speed + ramp
+    t = np.arange(0.0, T + DT / 2, DT)
+    v = np.clip(np.minimum(t, T - t) / ramp, 0.0, 1.0)
+    s = np.concatenate([[0.0], np.cumsum(0.5 * (v[1:] + v[:-1]) * DT)])
+    return s0 + (s1 - s0) * s / s[-1]
+
+
+class Machine:
+    """Quasi-static generator of recordings of the as-built loader."""
+
+    def __init__(self, urdf, tilt=0.0, friction=TRUE_FRICTION, line_resistance=LINE_RESISTANCE,
+                 imu_errors=None, seed=0):
+        self.lm = LoaderModel(urdf)
+        self.geo = loader_geometry(self.lm)
+        self.tilt = tilt
+        self.friction = friction
+        self.line_resistance = line_resistance
+        self.imu_errors = imu_errors or {}
+        self.rng = np.random.default_rng(seed)
+        self.fns = self.lm.functions
+
+    def strokes_path(self, start, moves, hold=1.0):
+        """``moves``: list of (function, target, speed); holds of ``hold`` s in between."""
+        cur = dict(start)
+        path = {fn: [] for fn in self.fns}
+
+        def add_hold(T):
+            n = int(round(T / DT))
+            for fn in self.fns:
+                path[fn].append(np.full(n, cur[fn]))
+
+        add_hold(hold)
+        for fn, target, speed in moves:
+            s = _profile(cur[fn], target, speed)
+            for f in self.fns:
+                path[f].append(s if f == fn else np.full(s.size, cur[f]))
+            cur[fn] = target
+            add_hold(hold)
+        return {fn: np.concatenate(v) for fn, v in path.items()}
+
+    def record(self, strokes, payload=0.0, payload_cog=(0.6, 0.0, 0.05), name="run", meta=None):
+        n = strokes[self.fns[0]].size
+        t = np.arange(n) * DT
+        # angles and load forces at every 20th sample, splined in time (smooth, quasi-static)
+        ic = np.unique(np.concatenate([np.arange(0, n, 20), [n - 1]]))
+        ang = np.array([self.lm.angles_from_strokes(strokes[self.fns[0]][i], strokes[self.fns[1]][i]) for i in ic])
+        g_k2 = rot_y(self.tilt).T @ np.array([0.0, 0.0, -G])
+        fl = np.array([[self.lm.static_equilibrium(a, b, payload, payload_cog, g_k2)[fn] for fn in self.fns]
+                       for a, b in ang])
+        phi_bm = CubicSpline(t[ic], ang[:, 0])(t)
+        phi_4 = CubicSpline(t[ic], ang[:, 1])(t)
+        f_load = {fn: CubicSpline(t[ic], fl[:, k])(t) for k, fn in enumerate(self.fns)}
+        ch = {}
+        truth = {"phi_bm": phi_bm, "phi_4": phi_4}
+        for fn in self.fns:
+            cyl = self.lm.spec.cylinders_of(fn)
+            a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
+            v = np.gradient(strokes[fn], DT)
+            pb = P0 + RETURN_RESISTANCE * a_b * np.abs(v)
+            pa = (f_load[fn] + pb * a_b) / a_a
+            for _ in range(6):  # friction depends on the pressures (eq. 4.11): fixed point
+                fr = (hy.function_friction_force(pa, pb, v, cyl, self.friction) if self.friction is not None
+                      else np.zeros(n))
+                f_raw = f_load[fn] + fr
+                pa = (f_raw + pb * a_b) / a_a
+                low = pa < P0  # a pulling cylinder: the rod side carries
+                pa = np.where(low, P0, pa)
+                pb = np.where(low, (P0 * a_a - f_raw) / a_b, pb)
+            pa_m = pa + self.line_resistance * a_a * v  # sensors upstream/downstream (A.22)
+            pb_m = pb - self.line_resistance * a_b * v
+            ch[f"p_{fn}_a"] = pa_m + self.rng.normal(0, PRESSURE_NOISE, n)
+            ch[f"p_{fn}_b"] = pb_m + self.rng.normal(0, PRESSURE_NOISE, n)
+            truth[f"friction_{fn}"] = fr
+            truth[f"dp_b_{fn}"] = self.line_resistance * a_b * v
+            truth[f"v_{fn}"] = v
+        # IMUs: specific force from the positions' second derivative, in sensor axes
+        rel = {"chassis": np.zeros(n), "boom": phi_bm, "tool_carrier": phi_bm + phi_4}
+        r_j2 = np.array(self.geo.r_j2)
+        for part, imu in self.geo.imus.items():
+            r = np.array(imu.position)
+            if part == "chassis":
+                pos = np.tile(r, (n, 1))
+            elif part == "boom":
+                pos = np.einsum("nij,j->ni", rot_y(phi_bm), r)
+            else:
+                pos = np.einsum("nij,nj->ni", rot_y(phi_bm), r_j2 + np.einsum("nij,j->ni", rot_y(phi_4), r))
+            acc = np.gradient(np.gradient(pos, DT, axis=0), DT, axis=0)
+            f_k2 = acc - g_k2
+            err = self.imu_errors.get(imu.name, {})
+            mount = imu.mount_angle + err.get("mount", 0.0)
+            # sensor axes: v_sensor = R_y(mount) R_part^T f_K2
+            f_s = np.einsum("ij,njk,nk->ni", rot_y(mount), np.transpose(rot_y(rel[part]), (0, 2, 1)), f_k2)
+            off = err.get("offset", (0.0, 0.0, 0.0))
+            sc = err.get("scale", (1.0, 1.0, 1.0))
+            raw = f_s / np.array(sc) + np.array(off) + self.rng.normal(0, IMU_NOISE, (n, 3))
+            p = imu.prefix
+            ch[f"{p}_ax"], ch[f"{p}_az"] = raw[:, 0], raw[:, 2]
+            w = np.gradient(rel[part], DT)
+            ch[f"{p}_gy"] = w + err.get("gyro_offset", 0.0) + self.rng.normal(0, 1e-3, n)
+            ch[f"{p}_dgy"] = np.gradient(w, DT)
+            if "gz" in imu.axes:
+                ch[f"{p}_gz"] = self.rng.normal(0, 1e-3, n)
+        rec = Recording(t, ch, meta={"name": name, "sample_rate": 100.0, **(meta or {})})
+        return rec, truth
+
+
+# ------------------------------------------------------------------------------------------------
+# fixtures: one as-built machine and its recordings per module
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def urdf(tmp_path_factory):
+    return _as_built_urdf(tmp_path_factory.mktemp("asbuilt") / "jd683_asbuilt.urdf")
+
+
+@pytest.fixture(scope="module")
+def nominal():
+    return LoaderModel()
+
+
+BOOM_LO, BOOM_HI, BUCKET = 0.96, 1.44, 1.40
+
+
+def _updown(machine, speed, name, lo=BOOM_LO, hi=BOOM_HI, bucket=BUCKET):
+    s = machine.strokes_path({"boom": lo, "bucket": bucket}, [("boom", hi, speed), ("boom", lo, speed)])
+    return machine.record(s, name=name)
+
+
+@pytest.fixture(scope="module")
+def slow_runs(urdf):
+    """Slow empty boom up/down on level ground and tilted ±5° (4.6.3)."""
+    out = {}
+    for tilt in (0.0, math.radians(5.0), math.radians(-5.0)):
+        m = Machine(urdf, tilt=tilt, seed=int(100 + math.degrees(tilt)))
+        out[round(math.degrees(tilt))] = (m, *_updown(m, 0.025, f"boom_slow_tilt{math.degrees(tilt):+.0f}"))
+    return out
+
+
+def _true_cog(lm, truth):
+    """Mean of the as-built merged CoG over the poses of the recording (it moves by a few cm, 4.6.6.1)."""
+    idx = np.arange(0, truth["phi_bm"].size, 200)
+    return np.mean([lm.reduced_model(truth["phi_bm"][i], truth["phi_4"][i]).r_cog_sum for i in idx], axis=0)
+
+
+# ------------------------------------------------------------------------------------------------
+# reduced model (4.6.2-4.6.5)
+# ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("tilt_deg", [0, 5, -5])
+def test_reduced_model_recovers_merged_cog(slow_runs, nominal, tilt_deg):
+    machine, rec, truth = slow_runs[tilt_deg]
+    m_true = machine.lm.m_sum  # the loader weighed (4.6.2)
+    est = ReducedModelCalibration(machine=nominal, m_sum=m_true).fit(rec)
+    r_true = _true_cog(machine.lm, truth)
+    err = np.linalg.norm(est.r_cog_sum_ - r_true)
+    # 30 mm: the issue's bar; the merged CoG itself moves within ≈ 62 x 35 mm over the strokes (4.6.6.1)
+    assert err < 0.030, (est.r_cog_sum_, r_true)
+    assert abs(est.report_["tilt_mean"] - math.radians(tilt_deg)) < math.radians(0.3)
+    assert est.report_["warnings"] == []
+    # sensitivity of 4.6.5: m_Sum l_cogSum = const (eq. 4.56)
+    assert est.l_sensitivity_["m_sum_plus_5pct"] == pytest.approx(est.l_cog_sum_ / 1.05)
+    assert est.l_sensitivity_["m_sum_minus_5pct"] == pytest.approx(est.l_cog_sum_ / 0.95)
+
+
+def test_reduced_model_nominal_mass_and_friction(slow_runs, nominal):
+    """With m_Sum of the machine description only m_Sum·r_cogSum is right (eq. 4.56); up and
+    down curves differ by the friction, their mean does not (4.6.4)."""
+    machine, rec, truth = slow_runs[0]
+    m_true = machine.lm.m_sum
+    est = ReducedModelCalibration(machine=nominal).fit(rec)
+    assert est.m_sum_ == pytest.approx(nominal.m_sum)
+    r_true = _true_cog(machine.lm, truth)
+    assert np.linalg.norm(est.m_sum_ * est.r_cog_sum_ - m_true * r_true) / m_true < 0.030
+    c = est.curves_
+    assert np.nanmean(c["up"] - c["down"]) < -500.0  # friction raises |TQ| going up (TQ_meas < 0)
+    assert est.report_["residual_rms"] < 0.01 * est.t_max_
+    # Θ_Sum: the box of eq. 4.47 / A.13 (339.98 kg m² for the nominal machine)
+    assert est.theta_sum_ == pytest.approx(339.98, abs=0.01)
+
+
+def test_reduced_model_warnings(urdf, nominal):
+    """Too fast, too short, end stroke: each gives a warning in the report (4.1.1, 4.6.4)."""
+    m = Machine(urdf, seed=3)
+    fast = _updown(m, 0.08, "fast", lo=1.0, hi=1.4)[0]
+    rep = ReducedModelCalibration(machine=nominal).fit(fast).report_
+    assert any("too fast" in w for w in rep["warnings"])
+    assert not any("end stroke" in w or "too short" in w for w in rep["warnings"])
+    # hits the end stop at the top, and a short movement before
+    s = m.strokes_path({"boom": 1.0, "bucket": BUCKET}, [("boom", 1.03, 0.025), ("boom", 1.0, 0.025),
+                                                          ("boom", 1.495, 0.06), ("boom", 1.0, 0.06)], hold=0.5)
+    rep = ReducedModelCalibration(machine=nominal, max_speed=0.1).fit(m.record(s, name="endstop")[0]).report_
+    assert any("end stroke" in w for w in rep["warnings"])
+    assert any("too short" in w for w in rep["warnings"])
+    assert not any("too fast" in w for w in rep["warnings"])
+    with pytest.raises(ValueError, match="up and a boom down"):
+        s = m.strokes_path({"boom": 1.0, "bucket": BUCKET}, [("boom", 1.3, 0.06)], hold=0.5)
+        ReducedModelCalibration(machine=nominal).fit(m.record(s, name="uponly")[0])
+
+
+# ------------------------------------------------------------------------------------------------
+# friction (4.1.2.2)
+# ------------------------------------------------------------------------------------------------
+def _friction_runs(urdf, speeds, seed):
+    m = Machine(urdf, seed=seed)
+    recs, truths = [], []
+    for k, v in enumerate(speeds):
+        r, t = _updown(m, v, f"boom_{v * 1e3:.0f}mmps_{seed}", lo=1.10, hi=1.36)
+        recs.append(r)
+        truths.append(t)
+        s = m.strokes_path({"boom": 1.2, "bucket": 1.30}, [("bucket", 1.56, v), ("bucket", 1.30, v)])
+        r, t = m.record(s, name=f"bucket_{v * 1e3:.0f}mmps_{seed}")
+        recs.append(r)
+        truths.append(t)
+        del k
+    return recs, truths
+
+
+@pytest.fixture(scope="module")
+def friction_recordings(urdf):
+    return _friction_runs(urdf, (0.02, 0.05, 0.10), seed=11)[0]
+
+
+@pytest.fixture(scope="module")
+def friction_fit(friction_recordings, nominal):
+    """Fit with the line drop known (A.8 done first); without it the line drop counts as friction."""
+    return FrictionCalibration(machine=nominal, line_drop=TRUE_LINE_DROP).fit(friction_recordings)
+
+
+def test_friction_recovers_coefficients(friction_fit):
+    est = friction_fit
+    c = est.coefficients_
+    assert est.report_["r2"] > 0.9
+    # the friction at typical seal loads is recovered (the k's are correlated, their sum is not)
+    for fp, fr in ((10e3, 1e3), (20e3, 3e3)):
+        true = TRUE_FRICTION.k1 * fp + TRUE_FRICTION.k2 * fr + TRUE_FRICTION.k3
+        assert c.k1 * fp + c.k2 * fr + c.k3 == pytest.approx(true, rel=0.10)
+
+
+@pytest.fixture(scope="module")
+def held_out(urdf):
+    return _friction_runs(urdf, (0.03, 0.08), seed=12)
+
+
+def test_friction_held_out(friction_fit, held_out):
+    """≥ 80 % of the friction-force variance of other speeds explained (the issue's bar)."""
+    recs, truths = held_out
+    assert friction_fit.score(recs) >= 0.80
+
+
+def test_friction_without_line_drop_absorbs_it(friction_recordings, held_out, nominal):
+    """Uncorrected, the line drop looks like friction (same sign, grows with speed): the apparent
+    friction is larger but still a good model of what the pressures show."""
+    est = FrictionCalibration(machine=nominal).fit(friction_recordings)
+    assert est.score(held_out[0]) >= 0.80
+    assert est.report_["f_measured_mean"] > 1.2 * FrictionCalibration(
+        machine=nominal, line_drop=TRUE_LINE_DROP).fit(friction_recordings).report_["f_measured_mean"]
+
+
+# ------------------------------------------------------------------------------------------------
+# line drop (A.8)
+# ------------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def lifts(urdf):
+    m = Machine(urdf, seed=21)
+    recs = []
+    for v in (0.02, 0.06, 0.12):
+        s = m.strokes_path({"boom": 1.05, "bucket": BUCKET}, [("boom", 1.40, v)])
+        recs.append(m.record(s, name=f"lift_{v * 1e3:.0f}")[0])
+    return recs
+
+
+@pytest.mark.parametrize("use_friction", [False, True])
+def test_line_drop_within_10_percent(lifts, nominal, use_friction):
+    recs = lifts
+    est = LineDropCalibration(machine=nominal, friction=TRUE_FRICTION if use_friction else None).fit(recs)
+    fitted = hy.line_pressure_drop(np.array(est.speeds_) * sum(c.area_b for c in nominal.spec.cylinders_of("boom")),
+                                   est.line_drop_.laminar["boom"])
+    for v_fit, dp_fit, dp_id in zip(est.speeds_, fitted, est.dp_b_, strict=True):
+        dp_ref = LINE_RESISTANCE * sum(c.area_b for c in nominal.spec.cylinders_of("boom")) * v_fit
+        # 10 % (the issue's bar) with the friction difference between the lifts removed; eq. A.26's
+        # equal-friction assumption (A.24) costs ≈ 15 % here, where the return pressure and with
+        # it the seal friction rise with the speed (fig. 4.7)
+        tol = 0.10 if use_friction else 0.25
+        assert dp_fit == pytest.approx(dp_ref, rel=tol)
+        assert dp_id == pytest.approx(dp_ref, rel=tol)
+    assert len(est.speeds_) == 2
+
+
+# ------------------------------------------------------------------------------------------------
+# common system (A.7)
+# ------------------------------------------------------------------------------------------------
+def test_common_system_two_point(urdf, nominal):
+    m = Machine(urdf, seed=31)
+    recs = []
+    for mass in (0.0, 1024.0, 500.0):
+        s = m.strokes_path({"boom": 1.05, "bucket": 1.202}, [("boom", 1.30, 0.05)])
+        recs.append(m.record(s, payload=mass, name=f"lift_{mass:.0f}kg", meta={"known_payload": mass})[0])
+    est = CommonSystemCalibration(machine=nominal, stroke_boom=1.167, stroke_bucket=1.202).fit(recs[:2])
+    assert est.a_ > 0
+    assert est.predict(est.forces_[0]) == pytest.approx(0.0, abs=1e-6)
+    # a third payload through the same position: linear in F_raw up to the friction's pressure term
+    f3 = CommonSystemCalibration(machine=nominal).fit([recs[0], recs[2]]).forces_[1]
+    assert float(est.predict(f3)) == pytest.approx(500.0, abs=15.0)
+    assert est.report_["warnings"] == []
+
+
+# ------------------------------------------------------------------------------------------------
+# IMU (3.5, 3.6)
+# ------------------------------------------------------------------------------------------------
+IMU_ERRORS = {
+    "S2": {"mount": math.radians(0.5), "offset": (0.10, 0.0, 0.05), "scale": (1.0, 1.0, 1.0)},
+    "S3": {"mount": math.radians(0.8), "offset": (0.15, 0.0, -0.12), "scale": (1.01, 1.0, 0.99), "gyro_offset": 0.002},
+    "S4": {"mount": math.radians(-0.6), "offset": (-0.20, 0.0, 0.10), "scale": (0.99, 1.0, 1.01)},
+}
+
+
+@pytest.fixture(scope="module")
+def imu_fit(urdf, nominal):
+    m = Machine(urdf, imu_errors=IMU_ERRORS, seed=41)
+    poses = [({"boom": 0.915, "bucket": 1.135}, {"tilt": 0.0, "boom_stroke": "min", "bucket_stroke": "min"}),
+             ({"boom": 0.915, "bucket": 1.665}, {"tilt": 0.0, "boom_stroke": "min", "bucket_stroke": "max"}),
+             ({"boom": 1.495, "bucket": 1.135}, {"tilt": 0.0, "boom_stroke": "max", "bucket_stroke": "min"}),
+             ({"boom": 1.495, "bucket": 1.665}, {"tilt": 0.0, "boom_stroke": "max", "bucket_stroke": "max"})]
+    for sb in (1.05, 1.2, 1.35):
+        for su in (1.2, 1.45, 1.6):
+            poses.append(({"boom": sb, "bucket": su}, {"tilt": 0.0}))
+    recs = []
+    for k, (st, pose) in enumerate(poses):
+        s = m.strokes_path(st, [], hold=3.0)
+        recs.append(m.record(s, name=f"pose{k}", meta={"pose": pose})[0])
+    return m, recs, ImuCalibration(machine=nominal).fit(recs)
+
+
+def test_imu_mounting_and_offsets(imu_fit, nominal):
+    m, recs, est = imu_fit
+    geo = loader_geometry(nominal)
+    nom = {i.name: i.mount_angle for i in geo.imus.values()}
+    for name in ("S3", "S4"):
+        c, err = est.corrections_[name], IMU_ERRORS[name]
+        assert abs(c.mount_angle - (nom[name] + err["mount"])) < math.radians(0.2), name
+        for j in (0, 2):
+            assert abs(c.offset[j] - err["offset"][j]) <= 0.10 * abs(err["offset"][j]), (name, j, c.offset)
+        assert est.determined_[name]["mount_angle"]
+    assert est.corrections_["S3"].gyro_offset[1] == pytest.approx(0.002, abs=2e-4)
+    # S2 only ever sees one orientation: its mount angle and x offset are not separable (a reading
+    # shift g δ equals a mount error δ), but the corrected direction at rest is right
+    c2 = est.corrections_["S2"]
+    f_true = np.array([0.0, 0.0, G])  # level chassis
+    err = IMU_ERRORS["S2"]
+    raw = rot_y(nom["S2"] + err["mount"]) @ f_true / np.array(err["scale"]) + np.array(err["offset"])
+    f = c2.specific_force(raw)
+    assert abs(math.atan2(f[0], f[2])) < math.radians(0.05)
+    assert not est.determined_["S2"]["offset_x"]
+    assert any("S2" in w for w in est.report_["warnings"])
+    assert est.report_["gravity_error_rms"] < 0.01
+
+
+def test_imu_needs_absolute_reference(imu_fit, nominal):
+    _, recs, _ = imu_fit
+    with pytest.raises(ValueError, match="absolute reference"):
+        ImuCalibration(machine=nominal).fit(recs[:4], poses=[{"boom_stroke": "min"}] * 4)
+
+
+def test_imu_correction_improves_position_detection(imu_fit, urdf, nominal):
+    """The calibrated corrections feed the position detection; φ_BM gets better than nominal."""
+    from dynweisys.calibration._base import analyse_recording
+
+    m, recs, est = imu_fit
+    rec, truth = _updown(Machine(urdf, imu_errors=IMU_ERRORS, seed=42), 0.06, "check", lo=1.0, hi=1.4)
+    kin_nom = analyse_recording("n", rec, nominal, None, 10)
+    kin_cal = analyse_recording("c", rec, nominal, est.corrections_, 10)
+    true = truth["phi_bm"][kin_nom.index]
+    e_nom = np.nanmax(np.abs(kin_nom.phi_bm[20:] - true[20:]))
+    e_cal = np.nanmax(np.abs(kin_cal.phi_bm[20:] - true[20:]))
+    assert e_cal < math.radians(0.25) < e_nom
+
+
+# ------------------------------------------------------------------------------------------------
+# record, CLI entry, contract
+# ------------------------------------------------------------------------------------------------
+def test_record_round_trip(tmp_path, slow_runs, friction_fit, imu_fit, nominal):
+    _, rec, _ = slow_runs[0]
+    red = ReducedModelCalibration(machine=nominal).fit(rec)
+    record = build_record(nominal.spec.name, [red, friction_fit, imu_fit[2]], notes="test")
+    p = record.to_toml(tmp_path / "cal.toml")
+    back = CalibrationRecord.from_toml(p)
+    assert back.to_dict() == record.to_dict()
+    for key, est in (("reduced_model", red), ("friction", friction_fit), ("imu", imu_fit[2])):
+        assert back.get(key).values == {k: (v, u) for k, (v, u) in est.to_entry().values.items()} or \
+            back.get(key).to_dict()["values"] == est.to_entry().to_dict()["values"]
+    assert friction_from_record(back) == friction_fit.coefficients_
+    assert imu_corrections_from_record(back) == imu_fit[2].corrections_
+    assert np.allclose(back.get("reduced_model", "r_cog_sum"), red.r_cog_sum_, rtol=0, atol=0)
+
+
+def test_calibrate_main_writes_and_updates(tmp_path, lifts):
+    paths = []
+    for k, r in enumerate(lifts[1:]):
+        save_recording(r, tmp_path / f"lift{k}")
+        paths.append(tmp_path / f"lift{k}")
+    out = tmp_path / "cal" / "m.toml"
+    rec = calibrate_main("line_drop", paths, machine=reference_urdf(), output=out, plot=True)
+    assert out.is_file() and (tmp_path / "cal" / "m.line_drop.png").is_file()
+    assert line_drop_from_record(CalibrationRecord.from_toml(out)) == line_drop_from_record(rec)
+    with pytest.raises(ValueError, match="unknown calibration procedure"):
+        calibrate_main("nope", paths, output=out)
+    assert set(PROCEDURES) == {"imu", "reduced_model", "friction", "line_drop", "common_system"}
+
+
+def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal):
+    est = ReducedModelCalibration(machine=nominal, m_sum=500.0)
+    assert est.get_params()["m_sum"] == 500.0 and not hasattr(est, "r_cog_sum_")
+    with pytest.raises(NotFittedError):
+        est.to_entry()
+    _, rec, _ = slow_runs[0]
+    assert est.fit(rec) is est
+    for k, e in (("red", est), ("fr", friction_fit), ("imu", imu_fit[2])):
+        p = e.plot(tmp_path / f"{k}.png")
+        assert p.stat().st_size > 5000
