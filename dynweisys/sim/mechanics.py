@@ -291,6 +291,30 @@ class Terrain:
             z = z + np.where(r < 1.0, b.height * 0.5 * (1.0 + np.cos(np.pi * np.minimum(r, 1.0))), 0.0)
         return z
 
+    def height_and_gradient(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(z, ∂z/∂x, ∂z/∂y) at a few points (scalar loop; fast for the four tyres)."""
+        tx, ty = math.tan(self.slope_x), math.tan(self.slope_y)
+        n = len(x)
+        z = np.empty(n)
+        gx = np.full(n, tx)
+        gy = np.full(n, ty)
+        for i in range(n):
+            xi, yi = float(x[i]), float(y[i])
+            zi = xi * tx + yi * ty
+            for b in self.bumps:
+                half = 0.5 * b.length
+                dx, dy = xi - b.x, yi - b.y
+                rr = math.hypot(dx, dy)
+                if rr < half:
+                    r = rr / half
+                    zi += b.height * 0.5 * (1.0 + math.cos(math.pi * r))
+                    if rr > 1e-12:
+                        dz = -b.height * 0.5 * math.pi * math.sin(math.pi * r) / (rr * half)
+                        gx[i] += dz * dx
+                        gy[i] += dz * dy
+            z[i] = zi
+        return z, gx, gy
+
     def gradient(self, x, y):
         """(∂z/∂x, ∂z/∂y) at (x, y) [-] (analytic)."""
         x = np.asarray(x, dtype=float)
@@ -424,6 +448,7 @@ class Mechanics:
         v = self.machine.vehicle
         xf, xr, yh = v.front_axle_x, v.front_axle_x - v.wheelbase, v.track / 2.0
         self.wheels_k2 = np.array([[xf, yh, v.axle_z], [xf, -yh, v.axle_z], [xr, yh, v.axle_z], [xr, -yh, v.axle_z]])
+        self._wheels_list = self.wheels_k2.tolist()
         self.wheel_anchor = np.zeros((4, 2))
         self.tyre_force = np.zeros((4, 3))
         self.travel_speed = 0.0
@@ -510,7 +535,8 @@ class Mechanics:
         d = self.data
         b = self.load_body
         c = d.xipos[b]
-        pen = float(self.terrain.height(c[0], c[1])) - (c[2] - pl.ground_clearance)
+        zg = self.terrain.height_and_gradient((c[0],), (c[1],))[0][0]
+        pen = float(zg) - (c[2] - pl.ground_clearance)
         if pen <= 0.0:
             return 0.0
         res = np.zeros(6)
@@ -644,50 +670,74 @@ class Mechanics:
         v = self.machine.vehicle
         t = self.tyres
         cb = self.chassis_body
-        p0 = d.xpos[cb]
-        R = d.xmat[cb].reshape(3, 3)
-        r = self.wheels_k2 @ R.T  # (4, 3) lever arms from the K2 origin, world axes
-        pts = p0 + r
-        # velocity of the chassis points: v_origin + ω × r (MuJoCo free joint: world linear
-        # velocity of the body origin, angular velocity in the body frame)
+        px, py, pz = d.xpos[cb].tolist()
+        R = d.xmat[cb].tolist()  # row-major 3x3 (K2 → world)
+        cx, cy, cz = d.xipos[cb].tolist()
         va = self.free_vadr
-        vlin = d.qvel[va:va + 3]
-        w = R @ d.qvel[va + 3:va + 6]
-        vel = vlin + _cross(w, r)
-        hx, hy = R[0, 0], R[1, 0]
-        hn = math.hypot(hx, hy)
-        heading = np.array([hx / hn, hy / hn, 0.0])
-        lateral = np.array([-heading[1], heading[0], 0.0])
-        if self.travel_speed != 0.0 and dt > 0.0:
-            self.wheel_anchor += self.travel_speed * dt * heading[:2]
-        zg = self.terrain.height(pts[:, 0], pts[:, 1])
-        gx, gy = self.terrain.gradient(pts[:, 0], pts[:, 1])
-        n = np.empty((4, 3))
-        n[:, 0], n[:, 1], n[:, 2] = -gx, -gy, 1.0
-        n /= np.sqrt(1.0 + gx * gx + gy * gy)[:, None]
-        # compression along the normal: free radius minus the axle's height above ground
-        comp = t.radius - (pts[:, 2] - zg) * n[:, 2]
-        vn = (vel * n).sum(axis=1)
-        fn = np.maximum(np.where(comp > 0.0, v.tyre_stiffness * comp - v.tyre_damping * vn, 0.0), 0.0)
-        kh = v.tyre_stiffness * t.horizontal_stiffness_ratio
-        ch = v.tyre_damping * t.horizontal_damping_ratio
-        dxy = self.wheel_anchor - pts[:, :2]
-        e_lon = dxy @ heading[:2]
-        e_lat = dxy @ lateral[:2]
-        v_lon = vel @ heading - self.travel_speed
-        v_lat = vel @ lateral
-        f_lon = kh * e_lon - ch * v_lon
-        f_lat = kh * e_lat - ch * v_lat
-        fh = np.hypot(f_lon, f_lat)
-        lim = t.friction * fn
-        scale = np.where(fh > lim, lim / np.maximum(fh, 1e-9), 1.0)
-        f = fn[:, None] * n + (scale * f_lon)[:, None] * heading + (scale * f_lat)[:, None] * lateral
-        # the contact point lies below the axle point, along the normal
-        contact = pts - (t.radius - np.maximum(comp, 0.0))[:, None] * n
-        torque = _cross(contact - d.xipos[cb], f).sum(axis=0)
-        d.xfrc_applied[cb, :3] = f.sum(axis=0)
-        d.xfrc_applied[cb, 3:] = torque
-        self.tyre_force = f
+        vx, vy, vz, w0, w1, w2 = d.qvel[va:va + 6].tolist()
+        # MuJoCo free joint: world linear velocity of the body origin, body-frame angular velocity
+        wx = R[0] * w0 + R[1] * w1 + R[2] * w2
+        wy = R[3] * w0 + R[4] * w1 + R[5] * w2
+        wz = R[6] * w0 + R[7] * w1 + R[8] * w2
+        hn = math.hypot(R[0], R[3])
+        hx, hy = R[0] / hn, R[3] / hn  # heading (K2 x projected on the ground plane)
+        lx, ly = -hy, hx
+        ts = self.travel_speed
+        if ts != 0.0 and dt > 0.0:
+            self.wheel_anchor[:, 0] += ts * dt * hx
+            self.wheel_anchor[:, 1] += ts * dt * hy
+        k, c = v.tyre_stiffness, v.tyre_damping
+        kh, ch = k * t.horizontal_stiffness_ratio, c * t.horizontal_damping_ratio
+        mu, r0 = t.friction, t.radius
+        pts = []
+        for i in range(4):
+            a0, a1, a2 = self._wheels_list[i]
+            rx = R[0] * a0 + R[1] * a1 + R[2] * a2
+            ry = R[3] * a0 + R[4] * a1 + R[5] * a2
+            rz = R[6] * a0 + R[7] * a1 + R[8] * a2
+            pts.append((px + rx, py + ry, pz + rz, rx, ry, rz))
+        zg, gxs, gys = self.terrain.height_and_gradient([q[0] for q in pts], [q[1] for q in pts])
+        fsum = [0.0, 0.0, 0.0]
+        tsum = [0.0, 0.0, 0.0]
+        f = self.tyre_force
+        anc = self.wheel_anchor
+        for i in range(4):
+            qx, qy, qz, rx, ry, rz = pts[i]
+            gx, gy = float(gxs[i]), float(gys[i])
+            inv = 1.0 / math.sqrt(1.0 + gx * gx + gy * gy)
+            nx, ny, nz = -gx * inv, -gy * inv, inv
+            # velocity of the axle point: v_origin + ω × r
+            ux = vx + wy * rz - wz * ry
+            uy = vy + wz * rx - wx * rz
+            uz = vz + wx * ry - wy * rx
+            comp = r0 - (qz - float(zg[i])) * nz  # free radius − height above ground (normal)
+            fn = 0.0
+            if comp > 0.0:
+                fn = max(k * comp - c * (ux * nx + uy * ny + uz * nz), 0.0)
+            ex, ey = anc[i, 0] - qx, anc[i, 1] - qy
+            f_lon = kh * (ex * hx + ey * hy) - ch * (ux * hx + uy * hy - ts)
+            f_lat = kh * (ex * lx + ey * ly) - ch * (ux * lx + uy * ly)
+            fh = math.hypot(f_lon, f_lat)
+            lim = mu * fn
+            if fh > lim:
+                sc = lim / fh if fh > 0 else 0.0
+                f_lon *= sc
+                f_lat *= sc
+            fx = fn * nx + f_lon * hx + f_lat * lx
+            fy = fn * ny + f_lon * hy + f_lat * ly
+            fz = fn * nz
+            f[i, 0], f[i, 1], f[i, 2] = fx, fy, fz
+            # the contact point lies below the axle point, along the normal
+            dn = r0 - max(comp, 0.0)
+            ax_, ay_, az_ = qx - dn * nx - cx, qy - dn * ny - cy, qz - dn * nz - cz
+            fsum[0] += fx
+            fsum[1] += fy
+            fsum[2] += fz
+            tsum[0] += ay_ * fz - az_ * fy
+            tsum[1] += az_ * fx - ax_ * fz
+            tsum[2] += ax_ * fy - ay_ * fx
+        d.xfrc_applied[cb, :3] = fsum
+        d.xfrc_applied[cb, 3:] = tsum
         return f
 
     def settle_chassis(self, iterations: int = 30) -> None:

@@ -214,6 +214,11 @@ class Plant:
         self._cb_a = np.array([a for a, _ in self._closure_bodies])
         self._cb_b = np.array([b for _, b in self._closure_bodies])
         self._closure_axes_arr = np.array([np.asarray(c.axis, dtype=float) for c in self.machine.closures])
+        # body × closure incidence: −1 on body a, +1 on body b (pin friction torque pairs)
+        self._closure_incidence = np.zeros((m.nbody, len(self._closure_bodies)))
+        for k, (a, b) in enumerate(self._closure_bodies):
+            self._closure_incidence[a, k] -= 1.0
+            self._closure_incidence[b, k] += 1.0
         self._j1_rev = self._rev_joints.index(self.machine.j1) if self.machine.j1 in self._rev_joints else None
         # ---- hose forces (joint springs about the assembly pose) and oil mass
         self.hose = st.get("hose_stiffness")
@@ -364,17 +369,15 @@ class Plant:
         ba, bb = self._cb_a, self._cb_b
         axw = np.einsum("kij,kj->ki", d.xmat[ba].reshape(-1, 3, 3), self._closure_axes_arr)
         wc = ((d.cvel[ba, :3] - d.cvel[bb, :3]) * axw).sum(axis=1)
-        eq_rows = np.flatnonzero(d.efc_type == mujoco.mjtConstraint.mjCNSTR_EQUALITY)
         nc = len(ba)
-        if eq_rows.size == 3 * nc:
-            fc = np.linalg.norm(d.efc_force[eq_rows].reshape(nc, 3), axis=1)
+        # MuJoCo orders the constraint rows equality-first: the connect rows are the first 3 nc
+        if d.nefc >= 3 * nc and d.efc_type[3 * nc - 1] == mujoco.mjtConstraint.mjCNSTR_EQUALITY:
+            fc = np.linalg.norm(d.efc_force[:3 * nc].reshape(nc, 3), axis=1)
         else:
             fc = np.zeros(nc)
         tq = self.bearing.step(self.bear_state, dt, np.concatenate([w, wc]), np.concatenate([fn, fc]))
         d.qfrc_applied[self._rev_vadr] -= tq[:nj]
-        t = tq[nj:, None] * axw
-        np.subtract.at(d.xfrc_applied[:, 3:], ba, t)
-        np.add.at(d.xfrc_applied[:, 3:], bb, t)
+        d.xfrc_applied[:, 3:] += self._closure_incidence @ (tq[nj:, None] * axw)
         return float(tq[self._j1_rev]) if self._j1_rev is not None else 0.0
 
     def step(self, commands: dict[str, float], travel_speed: float | None = None) -> None:

@@ -67,36 +67,61 @@ __all__ = [
 THESIS_TEST_WEIGHTS = (306.0, 1024.0, 1524.0, 1724.0)
 
 
+class _PiecewiseLinear:
+    """A piecewise-linear function of time, held constant outside its points, with its exact
+    running integral (for the moving-average smoothing)."""
+
+    def __init__(self, points: list[tuple[float, float]]):
+        self.t = [float(p[0]) for p in points]
+        self.v = [float(p[1]) for p in points]
+        self.cum = [0.0]
+        for i in range(1, len(self.t)):
+            self.cum.append(self.cum[-1] + 0.5 * (self.v[i] + self.v[i - 1]) * (self.t[i] - self.t[i - 1]))
+
+    def value(self, t: float) -> tuple[float, float]:
+        """(value, slope) at t."""
+        ts = self.t
+        if t <= ts[0]:
+            return self.v[0], 0.0
+        if t >= ts[-1]:
+            return self.v[-1], 0.0
+        i = bisect.bisect_right(ts, t) - 1
+        t0, t1 = ts[i], ts[i + 1]
+        if t1 <= t0:
+            return self.v[i + 1], 0.0
+        slope = (self.v[i + 1] - self.v[i]) / (t1 - t0)
+        return self.v[i] + slope * (t - t0), slope
+
+    def integral(self, t: float) -> float:
+        """∫ from t_0 to t (negative extent before t_0 at the first value)."""
+        ts = self.t
+        if t <= ts[0]:
+            return self.v[0] * (t - ts[0])
+        if t >= ts[-1]:
+            return self.cum[-1] + self.v[-1] * (t - ts[-1])
+        i = bisect.bisect_right(ts, t) - 1
+        v, _ = self.value(t)
+        return self.cum[i] + 0.5 * (self.v[i] + v) * (t - ts[i])
+
+    def smoothed(self, t: float, width: float) -> tuple[float, float]:
+        """Moving average of width ``width`` [s]: value and slope (trapezoidal speed profile with
+        acceleration phases of ``width``, how an operator opens and closes a valve)."""
+        if width <= 0.0:
+            return self.value(t)
+        h = 0.5 * width
+        val = (self.integral(t + h) - self.integral(t - h)) / width
+        slope = (self.value(t + h)[0] - self.value(t - h)[0]) / width
+        return val, slope
+
+
 def _integral(points: list[tuple[float, float]], t: float) -> float:
     """∫_{t_0}^{t} of the piecewise-linear function through ``points`` (held outside)."""
-    ts = [p[0] for p in points]
-    if t <= ts[0]:
-        return points[0][1] * (t - ts[0])
-    acc = 0.0
-    for (t0, v0), (t1, v1) in zip(points[:-1], points[1:], strict=True):
-        if t <= t0:
-            break
-        te = min(t, t1)
-        if te > t0:
-            slope = (v1 - v0) / (t1 - t0) if t1 > t0 else 0.0
-            acc += (te - t0) * (v0 + 0.5 * slope * (te - t0))
-    if t > ts[-1]:
-        acc += points[-1][1] * (t - ts[-1])
-    return acc
+    return _PiecewiseLinear(points).integral(t)
 
 
 def _smoothed(points: list[tuple[float, float]], t: float, width: float) -> tuple[float, float]:
-    """Moving average of width ``width`` [s] of the piecewise-linear reference: value and slope.
-
-    Turns each constant-speed move into a trapezoidal speed profile with acceleration phases of
-    ``width`` (how an operator opens and closes a valve), exactly and cheaply.
-    """
-    if width <= 0.0:
-        return _interp(points, t)
-    h = 0.5 * width
-    val = (_integral(points, t + h) - _integral(points, t - h)) / width
-    slope = (_interp(points, t + h)[0] - _interp(points, t - h)[0]) / width
-    return val, slope
+    """Moving average of width ``width`` [s] of a piecewise-linear reference: value and slope."""
+    return _PiecewiseLinear(points).smoothed(t, width)
 
 
 def _interp(points: list[tuple[float, float]], t: float) -> tuple[float, float]:
@@ -171,7 +196,12 @@ class Scenario:
 
     def stroke_reference(self, function: str, t: float) -> tuple[float, float]:
         """(stroke [m], stroke rate [m/s]) the operator aims at for ``function`` at ``t`` [s]."""
-        return _smoothed(self.waypoints[function], t, self.smoothing)
+        cache = self.__dict__.setdefault("_pl_cache", {})
+        key = (function, id(self.waypoints[function]), len(self.waypoints[function]))
+        pl = cache.get(key)
+        if pl is None:
+            pl = cache[key] = _PiecewiseLinear(self.waypoints[function])
+        return pl.smoothed(t, self.smoothing)
 
     def travel_speed(self, t: float) -> float:
         """Commanded travel speed at ``t`` [m/s]."""
