@@ -77,6 +77,62 @@ def test_mujoco_statics_equal_pinocchio_statics(loader_model):
         assert got[f] == pytest.approx(want[f], rel=1e-6)
 
 
+def test_imu_reads_gravity_in_sensor_axes_at_rest(loader_model):
+    """At rest every IMU reads the specific force −g expressed in its own axes; the sensor
+    axes come from Pinocchio's placement of the URDF IMU frames (independent of MuJoCo's URDF
+    import), gravity in K2 from the plant's chassis attitude."""
+    sc = S.hold(duration=0.3, payload_mass=306.0, boom=0.4, bucket=0.3)
+    p = Plant(effects=PlantEffects(), as_built=AsBuilt.nominal(), payload=sc.payload, seed=0)
+    rec, tr = p.run(sc)
+    mech = p.mech
+    q = loader_model.solve(mech.phi_bm, mech.phi_4)
+    f_k2 = -mech.gravity_k2()
+    for imu in p.machine.imus:
+        R = loader_model.frame_placement(q, imu.frame).rotation  # sensor axes → K2
+        want = R.T @ f_k2
+        key = imu.name.lower()
+        for j, ax in enumerate(("ax", "ay", "az")):
+            if ax in imu.axes:
+                assert np.median(rec[f"{key}_{ax}"]) == pytest.approx(want[j], abs=5e-3), (imu.name, ax)
+
+
+def test_terrain_gradient_matches_finite_differences():
+    """The analytic terrain gradient (slopes + cosine bumps) against central differences."""
+    t = Terrain(0.05, -0.02, (S.Bump(1.0, 0.5, 0.05, 0.8), S.Bump(1.2, 0.4, -0.03, 0.5)))
+    rng = np.random.default_rng(4)
+    x, y = rng.uniform(0.4, 1.6, 50), rng.uniform(0.0, 1.0, 50)
+    z, gx, gy = t.height_and_gradient(x, y)
+    e = 1e-6
+    np.testing.assert_allclose(z, t.height(x, y), atol=1e-15)
+    np.testing.assert_allclose(gx, (t.height(x + e, y) - t.height(x - e, y)) / (2 * e), atol=1e-7)
+    np.testing.assert_allclose(gy, (t.height(x, y + e) - t.height(x, y - e)) / (2 * e), atol=1e-7)
+
+
+def test_load_rests_on_ground_then_lifts_off(loader_model):
+    """A load set down below its touch pose is carried by the ground (truth: supported ≈ 0,
+    ground force ≈ weight) and after lifting by the loader alone (supported = 1)."""
+    from dataclasses import replace
+
+    m = loader_model.spec
+    b = S.ScenarioBuilder(m, {"boom": 0.12, "bucket": 0.0})
+    pl = weight(1024.0)
+    cog = S._payload_point(m)
+    pl = replace(pl, ground_clearance=S.ground_clearance(m, b, 0.07, 0.0, cog), ground_stiffness=2e5)
+    b.hold(0.3).move(0.06, boom=0.05).hold(1.0).move(0.06, boom=0.2).hold(1.0)
+    sc = b.build("ground", payload=pl)
+    p = Plant(effects=PlantEffects(), payload=pl, seed=0)
+    rec, tr = p.run(sc)
+    on = (tr.time > 1.0) & (tr.time < 1.6)
+    assert np.median(tr["payload_supported"][on]) < 0.3
+    assert np.median(tr["load_ground_force"][on]) > 0.7 * 1024 * 9.81
+    up = tr.time > sc.duration - 0.5
+    assert np.all(tr["payload_supported"][up] == 1.0)
+    # while the ground carries the load, the boom cylinders carry far less
+    cyl = m.cylinders_of("boom")[0]
+    force = rec["p_boom_a"] * cyl.area_a - rec["p_boom_b"] * cyl.area_b
+    assert np.median(force[on]) < 0.6 * np.median(force[up])
+
+
 def test_closure_error_while_moving():
     """Boom up and bucket in at high speed (and the end stops): loop closures stay < 0.1 mm."""
     p = Plant(effects=PlantEffects(), payload=weight(1024), seed=1)
@@ -151,7 +207,7 @@ def test_effect_seal_friction_raises_lift_pressure(boom_up_runs):
     fr = np.median(tr1["friction_boom_cyl_l"][mv])
     assert fr > 500.0  # thesis eq. 4.10 gives ≥ 700 N per cylinder
     assert np.all(tr0["friction_boom_cyl_l"] == 0.0)
-    area_a = np.pi / 4 * 0.08**2
+    area_a = LoaderModel().spec.cylinders_of("boom")[0].area_a
     assert dp > 0.0
     assert dp == pytest.approx(fr / area_a, rel=0.5)
 
