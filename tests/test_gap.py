@@ -66,6 +66,32 @@ def test_stage_residuals_by_hand():
         ResidualTable.from_dict({"time": np.zeros(2)})
 
 
+def test_from_weigh_result_fills_the_difference_form(base):
+    from types import SimpleNamespace
+
+    from dynweisys.gap.residuals import from_weigh_result
+
+    n = len(base)
+    sel = base.recording_id == 1
+    sig = {"tq1_meas": base.tq1_meas[sel], "tq2_meas": base.tq2_meas[sel],
+           "model_difference": (base.tq1_model - base.tq2_model)[sel],
+           "denominator": base.denominator[sel], "phi_bm": base.phi_bm[sel],
+           "phi_4": base.phi_4[sel], "tilt": base.tilt[sel],
+           "stroke_boom": base.stroke["boom"][sel],
+           "stroke_velocity_boom": base.stroke_velocity["boom"][sel]}
+    mass = base.payload_est[sel].copy()
+    mass[:10] = np.nan
+    res = SimpleNamespace(time=base.time[sel], mass=mass, valid=np.isfinite(mass), signals=sig)
+    rec = SimpleNamespace(channels={"p_boom_a": base.pressure["p_boom_a"][sel],
+                                    "s3_ax": base.imu["s3_ax"][sel], "oil_temp": np.ones(n)})
+    tb = from_weigh_result(res, base.payload_true[sel][0], rec, recording_name="r1")
+    ref = base.subset(sel)
+    np.testing.assert_allclose(stage_residuals(tb)["r_diff"], stage_residuals(ref)["r_diff"])
+    assert tb.functions == ("boom",) and set(tb.pressure) == {"p_boom_a"}
+    assert set(tb.imu) == {"s3_ax"} and not tb.valid[:10].any() and tb.valid[10:].all()
+    np.testing.assert_allclose(tb.dphi_bm[5:-5], ref.dphi_bm[5:-5], rtol=1e-6, atol=1e-9)
+
+
 def test_concat_keeps_recordings_apart(base):
     two = ResidualTable.concat([base, base])
     assert len(two) == 2 * len(base)

@@ -245,6 +245,20 @@ def regimes(table: ResidualTable) -> dict[str, np.ndarray]:
     return out
 
 
+_LEVEL_ORDER = {"retract": 0, "still": 1, "extend": 2, "slow": 2, "fast": 3, "low": 0,
+                "medium": 1, "high": 2, "<2 deg": 0, "2-5 deg": 1, ">5 deg": 2, "standstill": 0,
+                "motion": 1}
+
+
+def _level_key(label: str):
+    if label in _LEVEL_ORDER:
+        return (0, _LEVEL_ORDER[label], label)
+    try:
+        return (1, float(label.split("..")[0].split(" ")[0]), label)
+    except ValueError:
+        return (2, 0.0, label)
+
+
 def where_table(table: ResidualTable, mask: np.ndarray | None = None,
                 e: np.ndarray | None = None) -> list[dict]:
     """Mean and RMS of the stage residuals per regime.
@@ -269,7 +283,7 @@ def where_table(table: ResidualTable, mask: np.ndarray | None = None,
     mask = (table.valid & np.isfinite(e)) if mask is None else mask
     rows = []
     for factor, lab in regimes(table).items():
-        for level in sorted(set(lab[mask])):
+        for level in sorted(set(lab[mask]), key=_level_key):
             s = mask & (lab == level)
             if not s.any():
                 continue

@@ -10,7 +10,8 @@ callables so that it can be driven by the real plant and Weigher, or by a fake p
     ``magnitude_range`` that the callable interprets (the fake plant: RMS payload error [kg];
     :func:`plant_simulator`: position in the registry's parameter ranges, 0…1).
 ``weigh(recording) -> ResidualTable``
-    The estimator with known test payload (what a user has).
+    The estimator with known test payload (what a user has); :func:`plant_weigher` wraps the
+    Weigher for :func:`plant_simulator`'s output.
 
 This is the only module of :mod:`dynweisys.gap` that may run the plant (:func:`plant_simulator`
 imports :mod:`dynweisys.sim` inside the function); the diagnosis itself never sees the truth
@@ -45,6 +46,7 @@ __all__ = [
     "inject",
     "fake_plant",
     "plant_simulator",
+    "plant_weigher",
     "BenchmarkRun",
     "BenchmarkResult",
     "run_benchmark",
@@ -267,6 +269,31 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
         return plant.run(sc)
 
     return simulate
+
+
+def plant_weigher(weigher=None) -> Callable:
+    """``weigh((recording, truth)) -> ResidualTable`` for :func:`plant_simulator` output.
+
+    Runs the Weigher (default :class:`dynweisys.weigher.Weigher` with the nominal machine and
+    no calibration record) and gives the diagnosis the payload a user knows: the test weight
+    while it hangs on the tool (``payload_supported``), 0 for no payload, unknown (NaN, not
+    used) while the load rests on the ground.
+    """
+    def weigh(out):
+        from .residuals import from_weigh_result
+
+        rec, truth = out
+        w = weigher
+        if w is None:
+            from dynweisys.weigher import Weigher
+            w = Weigher()
+        res = w.run(rec)
+        m = np.asarray(truth.channels["payload_mass"], float)
+        sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
+        known = np.where(m == 0, 0.0, np.where(sup > 0.5, m, np.nan))
+        return from_weigh_result(res, known, rec)
+
+    return weigh
 
 
 @dataclass

@@ -52,6 +52,7 @@ __all__ = [
     "stage_residuals",
     "per_recording",
     "time_derivative",
+    "from_weigh_result",
 ]
 
 #: Standard gravity [m/s²].
@@ -406,3 +407,61 @@ def stage_residuals(table: ResidualTable) -> dict[str, np.ndarray]:
         e = r_diff / table.denominator
     return {"dtq1": dtq1, "dtq2": dtq2, "r_j1": r_j1, "r_j2": r_j2, "r_diff": r_diff, "e": e,
             "payload_error": table.payload_est - m}
+
+
+def from_weigh_result(result, payload, recording=None, *, recording_name: str | None = None
+                      ) -> ResidualTable:
+    """Residual table from a :class:`dynweisys.weigher.WeighResult` (duck-typed).
+
+    Parameters
+    ----------
+    result : WeighResult
+        ``time``, ``mass``, ``valid`` and ``signals`` (``tq1_meas``, ``tq2_meas``,
+        ``model_difference``, ``denominator``, ``phi_bm``, ``phi_4``, ``tilt``,
+        ``stroke_<fn>``, ``stroke_velocity_<fn>``).
+    payload : float or array_like (n,)
+        Known payload (test weight; 0 for the empty loader) [kg].
+    recording : Recording, optional
+        The weighed recording: its pressures ``p_<fn>_<a|b>`` and IMU channels are copied.
+    recording_name : str, optional
+
+    Returns
+    -------
+    ResidualTable
+        The Weigher reports only the model's *difference* TQ1_model − TQ2_model: it is stored
+        as ``tq1_model`` with ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are
+        right, while the per-joint ``r_j1``/``r_j2`` are not meaningful. Seal loads and levers
+        are not in the result (0 and 1: the seal-load columns vanish, force-level columns enter
+        with a constant lever). Rates and accelerations are derived by finite differences.
+    """
+    s = result.signals
+    n = len(result.time)
+    d = {"time": np.asarray(result.time, float),
+         "payload_true": np.broadcast_to(np.asarray(payload, float), (n,)).copy(),
+         "payload_est": np.asarray(result.mass, float),
+         "tq1_meas": s["tq1_meas"], "tq2_meas": s["tq2_meas"],
+         "tq1_model": s["model_difference"], "tq2_model": np.zeros(n),
+         "denominator": s["denominator"], "phi_bm": s["phi_bm"], "phi_4": s["phi_4"],
+         "tilt": np.nan_to_num(np.asarray(s.get("tilt", np.zeros(n)), float))}
+    for k, v in s.items():
+        if k.startswith("stroke_velocity_"):
+            d["v_" + k[len("stroke_velocity_"):]] = v
+        elif k.startswith("stroke_"):
+            d[k] = v
+    if recording is not None:
+        for k, v in recording.channels.items():
+            if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
+                d[k] = np.asarray(v, float)
+    for k in ("phi_bm", "phi_4"):
+        d[k] = _filled_nan(np.asarray(d[k], float))
+    valid = np.asarray(result.valid, bool) & np.isfinite(np.asarray(result.mass, float))
+    d["valid"] = valid
+    return ResidualTable.from_dict(d, recording_name=recording_name)
+
+
+def _filled_nan(x: np.ndarray) -> np.ndarray:
+    ok = np.isfinite(x)
+    if ok.all() or not ok.any():
+        return np.nan_to_num(x)
+    i = np.arange(x.size)
+    return np.interp(i, i[ok], x[ok])
