@@ -175,18 +175,14 @@ class Plant:
                 kw["inertia_tolerance"] = ie.inertia_tolerance
             as_built = AsBuilt(**kw)
         self.as_built = as_built
-        payload = Payload() if payload is None else payload
-        sw = st.get("swinging_payload")
-        if sw and payload.swing_length <= 0 and payload.mass > 0:
-            payload = replace(payload, swing_length=float(sw["swing_length"]),
-                              swing_damping=float(sw["swing_damping"]))
         self.seed = int(seed)
         self.timestep = float(timestep)
         self.output_rate = float(output_rate)
         self.true_rate = float(true_rate)
         self.rest_pressure = float(rest_pressure)
-        self.mech: Mechanics = build_mechanics(self.machine, self.as_built, payload, terrain, tyres,
-                                               timestep=timestep, seed=seed, fixed_base=fixed_base)
+        self._tyres = tyres
+        self._fixed_base = bool(fixed_base)
+        self.set_payload(payload, terrain)
         # ---- hydraulics per function
         hyd_over = dict(hydraulics or {})
         line = self.effects.line_params(hyd_over.pop("line", LineParams()))
@@ -204,28 +200,6 @@ class Plant:
         self.seal = {f: SealFriction.from_cylinders(self.machine.cylinders_of(f), sp) for f in self.functions} if sp else {}
         bp = st.get("bearing_friction")
         self.bearing = BearingFriction(bp) if bp else None
-        m = self.mech.model
-        self._rev_joints = [n for n in self.mech.loader_joints
-                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
-        self._rev_vadr = np.array([self.mech.vadr[n] for n in self._rev_joints])
-        self._rev_jid = np.array([m.joint(n).id for n in self._rev_joints])
-        self._rev_child = np.array([m.jnt_bodyid[j] for j in self._rev_jid])
-        self._closure_bodies = [(int(m.site_bodyid[a]), int(m.site_bodyid[b])) for a, b in self.mech.closure_sites]
-        self._cb_a = np.array([a for a, _ in self._closure_bodies])
-        self._cb_b = np.array([b for _, b in self._closure_bodies])
-        self._closure_axes_arr = np.array([np.asarray(c.axis, dtype=float) for c in self.machine.closures])
-        # body × closure incidence: −1 on body a, +1 on body b (pin friction torque pairs)
-        self._closure_incidence = np.zeros((m.nbody, len(self._closure_bodies)))
-        for k, (a, b) in enumerate(self._closure_bodies):
-            self._closure_incidence[a, k] -= 1.0
-            self._closure_incidence[b, k] += 1.0
-        self._j1_rev = self._rev_joints.index(self.machine.j1) if self.machine.j1 in self._rev_joints else None
-        # ---- hose forces (joint springs about the assembly pose) and oil mass
-        self.hose = st.get("hose_stiffness")
-        self.oil_density = st.get("oil_mass_density")
-        self._barrels = [int(m.jnt_bodyid[m.joint(c.joint).id]) for c in self.machine.cylinders]  # rod bodies
-        self._barrels = [int(m.body_parentid[b]) for b in self._barrels]
-        self._barrel_mass0 = m.body_mass[self._barrels].copy()
         # ---- controller
         v_full = {f: self.hyd[f].params.supply.pump_flow / float(self.hyd[f].params.area_a.sum())
                   for f in self.functions}
@@ -248,6 +222,42 @@ class Plant:
         self._last: dict = {}
 
     # ------------------------------------------------------------------ set-up
+    def set_payload(self, payload: Payload | None, terrain: Terrain | None = None) -> None:
+        """(Re)build the MuJoCo model with another payload (and terrain); the as-built draw is
+        the same (same seed). With ``swinging_payload`` on, a rigid payload is hung from a hinge."""
+        st = self.settings
+        payload = Payload() if payload is None else payload
+        self._payload_requested = payload
+        sw = st.get("swinging_payload")
+        if sw and payload.swing_length <= 0 and payload.mass > 0:
+            payload = replace(payload, swing_length=float(sw["swing_length"]),
+                              swing_damping=float(sw["swing_damping"]))
+        self.mech: Mechanics = build_mechanics(self.machine, self.as_built, payload, terrain, self._tyres,
+                                               timestep=self.timestep, seed=self.seed,
+                                               fixed_base=self._fixed_base)
+        m = self.mech.model
+        self._rev_joints = [n for n in self.mech.loader_joints
+                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
+        self._rev_vadr = np.array([self.mech.vadr[n] for n in self._rev_joints])
+        self._rev_jid = np.array([m.joint(n).id for n in self._rev_joints])
+        self._rev_child = np.array([m.jnt_bodyid[j] for j in self._rev_jid])
+        self._closure_bodies = [(int(m.site_bodyid[a]), int(m.site_bodyid[b])) for a, b in self.mech.closure_sites]
+        self._cb_a = np.array([a for a, _ in self._closure_bodies])
+        self._cb_b = np.array([b for _, b in self._closure_bodies])
+        self._closure_axes_arr = np.array([np.asarray(c.axis, dtype=float) for c in self.machine.closures])
+        # body × closure incidence: −1 on body a, +1 on body b (pin friction torque pairs)
+        self._closure_incidence = np.zeros((m.nbody, len(self._closure_bodies)))
+        for k, (a, b) in enumerate(self._closure_bodies):
+            self._closure_incidence[a, k] -= 1.0
+            self._closure_incidence[b, k] += 1.0
+        self._j1_rev = self._rev_joints.index(self.machine.j1) if self.machine.j1 in self._rev_joints else None
+        # ---- hose forces (joint springs about the assembly pose) and oil mass
+        self.hose = st.get("hose_stiffness")
+        self.oil_density = st.get("oil_mass_density")
+        self._barrels = [int(m.jnt_bodyid[m.joint(c.joint).id]) for c in self.machine.cylinders]  # rod bodies
+        self._barrels = [int(m.body_parentid[b]) for b in self._barrels]
+        self._barrel_mass0 = m.body_mass[self._barrels].copy()
+
     def reset(self, phi_bm: float | None = None, phi_4: float | None = None, strokes: dict | None = None,
               position: tuple[float, float] = (0.0, 0.0), settle_time: float = 0.0) -> None:
         """Assemble the machine at a pose and put it at rest.
@@ -484,6 +494,10 @@ class Plant:
     def run(self, scenario, progress: bool | None = None) -> tuple[Recording, GroundTruth]:
         """Simulate a scenario (:class:`dynweisys.sim.scenarios.Scenario`).
 
+        The scenario's payload and terrain replace the plant's (the model is rebuilt if the
+        payload differs); its ``effects``/``as_built`` are not used (they belong to the plant:
+        pass them when constructing it, as :func:`~dynweisys.sim.scenarios.simulate_main` does).
+
         Parameters
         ----------
         scenario : Scenario
@@ -497,6 +511,10 @@ class Plant:
             Sensor channels at ``output_rate`` and the truth at the same instants.
         """
         sc = scenario
+        if sc.payload != self._payload_requested:
+            self.set_payload(sc.payload, sc.terrain)
+        if sc.terrain != self.mech.terrain:
+            self.mech.terrain = sc.terrain
         self.reset(strokes=sc.initial_strokes(), settle_time=sc.settle_time)
         mech, mach = self.mech, self.machine
         dt = self.timestep
