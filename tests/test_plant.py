@@ -282,6 +282,18 @@ def test_simulate_main_writes_recording_and_separate_truth(tmp_path):
     assert np.std(rec["s2_az"]) > 0.01  # noise is on
 
 
+def test_same_seed_same_recording():
+    """Seeded: two plants with the same seed give identical recordings (noise, IMU errors,
+    as-built draw); another seed gives other noise."""
+    sc = S.hold(duration=0.2, payload_mass=306.0)
+    fx = PlantEffects().enable("imu_noise", "pressure_sensor_errors", "imu_bias", "inertia_error")
+    r1, _ = Plant(effects=fx, payload=sc.payload, seed=7).run(sc)
+    r2, _ = Plant(effects=fx, payload=sc.payload, seed=7).run(sc)
+    r3, _ = Plant(effects=fx, payload=sc.payload, seed=8).run(sc)
+    assert r1.equals(r2)
+    assert not np.allclose(r1["s3_az"], r3["s3_az"])
+
+
 def test_scenario_registry_builds():
     """Every registered scenario builds with its defaults and references stay in stroke range."""
     lm = LoaderModel()
@@ -298,12 +310,12 @@ def benchmark_working_cycle(duration: float = 60.0, effects: str = "realistic") 
     sc = S.working_cycle(cycles=2)
     sc.duration = min(sc.duration, duration)
     plant = Plant(effects=S.resolve_effects(effects), payload=sc.payload, terrain=sc.terrain, seed=0)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     plant.run(sc, progress=False)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     per_min = wall / sc.duration * 60.0
-    print(f"working cycle, effects={effects}: {wall:.1f} s wall for {sc.duration:.1f} s simulated "
-          f"-> {per_min:.1f} s per simulated minute")
+    print(f"working cycle, effects={effects}: {wall:.1f} s wall ({cpu:.1f} s CPU) for {sc.duration:.1f} s "
+          f"simulated -> {per_min:.1f} s wall ({cpu / sc.duration * 60:.1f} s CPU) per simulated minute")
     return per_min
 
 

@@ -279,7 +279,9 @@ class Plant:
         mech = self.mech
         m, d = mech.model, mech.data
         mujoco.mj_resetData(m, d)
-        lm = LoaderModel(self.urdf_path)
+        lm = self.__dict__.get("_loader_model")
+        if lm is None:
+            lm = self._loader_model = LoaderModel(self.urdf_path)
         if strokes is not None:
             phi_bm, phi_4 = lm.angles_from_strokes(strokes[self.functions[0]], strokes[self.functions[1]])
         if phi_bm is None or phi_4 is None:
