@@ -96,6 +96,30 @@ def test_imu_reads_gravity_in_sensor_axes_at_rest(loader_model):
                 assert np.median(rec[f"{key}_{ax}"]) == pytest.approx(want[j], abs=5e-3), (imu.name, ax)
 
 
+def test_imu_specific_force_matches_finite_differences():
+    """While the boom and bucket move and the machine drives off, MuJoCo's accelerometer at
+    S4 equals Rᵀ (ẍ − g) with ẍ the second difference of the IMU site's world position and R
+    its orientation: the recorded channels really are specific force in sensor axes
+    (tolerance 0.05 m/s² against peaks of ≈15 m/s²; measured ≈0.01)."""
+    p = Plant(effects=PlantEffects(), payload=weight(1024), seed=0)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    d = p.mech.data
+    sid = p.mech.imu_sites["S4"]
+    i_imu = [s.name for s in p.machine.imus].index("S4")
+    pos, rot, acc = [], [], []
+    for k in range(800):
+        u = 1.0 if k < 400 else -1.0
+        p.step({"boom": u, "bucket": -u}, travel_speed=1.0 if k > 200 else 0.0)
+        pos.append(d.site_xpos[sid].copy())  # after the step: kinematics of the step's start
+        rot.append(d.site_xmat[sid].reshape(3, 3).copy())
+        acc.append(p.true_imu()[i_imu, :3])
+    pos, rot, acc = np.array(pos), np.array(rot), np.array(acc)
+    a = (pos[2:] - 2 * pos[1:-1] + pos[:-2]) / p.timestep**2
+    f = np.einsum("kji,kj->ki", rot[1:-1], a - np.array([0.0, 0.0, -p.mech.gravity]))
+    assert np.abs(acc).max() > 5.0
+    np.testing.assert_allclose(acc[1:-1], f, atol=0.05)
+
+
 def test_terrain_gradient_matches_finite_differences():
     """The analytic terrain gradient (slopes + cosine bumps) against central differences."""
     t = Terrain(0.05, -0.02, (S.Bump(1.0, 0.5, 0.05, 0.8), S.Bump(1.2, 0.4, -0.03, 0.5)))
