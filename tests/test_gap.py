@@ -173,6 +173,15 @@ def test_single_effect_named_first_and_sized(base, effect):
     assert d.shrink[-1]["rms_kg"] < 0.6 * d.shrink[0]["rms_kg"]
 
 
+def test_spectrum_finds_a_pendulum_band(base):
+    tb = inject(base, "swinging_payload", params={"length": 1.2}, magnitude_kg=12.0, seed=3)
+    d = diagnose(tb, candidates=["swinging_payload", "inertia_error"])
+    assert d.spectrum["pendulum_length_m"] == pytest.approx(1.2, rel=0.15)
+    assert d.spectrum["pendulum_excess"] > 4.0 and any("pendulum" in m for m in d.messages)
+    d0 = diagnose(base, candidates=["inertia_error"])
+    assert d0.spectrum["pendulum_excess"] < 4.0
+
+
 @pytest.mark.parametrize("seed", [21, 22, 23])
 def test_no_effect_blames_nothing(seed):
     tb = synthetic_table(seed=seed, n_recordings=3, duration=60.0)
@@ -278,9 +287,23 @@ def test_harness_with_fake_plant():
     assert s["shrink"] > TARGETS["shrink"]
     labels, M = res.confusion()
     assert M.sum() == 5 and M[labels.index("none"), labels.index("none")] == 2
+    # a chain with a gap of its own: the baseline run's correction removes it first
+    def sim_biased(effects, magnitude, seed):
+        tb = sim(effects, magnitude, seed)
+        return inject(tb, "sensor_time_lag", [-0.03, 0.0])
+    few = {"candidates": ["inertia_error", "sensor_time_lag", "extra_boom_mass", "stribeck"]}
+    biased = run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4,
+                           diagnose_kwargs=few)
+    assert biased.runs[-1].selected == ["sensor_time_lag"]      # without a baseline: blamed
+    cal = run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4,
+                        baseline_runs=1, diagnose_kwargs=few)
+    assert cal.baseline == ["sensor_time_lag"]
+    assert cal.summary()["top1"] == 1.0 and cal.summary()["null_clean"] == 1.0
     out = []
     summary = benchmark_main(sim, weigh, effects=["imu_misalignment"], runs_per_effect=1,
-                             pairs=(), n_null=1, seed=2, print_fn=out.append)
+                             pairs=(), n_null=1, seed=2, print_fn=out.append,
+                             diagnose_kwargs={"candidates": ["imu_misalignment", "imu_bias",
+                                                             "extra_boom_mass"]})
     assert summary["top1"] == 1.0 and any(line.startswith("top1") for line in out)
 
 

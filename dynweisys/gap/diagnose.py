@@ -326,7 +326,10 @@ def residual_spectrum(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
     dict
         ``f`` [Hz], ``psd`` [kg²/Hz], ``peak_hz`` (largest peak above 0.1 Hz),
         ``pendulum_band`` (f range [Hz] of rope pendulums 0.2–5 m), ``pendulum_band_power``
-        (fraction of the power in that band), ``fs`` [Hz].
+        (fraction of the power in that band), ``pendulum_length_m`` and
+        ``pendulum_excess``: the rope length l whose narrow band (±10 % around √(g/l)/2π)
+        stands out most against its flanks, and by which PSD ratio (≈ 1 for a smooth
+        spectrum; a swinging payload gives ≫ 1), ``fs`` [Hz].
     """
     fs = _sample_rate(table)
     acc, weight, f = None, 0.0, None
@@ -344,7 +347,8 @@ def residual_spectrum(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
         weight += x.size
     if acc is None:
         return {"f": np.zeros(0), "psd": np.zeros(0), "peak_hz": np.nan,
-                "pendulum_band": (np.nan, np.nan), "pendulum_band_power": np.nan, "fs": fs}
+                "pendulum_band": (np.nan, np.nan), "pendulum_band_power": np.nan,
+                "pendulum_length_m": np.nan, "pendulum_excess": np.nan, "fs": fs}
     psd = acc / weight
     band = (np.sqrt(GRAVITY / 5.0) / (2 * np.pi), np.sqrt(GRAVITY / 0.2) / (2 * np.pi))
     df = f[1] - f[0] if f.size > 1 else 1.0
@@ -352,9 +356,19 @@ def residual_spectrum(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
     inb = (f >= band[0]) & (f <= band[1])
     hi = f > 0.1
     peak = float(f[hi][np.argmax(psd[hi])]) if hi.any() else np.nan
+    # narrow-band scan over rope lengths: PSD within ±10 % of √(g/l)/2π against its flanks
+    best = (np.nan, 0.0)
+    for length in np.geomspace(0.2, 5.0, 30):
+        fl = np.sqrt(GRAVITY / length) / (2 * np.pi)
+        core = (f >= 0.9 * fl) & (f <= 1.1 * fl)
+        flank = ((f >= 0.6 * fl) & (f < 0.85 * fl)) | ((f > 1.15 * fl) & (f <= 1.5 * fl))
+        if core.any() and flank.any():
+            ratio = float(np.mean(psd[core]) / max(np.mean(psd[flank]), 1e-300))
+            if ratio > best[1]:
+                best = (float(length), ratio)
     return {"f": f, "psd": psd, "peak_hz": peak, "pendulum_band": band,
             "pendulum_band_power": float(np.sum(psd[inb]) * df / total) if total > 0 else 0.0,
-            "fs": fs}
+            "pendulum_length_m": best[0], "pendulum_excess": best[1], "fs": fs}
 
 
 def _xcorr(a: np.ndarray, b: np.ndarray, ok: np.ndarray, rid: np.ndarray, max_lag: int):
@@ -529,7 +543,10 @@ class _CrossValidator:
         self.atom_in_train = np.array([member[a[0]] for a in self.atoms]).reshape(-1, K)
         self.yy = np.array([float(np.dot(y[a], y[a])) for a in self.atoms])
         self.fit_log = fit_log
-        self.train_sets = [np.flatnonzero(member[:, k]) for k in range(K)]
+
+    def _used(self, w: np.ndarray) -> np.ndarray:
+        """The samples whose Gram matrices a fit actually summed (for the fit log)."""
+        return np.sort(np.concatenate([self.atoms[i] for i in np.flatnonzero(w)]))
 
     def _stats(self, Z):
         G = np.array([Z[a].T @ Z[a] for a in self.atoms])
@@ -554,7 +571,7 @@ class _CrossValidator:
             Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
             b = self._solve(Gk, gk)
             if self.fit_log is not None:
-                self.fit_log.append(self.train_sets[k])
+                self.fit_log.append(self._used(w))
             pred[self.test[k]] = Z[self.test[k]] @ b
             sse += float(self.yy[w].sum() - 2 * b @ gk + b @ Gk @ b)
         return pred, sse
@@ -582,7 +599,7 @@ class _CrossValidator:
                 Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
                 b = self._solve(Gk, gk)
                 if self.fit_log is not None:
-                    self.fit_log.append(self.train_sets[k])
+                    self.fit_log.append(self._used(w))
                 sse = float(self.yy[w].sum() - 2 * b @ gk + b @ Gk @ b)
                 if sse < best_sse[k]:
                     best_sse[k] = sse
@@ -1015,6 +1032,10 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             messages.append(f"{k} cannot be told apart from " + ", ".join(
                 f"{n} (R²={r:.2f})" for n, r in v) + " on these data.")
     xc = cross_correlations(table, e_all, ok_all)
+    spec = residual_spectrum(table, e_all, usable)
+    if spec["pendulum_excess"] > 4.0:
+        messages.append(f"Narrow-band peak at the pendulum frequency of a {spec['pendulum_length_m']:.2f} m "
+                        f"rope ({spec['pendulum_excess']:.0f}× its flanks): swinging payload?")
     for r in sorted([r for r in xc if r["misaligned"]], key=lambda r: -abs(r["rho_best"]))[:2]:
         if r["misaligned"]:
             messages.append(f"Residual correlates best with {r['input']} at a lag of "
@@ -1045,7 +1066,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                                                            "payload_error")}
     return Diagnosis(
         capacity=capacity, stages=stages, where=where_table(table, usable),
-        spectrum=residual_spectrum(table, e_all, usable), xcorr=xc,
+        spectrum=spec, xcorr=xc,
         torque_lag_s=torque_lag(table, usable), ranking=ranking, steps=steps,
         selected=[d.name for d in selected], correction=correction, magnitudes=magnitudes,
         indistinguishable=indist, collinear_groups=groups, cca=cca, cca_names=names,

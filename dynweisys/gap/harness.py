@@ -265,7 +265,9 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
             pe = pe.enable(**{name: vals})
         sc = (scenario_factory(seed) if scenario_factory is not None
               else scenarios.working_cycle())
-        plant = Plant(effects=pe, seed=seed, **plant_kwargs)
+        kw = {"payload": getattr(sc, "payload", None), "terrain": getattr(sc, "terrain", None)}
+        kw.update(plant_kwargs)
+        plant = Plant(effects=pe, seed=seed, **kw)
         return plant.run(sc)
 
     return simulate
@@ -353,6 +355,7 @@ class BenchmarkResult:
 
     runs: list = field(default_factory=list)
     names: list = field(default_factory=list)
+    baseline: list = field(default_factory=list)
 
     def summary(self) -> dict[str, float]:
         """Fractions: ``top1``, ``top1_group``, ``shrink`` (median), ``pairs_top2``,
@@ -383,8 +386,8 @@ class BenchmarkResult:
 def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
                   runs_per_effect: int = 1, pairs: Sequence[tuple[str, str]] = (),
                   n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
-                  capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None
-                  ) -> BenchmarkResult:
+                  capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None,
+                  baseline_runs: int = 0) -> BenchmarkResult:
     """Withheld-effect benchmark of the diagnosis.
 
     Parameters
@@ -407,10 +410,17 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     seed : int
     diagnose_kwargs : dict, optional
         Passed to :func:`~dynweisys.gap.diagnose.diagnose`.
+    baseline_runs : int
+        If > 0, that many no-effect runs (own seeds) are diagnosed first and their correction
+        is applied to every later table before it is diagnosed: the plant-plus-estimator chain
+        has a gap of its own even with every effect off (e.g. a lag of the position observer),
+        which a real machine's calibration would have removed. The withheld effect is then
+        what is left on top.
 
     Returns
     -------
     BenchmarkResult
+        ``baseline`` holds the baseline correction's effects (empty without baseline runs).
     """
     names = list(effects) if effects is not None else list(SIGNATURES)
     rng = np.random.default_rng(seed)
@@ -418,12 +428,22 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     jobs += [("pair", tuple(p)) for p in pairs]
     jobs += [("none", ())] * n_null
     res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}))
+    base_corr = None
+    if baseline_runs > 0:
+        bt = [weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i))
+              for i in range(baseline_runs)]
+        d0 = diagnose(bt, capacity, seed=seed, **(diagnose_kwargs or {}))
+        base_corr = d0.correction
+        res.baseline = list(d0.selected)
     for kind, truth in jobs:
         mag = float(rng.uniform(*magnitude_range))
         s = int(rng.integers(1 << 31))
         t0 = _time.perf_counter()
         rec = simulate(truth, mag, s)
         tb = weigh(rec)
+        if base_corr is not None and base_corr.terms:
+            tb = ([base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
+                  else base_corr.apply(tb))
         d: Diagnosis = diagnose(tb, capacity, seed=s % 1000, **(diagnose_kwargs or {}))
         last = d.shrink[-1]
         shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0

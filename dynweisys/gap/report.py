@@ -224,7 +224,9 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
     sp = d.spectrum
     L.append(f"Spectral peak {_f(sp['peak_hz'], '.2f')} Hz; "
              f"{100 * sp['pendulum_band_power']:.0f} % of the power in the pendulum band "
-             f"{sp['pendulum_band'][0]:.2f}–{sp['pendulum_band'][1]:.2f} Hz.")
+             f"{sp['pendulum_band'][0]:.2f}–{sp['pendulum_band'][1]:.2f} Hz; strongest "
+             f"narrow band at a {_f(sp['pendulum_length_m'], '.2f')} m rope "
+             f"({_f(sp['pendulum_excess'], '.1f')}× its flanks).")
     L += ["", "![cross-correlation](xcorr.png)", ""]
     L += _md_table(["input", "best lag [ms]", "ρ at best", "ρ at 0", "misaligned"],
                    [[r["input"], f"{1000 * r['best_lag_s']:+.0f}", f"{r['rho_best']:+.2f}",

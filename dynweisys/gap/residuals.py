@@ -57,6 +57,9 @@ __all__ = [
 
 #: Standard gravity [m/s²].
 GRAVITY = 9.80665
+#: Seal area used when seal loads are derived from pressures without the machine's seal
+#: geometry [m²] (only the scale of the seal-friction coefficients depends on it).
+NOMINAL_SEAL_AREA = 1e-3
 
 _SCALARS = (
     "time", "payload_true", "payload_est", "tq1_meas", "tq2_meas", "tq1_model", "tq2_model",
@@ -430,9 +433,11 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
     ResidualTable
         The Weigher reports only the model's *difference* TQ1_model − TQ2_model: it is stored
         as ``tq1_model`` with ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are
-        right, while the per-joint ``r_j1``/``r_j2`` are not meaningful. Seal loads and levers
-        are not in the result (0 and 1: the seal-load columns vanish, force-level columns enter
-        with a constant lever). Rates and accelerations are derived by finite differences.
+        right, while the per-joint ``r_j1``/``r_j2`` are not meaningful. Seal loads come from
+        the recording's pressures with :data:`NOMINAL_SEAL_AREA` (eq. 4.7/4.8: |p_a − p_b|·A,
+        p_b·A; the fitted coefficients absorb the true areas), zero without a recording.
+        Levers are not in the result: force-level columns enter with a constant lever. Rates
+        and accelerations are derived by finite differences.
     """
     s = result.signals
     n = len(result.time)
@@ -452,6 +457,12 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
                 d[k] = np.asarray(v, float)
+        for fn in [k[2:] for k in d if k.startswith("v_")]:
+            pa, pb = d.get(f"p_{fn}_a"), d.get(f"p_{fn}_b")
+            if pa is not None and pb is not None:
+                # eq. 4.7/4.8 with a nominal seal area: the coefficients absorb the true area
+                d[f"seal_piston_{fn}"] = np.nan_to_num(np.abs(pa - pb)) * NOMINAL_SEAL_AREA
+                d[f"seal_rod_{fn}"] = np.nan_to_num(pb) * NOMINAL_SEAL_AREA
     for k in ("phi_bm", "phi_4"):
         d[k] = _filled_nan(np.asarray(d[k], float))
     valid = np.asarray(result.valid, bool) & np.isfinite(np.asarray(result.mass, float))
