@@ -284,7 +284,9 @@ def movement_segments(kin: RecordingKinematics, function: str, loader_model: Loa
     end_stroke_margin : float
         Distance to an end stop that counts as "at the end stroke" [m].
     others_still : bool
-        Exclude samples where another function moves too (the box needs one moving function).
+        Exclude samples where another function moves faster than ``v_min`` and a quarter of
+        this function's speed (the box needs one moving function; a cylinder that follows a
+        little through oil compression or linkage play does not count).
 
     Returns
     -------
@@ -317,11 +319,11 @@ def movement_segments(kin: RecordingKinematics, function: str, loader_model: Loa
         with np.errstate(invalid="ignore"):
             at_end = (s <= lo) | (s >= hi)
         box &= ~at_end & np.isfinite(s) & (kin.flags == 0)
-        if others_still:
+        if others_still:  # another function moving faster than a quarter of this one's speed
             for fn, vo in kin.stroke_velocity.items():
                 if fn != function:
                     with np.errstate(invalid="ignore"):
-                        box &= ~(np.abs(vo) > v_min)
+                        box &= ~(np.abs(vo) > np.maximum(v_min, 0.25 * np.abs(v)))
         seg_s = s[i:j]
         travel = float(np.nanmax(seg_s) - np.nanmin(seg_s)) if np.isfinite(seg_s).any() else 0.0
         speed = float(np.nanmedian(np.abs(v[box]))) if box.any() else float(np.nanmedian(np.abs(v[i:j])))

@@ -68,11 +68,24 @@ class FrictionCalibration(CalibrationProcedure):
     """Seal friction coefficients k1..k3 of eq. 4.8 from up/down movements (4.1.2.2).
 
     Per hydraulic function and pose of the other functions, the slowest up and the slowest down
-    movement give F_load(stroke) ≈ the mean of their raw forces (eq. 4.4). Every movement's box
-    (fig. 4.6: the smooth middle part) then gives the measured friction
-    F_friction_measured = |F_raw − F_load(stroke)| (eqs. 4.6, 4.9), and a plane over the seal loads
-    (fig. 4.11) fits k1, k2, k3 (eq. 4.10), per cylinder as in
-    :func:`dynweisys.hydraulics.function_friction_force`.
+    movement give F_cyl_mean(stroke), the mean of their raw forces (eq. 4.4). Every movement's
+    box (fig. 4.6: the smooth middle part) gives F_raw − F_cyl_mean over the stroke, and the
+    friction plane over the seal loads (fig. 4.11, eqs. 4.8, 4.10) is fitted to it, per cylinder
+    as in :func:`dynweisys.hydraulics.function_friction_force`.
+
+    The thesis takes F_load = F_cyl_mean (eq. 4.4), which holds if the friction is the same up and
+    down. It is not when the pressures differ between the directions (the return pressure of
+    fig. 4.7, a meter-out valve that raises the pressures while lowering): the reference is then
+    off by half the friction difference, F_load = F_cyl_mean − ½ [F_fr(up) − F_fr(down)], and the
+    thesis' fit cannot see the pressure dependence (the reference pair measures the mean friction
+    of both directions). With ``reference="compensated"`` (default) that half-difference is
+    modelled with the same coefficients: the signed deviation of every movement is
+
+        F_raw − F_cyl_mean = d · F_fr(p) − ½ [F_fr(p_up,ref) − F_fr(p_down,ref)],   d = sign(v),
+
+    which is linear in k1..k3 and solved in one least-squares step (bounded k ≥ 0). Movements at
+    other speeds (other pressures) make the asymmetry identifiable. ``reference="mean"`` is the
+    thesis' procedure (the half-difference taken as 0, eq. 4.9).
 
     Parameters
     ----------
@@ -82,8 +95,12 @@ class FrictionCalibration(CalibrationProcedure):
         From :class:`~dynweisys.calibration.imu.ImuCalibration`.
     line_drop : LineDrop or None
         Line pressure drop to correct before computing forces and seal loads (A.8); None = off.
+        Without it the line drop (same sign as the friction, growing with the speed) is fitted
+        as friction.
     functions : sequence of str or None
         Functions to use (default all of the machine).
+    reference : {"compensated", "mean"}
+        F_load reference, see above.
     k_tanh : float
         tanh gain of eq. 4.11 [s/m] stored with the coefficients (not fitted).
     nonnegative : bool
@@ -98,38 +115,34 @@ class FrictionCalibration(CalibrationProcedure):
         Box trim at both ends and shortest box of a movement [s].
     step : int
         Decimation of the evaluation.
-    iterations : int
-        Refinements of the F_load reference after the first fit: F_load = mean of the slow up
-        and down forces *compensated* with the current friction model, which removes the bias of
-        eq. 4.4 when the pressures (and so the friction) differ between up and down. 0 = the
-        thesis' plain mean (eq. 4.4).
 
     Attributes
     ----------
     coefficients_ : FrictionCoefficients
     f_load_ : dict
-        Reference curves {(function, pose key): (stroke bin centres [m], F_load [N])}.
+        F_load references {(function, pose key): (stroke bin centres [m], F_load [N])}.
     samples_ : dict of str to ndarray
-        The fit's samples: ``function`` index, ``f_measured`` [N], ``f_model`` [N], seal loads
-        ``f_seal_piston``, ``f_seal_rod`` [N], ``speed`` [m/s].
+        The fit's samples: ``function`` index, ``f_measured`` = |F_raw − F_load| (eq. 4.9) [N],
+        ``f_model`` [N], seal loads ``f_seal_piston``, ``f_seal_rod`` [N], ``speed`` [m/s].
     report_ : dict
-        ``n_samples``, ``r2``, ``residual_rms`` [N], ``residual_max`` [N], ``n_movements``,
-        ``speeds`` [m/s], ``warnings``.
+        ``n_samples``, ``r2`` (of the friction magnitude), ``residual_rms`` [N],
+        ``residual_max`` [N], ``n_movements``, ``speeds`` [m/s], ``reference_bias`` (mean
+        |F_load − F_cyl_mean|) [N], ``warnings``.
     """
 
     key = "friction"
     title = "FrictionCalibration (thesis 4.1.2.2, eqs. 4.4-4.10)"
 
     def __init__(self, machine=None, imu_corrections=None, line_drop: LineDrop | None = None,
-                 functions: Sequence[str] | None = None, k_tanh: float = K_TANH_DEFAULT,
-                 nonnegative: bool = True, bin_width: float = 0.005, pose_tolerance: float = 0.02,
-                 max_reference_speed: float = DEFAULT_MAX_REFERENCE_SPEED, trim: float = DEFAULT_TRIM,
-                 min_duration: float = 1.5, step: int = DEFAULT_STEP, iterations: int = 3):
+                 functions: Sequence[str] | None = None, reference: str = "compensated",
+                 k_tanh: float = K_TANH_DEFAULT, nonnegative: bool = True, bin_width: float = 0.005,
+                 pose_tolerance: float = 0.02, max_reference_speed: float = DEFAULT_MAX_REFERENCE_SPEED,
+                 trim: float = DEFAULT_TRIM, min_duration: float = 1.5, step: int = DEFAULT_STEP):
         self.machine = machine
         self.imu_corrections = imu_corrections
         self.line_drop = line_drop
-        self.iterations = iterations
         self.functions = functions
+        self.reference = reference
         self.k_tanh = k_tanh
         self.nonnegative = nonnegative
         self.bin_width = bin_width
@@ -142,7 +155,7 @@ class FrictionCalibration(CalibrationProcedure):
     # -- shared by fit and score
     def _movements(self, lm, recs, warnings):
         fns = list(self.functions) if self.functions is not None else list(lm.functions)
-        moves = []  # (fn, key, segment, stroke, f_raw, p_a, p_b, v)
+        moves = []  # (fn, key, segment, stroke, f_raw, p_a, p_b, v, X)
         for name, rec in recs:
             kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
             for fn in fns:
@@ -155,29 +168,45 @@ class FrictionCalibration(CalibrationProcedure):
                     v = kin.stroke_velocity[fn][b]
                     f, pa, pb = _function_forces(lm, fn, kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
                                                  v, self.line_drop)
-                    moves.append((fn, _group_key(kin, fn, b, self.pose_tolerance), seg, kin.strokes[fn][b], f, pa, pb, v))
+                    X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
+                    moves.append((fn, _group_key(kin, fn, b, self.pose_tolerance), seg, kin.strokes[fn][b], f,
+                                  pa, pb, v, X))
         return fns, moves
 
-    def _measured(self, lm, moves, f_load):
-        rows = {"function": [], "f_measured": [], "X": [], "speed": [], "movement": []}
-        for k, (fn, key, _seg, s, f, pa, pb, v) in enumerate(moves):
-            ref = f_load.get((fn, key))
+    @staticmethod
+    def _at(centres, curve, s):
+        """Interpolate a binned curve (n_bins,) or (n_bins, k) at strokes s (NaN outside)."""
+        curve = np.asarray(curve, dtype=float)
+        if curve.ndim == 1:
+            ok = np.isfinite(curve)
+            return np.interp(s, centres[ok], curve[ok], left=np.nan, right=np.nan)
+        return np.column_stack([FrictionCalibration._at(centres, curve[:, j], s) for j in range(curve.shape[1])])
+
+    def _rows(self, moves, refs):
+        """Per-sample (y = F_raw − F_cyl_mean, A, X, d, speed, function, movement, F_cyl_mean, D)."""
+        out = {k: [] for k in ("y", "A", "X", "d", "speed", "fn", "mov", "fmean", "D")}
+        for k, (fn, key, seg, s, f, _pa, _pb, v, X) in enumerate(moves):
+            ref = refs.get((fn, key))
             if ref is None:
                 continue
-            sc, fl = ref
-            ok = np.isfinite(fl)
-            fl_s = np.interp(s, sc[ok], fl[ok], left=np.nan, right=np.nan)
-            fm = np.abs(f - fl_s)  # eq. 4.9
-            X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
-            m = np.isfinite(fm) & np.all(np.isfinite(X), axis=1)
-            rows["function"].append(np.full(np.count_nonzero(m), lm.functions.index(fn)))
-            rows["f_measured"].append(fm[m])
-            rows["X"].append(X[m])
-            rows["speed"].append(np.abs(v[m]))
-            rows["movement"].append(np.full(np.count_nonzero(m), k))
-        if not rows["f_measured"]:
+            centres, fmean, dref = ref
+            fm = self._at(centres, fmean, s)
+            D = self._at(centres, dref, s)
+            if self.reference == "mean":
+                D = np.zeros_like(D)
+            y = f - fm
+            d = float(seg.direction)
+            A = d * X - D
+            ok = np.isfinite(y) & np.all(np.isfinite(A), axis=1)
+            for name, val in (("y", y), ("A", A), ("X", X), ("speed", np.abs(v)), ("fmean", fm), ("D", D)):
+                out[name].append(val[ok])
+            n = int(np.count_nonzero(ok))
+            out["d"].append(np.full(n, d))
+            out["fn"].append(np.full(n, seg.function, dtype=object))
+            out["mov"].append(np.full(n, k))
+        if not out["y"]:
             return None
-        return {k: np.concatenate(v) for k, v in rows.items()}
+        return {k: np.concatenate(v) for k, v in out.items()}
 
     def fit(self, recordings) -> FrictionCalibration:
         """Fit k1, k2, k3 from boom and bucket up/down movements at several speeds.
@@ -195,13 +224,15 @@ class FrictionCalibration(CalibrationProcedure):
         Raises
         ------
         ValueError
-            If no function has a slow up and down reference movement.
+            If no function has a slow up and down reference movement, or on an unknown
+            ``reference``.
         """
+        if self.reference not in ("compensated", "mean"):
+            raise ValueError(f"reference={self.reference!r}: expected 'compensated' or 'mean'")
         lm = self._loader_model()
         recs = as_recordings(recordings)
         warnings: list[str] = []
         fns, moves = self._movements(lm, recs, warnings)
-        # reference per (function, pose): the slowest up and down movements (eq. 4.4)
         refs = {}
         for fn in fns:
             for key in sorted({m[1] for m in moves if m[0] == fn}, key=str):
@@ -224,63 +255,45 @@ class FrictionCalibration(CalibrationProcedure):
                 if not hi - lo > 2 * self.bin_width:
                     warnings.append(f"{fn} at pose {key}: slow up and down movements do not overlap in stroke")
                     continue
-                refs[(fn, key)] = (up, dn, np.arange(lo, hi + self.bin_width, self.bin_width))
-
-        def reference(coef):
-            out = {}
-            for (fn, key), (up, dn, edges) in refs.items():
-                cyl = lm.spec.cylinders_of(fn)
-                fu, fd = up[4], dn[4]
-                if coef is not None:  # compensated forces F_raw − F_friction (eq. 4.2)
-                    fu = fu - hy.function_friction_force(up[5], up[6], up[7], cyl, coef)
-                    fd = fd - hy.function_friction_force(dn[5], dn[6], dn[7], cyl, coef)
-                cu, _ = binned_mean(up[3], fu, edges, 2)
-                cd, _ = binned_mean(dn[3], fd, edges, 2)
-                out[(fn, key)] = (0.5 * (edges[1:] + edges[:-1]), 0.5 * (cu + cd))  # eq. 4.4
-            return out
-
-        coef = None
-        history = []
-        for _ in range(int(self.iterations) + 1):
-            f_load = reference(coef)
-            data = self._measured(lm, moves, f_load)
-            if data is None:
-                break
-            k = self._solve(data["X"], data["f_measured"])
-            coef = FrictionCoefficients(float(k[0]), float(k[1]), float(k[2]), float(self.k_tanh))
-            history.append([coef.k1, coef.k2, coef.k3])
+                edges = np.arange(lo, hi + self.bin_width, self.bin_width)
+                cu, _ = binned_mean(up[3], up[4], edges, 2)
+                cd, _ = binned_mean(dn[3], dn[4], edges, 2)
+                xu = np.column_stack([binned_mean(up[3], up[8][:, j], edges, 2)[0] for j in range(3)])
+                xd = np.column_stack([binned_mean(dn[3], dn[8][:, j], edges, 2)[0] for j in range(3)])
+                refs[(fn, key)] = (0.5 * (edges[1:] + edges[:-1]), 0.5 * (cu + cd), 0.5 * (xu - xd))  # eq. 4.4
+        data = self._rows(moves, refs)
         if data is None:
             raise ValueError("FrictionCalibration: no function has a slow up and down reference movement. "
                              + "; ".join(warnings))
-        X, y = data["X"], data["f_measured"]
-        self.coefficients_ = coef
-        self.history_ = np.array(history)
-        fmod = X @ np.array([coef.k1, coef.k2, coef.k3])
-        res = y - fmod
-        ss_tot = float(np.sum((y - y.mean()) ** 2))
-        self.f_load_ = f_load
-        self.samples_ = {"function": data["function"], "f_measured": y, "f_model": fmod,
-                         "f_seal_piston": X[:, 0], "f_seal_rod": X[:, 1], "speed": data["speed"]}
+        A, y = data["A"], data["y"]
+        if self.nonnegative:
+            from scipy.optimize import lsq_linear
+
+            k = lsq_linear(A, y, bounds=(0.0, np.inf)).x
+        else:
+            k = np.linalg.lstsq(A, y, rcond=None)[0]
+        self.coefficients_ = FrictionCoefficients(float(k[0]), float(k[1]), float(k[2]), float(self.k_tanh))
+        kk = np.array([k[0], k[1], k[2]])
+        self.f_load_ = {key: (c, fm - (0.0 if self.reference == "mean" else dref @ kk)) for key, (c, fm, dref) in refs.items()}
+        f_meas = np.abs(y + data["D"] @ kk)  # |F_raw − F_load| (eq. 4.9) with the fitted reference
+        f_mod = data["X"] @ kk
+        res = f_meas - f_mod
+        ss_tot = float(np.sum((f_meas - f_meas.mean()) ** 2))
+        self.samples_ = {"function": data["fn"], "f_measured": f_meas, "f_model": f_mod,
+                         "f_seal_piston": data["X"][:, 0], "f_seal_rod": data["X"][:, 1], "speed": data["speed"]}
         self.recordings_ = [n for n, _ in recs]
-        n_mov = len(np.unique(data["movement"]))
         self.report_ = {
             "n_samples": int(y.size),
-            "n_movements": n_mov,
+            "n_movements": len(np.unique(data["mov"])),
             "r2": 1.0 - float(np.sum(res**2)) / ss_tot if ss_tot > 0 else float("nan"),
             "residual_rms": float(np.sqrt(np.mean(res**2))),
             "residual_max": float(np.max(np.abs(res))),
-            "f_measured_mean": float(np.mean(y)),
+            "f_measured_mean": float(np.mean(f_meas)),
+            "reference_bias": float(np.mean(np.abs(data["D"] @ kk))),
             "speeds": sorted({round(m[2].speed, 4) for m in moves}),
             "warnings": warnings,
         }
         return self
-
-    def _solve(self, X, y):
-        if self.nonnegative:
-            from scipy.optimize import lsq_linear
-
-            return lsq_linear(X, y, bounds=(0.0, np.inf)).x
-        return np.linalg.lstsq(X, y, rcond=None)[0]
 
     def score(self, recordings) -> float:
         """R² of the fitted friction model on other movements (eq. 4.9 with the fitted F_load).
@@ -290,18 +303,27 @@ class FrictionCalibration(CalibrationProcedure):
         Returns
         -------
         float
-            1 − SS_res / SS_tot over the held-out friction samples [-].
+            1 − SS_res / SS_tot of the friction magnitude over the held-out samples [-].
         """
         self._check_fitted()
         lm = self._loader_model()
         _, moves = self._movements(lm, as_recordings(recordings), [])
-        data = self._measured(lm, moves, self.f_load_)
-        if data is None:
-            raise ValueError("no held-out movement matches a reference pose of the fit")
         c = self.coefficients_
-        y = data["f_measured"]
-        res = y - data["X"] @ np.array([c.k1, c.k2, c.k3])
-        return 1.0 - float(np.sum(res**2)) / float(np.sum((y - y.mean()) ** 2))
+        kk = np.array([c.k1, c.k2, c.k3])
+        ym, ys = [], []
+        for fn, key, _seg, s, f, _pa, _pb, _v, X in moves:
+            ref = self.f_load_.get((fn, key))
+            if ref is None:
+                continue
+            fl = self._at(ref[0], ref[1], s)
+            fm = np.abs(f - fl)
+            ok = np.isfinite(fm)
+            ym.append(fm[ok])
+            ys.append((X @ kk)[ok])
+        if not ym:
+            raise ValueError("no held-out movement matches a reference pose of the fit")
+        y, m = np.concatenate(ym), np.concatenate(ys)
+        return 1.0 - float(np.sum((y - m) ** 2)) / float(np.sum((y - y.mean()) ** 2))
 
     def _values(self):
         c = self.coefficients_
@@ -310,11 +332,9 @@ class FrictionCalibration(CalibrationProcedure):
     def _plot(self, plt):
         s = self.samples_
         fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.5))
-        lm_fns = None
-        for fi in np.unique(s["function"]):
-            m = s["function"] == fi
-            lm_fns = f"function {fi}"
-            a1.plot(s["f_seal_piston"][m] / 1e3, s["f_measured"][m] / 1e3, ".", ms=2, label=lm_fns)
+        for fn in sorted(set(s["function"].tolist())):
+            m = s["function"] == fn
+            a1.plot(s["f_seal_piston"][m] / 1e3, s["f_measured"][m] / 1e3, ".", ms=2, label=str(fn))
         a1.set_xlabel("Σ F_sealPiston [kN]")
         a1.set_ylabel("|F_raw − F_load| [kN] (eq. 4.9)")
         a1.set_title("Measured friction over seal load (fig. 4.11)")

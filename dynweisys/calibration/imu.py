@@ -116,18 +116,22 @@ class ImuCalibration(CalibrationProcedure):
     prior_mount : float
         Prior standard deviation of a mounting angle about its nominal value [rad] (3°).
     prior_offset : float
-        Prior standard deviation of an accelerometer offset [m/s²] (0.5).
+        Prior standard deviation of an accelerometer offset [m/s²] (0.2, a few times the bias of vehicle-stability MEMS units).
     prior_scale : float
         Prior standard deviation of a scale factor about 1 [-] (0.05).
     noise_floor : float
         Smallest standard deviation assumed for a pose's mean reading [m/s²]: covers drift,
         vibration and model error beyond the white noise averaged over the recording.
     max_rate : float
-        Largest gyro rate at "standstill" [rad/s]; a faster recording gets a warning.
+        Largest standard deviation of a gyro rate at "standstill" [rad/s]; above it the
+        recording gets a warning (vibration, a part still moving).
     min_duration : float
         Shortest static recording [s] (warning below).
     fit_scale : bool
         Fit the x/z scale factors (else fixed at 1).
+    robust_scale : float or None
+        Residual (in standard deviations) above which a pose reading is down-weighted by a
+        soft-L1 loss (a part vibrating at "standstill", a knock); None = plain least squares.
 
     Attributes
     ----------
@@ -147,9 +151,9 @@ class ImuCalibration(CalibrationProcedure):
     key = "imu"
     title = "ImuCalibration (thesis 3.5, 3.6)"
 
-    def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.5,
+    def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.2,
                  prior_scale: float = 0.05, noise_floor: float = 0.002, max_rate: float = 0.01,
-                 min_duration: float = 1.0, fit_scale: bool = True):
+                 min_duration: float = 1.0, fit_scale: bool = True, robust_scale: float | None = 5.0):
         self.machine = machine
         self.prior_mount = prior_mount
         self.prior_offset = prior_offset
@@ -158,6 +162,7 @@ class ImuCalibration(CalibrationProcedure):
         self.max_rate = max_rate
         self.min_duration = min_duration
         self.fit_scale = fit_scale
+        self.robust_scale = robust_scale
 
     def fit(self, recordings, poses: Sequence[Mapping] | None = None) -> ImuCalibration:
         """Fit the IMU corrections from static pose recordings.
@@ -209,9 +214,9 @@ class ImuCalibration(CalibrationProcedure):
                     ch = f"{imu.prefix}_{axn}"
                     if ch in rec.channels and np.isfinite(rec.channels[ch]).any():
                         w = rec.channels[ch]
-                        if np.nanmax(np.abs(w - np.nanmean(w))) > self.max_rate:
-                            warnings.append(f"{name}: {imu.name} {axn} varies by more than "
-                                            f"{self.max_rate:.3f} rad/s: the machine is not at rest")
+                        if np.nanstd(w) > self.max_rate:
+                            warnings.append(f"{name}: {imu.name} {axn} has a standard deviation above "
+                                            f"{self.max_rate:.3f} rad/s: the part is not at rest")
                 gyro[imu.name].append([float(np.nanmean(rec.channels[f"{imu.prefix}_{a}"]))
                                        if f"{imu.prefix}_{a}" in rec.channels else np.nan
                                        for a in ("gx", "gy", "gz")])
@@ -260,8 +265,26 @@ class ImuCalibration(CalibrationProcedure):
                     r_known.append((cur - val) / _KNOWN_SIGMA)
             return np.concatenate([r_data, r_prior, np.asarray(r_known)])
 
-        sol = least_squares(residuals, x0, method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14,
-                            max_nfev=2000)
+        # robust loss on the data rows (a pose disturbed by a vibrating part or a bad reading is
+        # down-weighted); priors and known angles are quadratic
+        n_data = int(np.count_nonzero(ok))
+
+        def robust(x):
+            r = residuals(x)
+            d = r[:n_data]
+            c = self.robust_scale
+            if c is not None and c > 0:
+                d = np.sign(d) * np.sqrt(2.0 * c * c * (np.sqrt(1.0 + (d / c) ** 2) - 1.0))  # soft-L1
+            return np.concatenate([d, r[n_data:]])
+
+        # bounds keep the fit off the mirrored solution (mount + π with negative scales)
+        lo = np.full(x0.size, -np.inf)
+        hi = np.full(x0.size, np.inf)
+        for k in range(3):
+            lo[k * n_imu], hi[k * n_imu] = nom[k] - 0.5, nom[k] + 0.5
+            lo[k * n_imu + 3: k * n_imu + 5], hi[k * n_imu + 3: k * n_imu + 5] = 0.5, 2.0
+        sol = least_squares(robust, x0, method="trf", bounds=(lo, hi), x_scale="jac", xtol=1e-15,
+                            ftol=1e-15, gtol=1e-15, max_nfev=4000)
         P, th, pb, p4 = unpack(sol.x)
         J = sol.jac
         try:
