@@ -277,6 +277,29 @@ def test_effect_time_lag(boom_up_runs):
     assert err_plain > 5 * err_shifted
 
 
+def test_effect_elastic_deflection_statics():
+    """Elastic deflection on: the tool carrier's compliant hinge deflects by the payload's
+    gravity moment about it divided by its stiffness (θ = x_cog m g / k, hinge at J2), the
+    plant starts at rest, and the boom hinge bends the same way (load down)."""
+    fx = PlantEffects().enable("elastic_deflection")
+    p = Plant(effects=fx, payload=weight(1024.0), fixed_base=True, seed=0)
+    p.reset(phi_bm=POSE[0], phi_4=POSE[1])
+    mech = p.mech
+    assert mech.bend_joints == ["boom_bend", "tool_carrier_bend"]
+    d = mech.data
+    b = mech.load_body
+    j = mech.model.joint("tool_carrier_bend").id
+    lever = d.xipos[b][0] - d.xanchor[j][0]  # horizontal lever about the hinge (fixed base: world = K2)
+    want = lever * 1024.0 * mech.gravity / fx.elastic_deflection.tool_carrier_stiffness
+    assert mech.joint_value("tool_carrier_bend") == pytest.approx(want, rel=0.02)
+    assert mech.joint_value("boom_bend") > 0.0
+    th0 = mech.joint_value("tool_carrier_bend")
+    for _ in range(300):
+        p.step({"boom": 0.0, "bucket": 0.0})
+    assert mech.joint_value("tool_carrier_bend") == pytest.approx(th0, rel=0.05)
+    assert abs(mech.phi_bm - POSE[0]) < 2e-4
+
+
 def test_terrain_slope_tilts_gravity():
     """On a 5° uphill slope the chassis pitches nose up: gravity in K2 gets a −x component
     g·sin(5°) (within the tyre deflection's share)."""

@@ -380,8 +380,80 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _urdf_for_mujoco(path: Path) -> str:
+BEND_JOINTS = ("boom_bend", "tool_carrier_bend")
+"""Names of the compliant hinges added by the ``elastic_deflection`` effect."""
+
+
+def _add_elastic_joints(text: str, machine: MachineSpec, knee_fraction: float,
+                        flex_tool_carrier: bool = True) -> str:
+    """Split the boom and the tool carrier with compliant hinges (URDF level).
+
+    Boom: a hinge about y at ``knee_fraction`` of the J1→J2 vector in the boom frame; every
+    joint on the boom that lies beyond the knee (J2, linkage pivots) moves to the new link
+    ``boom_tip`` (the boom's mass stays on the root part, 1 % goes to the tip). Tool carrier: a
+    hinge at the J2 origin carries ``tool_carrier_flex``, to which the payload is attached (the
+    tool deflecting under its load against the carrier, its pins and IMU); with
+    ``flex_tool_carrier`` False that hinge is a fixed joint (rigid).
+    """
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(text)
+    joints = {j.get("name"): j for j in root.findall("joint")}
+    links = {ln.get("name"): ln for ln in root.findall("link")}
+    boom = joints[machine.j1].find("child").get("link")
+    tc = joints[machine.j2].find("child").get("link")
+
+    def xyz(j):
+        o = j.find("origin")
+        return np.array([float(v) for v in (o.get("xyz", "0 0 0") if o is not None else "0 0 0").split()])
+
+    def set_xyz(j, v):
+        o = j.find("origin")
+        if o is None:
+            o = ET.SubElement(j, "origin")
+        o.set("xyz", " ".join(f"{x:.9g}" for x in v))
+
+    def small_link(name, like, frac):
+        ln = ET.SubElement(root, "link", name=name)
+        src = links[like].find("inertial")
+        m = float(src.find("mass").get("value")) * frac if src is not None else 1.0
+        ine = ET.SubElement(ln, "inertial")
+        ET.SubElement(ine, "origin", xyz="0 0 0", rpy="0 0 0")
+        ET.SubElement(ine, "mass", value=f"{m:.6g}")
+        i = max(m * 0.01, 1e-4)
+        ET.SubElement(ine, "inertia", ixx=f"{i:.6g}", ixy="0", ixz="0", iyy=f"{i:.6g}", iyz="0", izz=f"{i:.6g}")
+        if src is not None:
+            mass_el = src.find("mass")
+            mass_el.set("value", f"{float(mass_el.get('value')) * (1 - frac):.9g}")
+
+    def bend_joint(name, parent, child, origin, rigid=False):
+        j = ET.SubElement(root, "joint", name=name, type="fixed" if rigid else "revolute")
+        ET.SubElement(j, "parent", link=parent)
+        ET.SubElement(j, "child", link=child)
+        ET.SubElement(j, "origin", xyz=" ".join(f"{x:.9g}" for x in origin), rpy="0 0 0")
+        ET.SubElement(j, "axis", xyz="0 1 0")
+        ET.SubElement(j, "limit", lower="-0.2", upper="0.2", effort="1e9", velocity="10")
+
+    j2 = xyz(joints[machine.j2])
+    knee = knee_fraction * j2
+    u = j2 / np.linalg.norm(j2)
+    small_link("boom_tip", boom, 0.01)
+    for j in list(joints.values()):
+        par = j.find("parent")
+        if par is not None and par.get("link") == boom and (xyz(j) - knee) @ u > 0.0:
+            par.set("link", "boom_tip")
+            set_xyz(j, xyz(j) - knee)
+    bend_joint(BEND_JOINTS[0], boom, "boom_tip", knee)
+    small_link("tool_carrier_flex", tc, 0.01)
+    bend_joint(BEND_JOINTS[1], tc, "tool_carrier_flex", np.zeros(3), rigid=not flex_tool_carrier)
+    return ET.tostring(root, encoding="unicode")
+
+
+def _urdf_for_mujoco(path: Path, machine: MachineSpec | None = None, elastic: dict | None = None,
+                     flex_tool_carrier: bool = True) -> str:
     text = path.read_text()
+    if elastic:
+        text = _add_elastic_joints(text, machine, float(elastic.get("knee_fraction", 0.6)), flex_tool_carrier)
     opts = '<mujoco><compiler fusestatic="false" discardvisual="true" balanceinertia="true"/></mujoco>'
     m = re.search(r"<robot\b[^>]*>", text)
     if m is None:
@@ -431,6 +503,7 @@ class Mechanics:
         self.qadr = {n: int(m.jnt_qposadr[m.joint(n).id]) for n in self.joint_names}
         self.vadr = {n: int(m.jnt_dofadr[m.joint(n).id]) for n in self.joint_names}
         self.loader_joints = [n for n in self.joint_names if n != self.swing_joint]
+        self.bend_joints: list[str] = []
         self.cyl_vadr = np.array([self.vadr[c.joint] for c in self.machine.cylinders])
         self.cyl_qadr = np.array([self.qadr[c.joint] for c in self.machine.cylinders])
         self.closure_sites = [(m.site(_site_name(c.frame_a)).id, m.site(_site_name(c.frame_b)).id)
@@ -592,6 +665,9 @@ class Mechanics:
         for n, v in (guess or {}).items():
             if n in self.qadr:
                 d.qpos[self.qadr[n]] = v
+        fixed = dict(fixed)
+        for n in self.bend_joints:  # compliant hinges are set by the statics, not the closures
+            fixed.setdefault(n, float(d.qpos[self.qadr[n]]))
         for n, v in fixed.items():
             d.qpos[self.qadr[n]] = v
         free = [n for n in self.loader_joints if n not in fixed]
@@ -626,25 +702,57 @@ class Mechanics:
         bodies without joints are part of the tool carrier; a swinging load is taken hanging.
         """
         m, d = self.model, self.data
-        qvel = d.qvel.copy()
-        d.qvel[:] = 0.0
-        mujoco.mj_forward(m, d)
-        bias = d.qfrc_bias.copy()
-        d.qvel[:] = qvel
-        uv = np.array([self.vadr[n] for n in self.loader_joints])
-        _, J = self._closure_residual_and_jac(uv)
-        _, sv, vt = np.linalg.svd(J)
-        rank = int(np.sum(sv > 1e-9 * sv[0]))
-        N = vt[rank:].T  # (n_loader, n_dof)
         fns = self.machine.functions
-        E = np.zeros((len(uv), len(fns)))
-        pos = {int(v): i for i, v in enumerate(uv)}
-        for c in self.machine.cylinders:
-            E[pos[self.vadr[c.joint]], fns.index(c.function)] = 1.0
-        A = N.T @ E
-        b = N.T @ bias[uv]
-        f_cyl = np.linalg.lstsq(A, b, rcond=None)[0]
+        nb = len(self.bend_joints)
+        for _ in range(6 if nb else 1):
+            qvel = d.qvel.copy()
+            d.qvel[:] = 0.0
+            mujoco.mj_forward(m, d)
+            bias = d.qfrc_bias.copy()
+            d.qvel[:] = qvel
+            uv = np.array([self.vadr[n] for n in self.loader_joints])
+            _, J = self._closure_residual_and_jac(uv)
+            _, sv, vt = np.linalg.svd(J)
+            rank = int(np.sum(sv > 1e-9 * sv[0]))
+            N = vt[rank:].T  # (n_loader, n_dof)
+            pos = {int(v): i for i, v in enumerate(uv)}
+            E = np.zeros((len(uv), len(fns) + nb))
+            for c in self.machine.cylinders:
+                E[pos[self.vadr[c.joint]], fns.index(c.function)] = 1.0
+            theta0 = np.array([d.qpos[self.qadr[n]] for n in self.bend_joints])
+            k = np.array([m.jnt_stiffness[m.joint(n).id] for n in self.bend_joints])
+            for i, n in enumerate(self.bend_joints):
+                E[pos[self.vadr[n]], len(fns) + i] = -k[i]  # spring torque −k θ
+            # unknowns: per-cylinder force of each function and the hinge angles θ (spring −k θ)
+            x = np.linalg.lstsq(N.T @ E, N.T @ bias[uv], rcond=None)[0]
+            f_cyl = x[:len(fns)]
+            if nb == 0:
+                break
+            theta = x[len(fns):]
+            if np.max(np.abs(theta - theta0)) < 1e-12:
+                break
+            fixed = {n: float(d.qpos[self.qadr[n]]) for n in (self.machine.j1, self.machine.j2)}
+            for i, n in enumerate(self.bend_joints):
+                fixed[n] = float(theta[i])
+            self.assemble(fixed)
         return {fn: float(f_cyl[i] * len(self.machine.cylinders_of(fn))) for i, fn in enumerate(fns)}
+
+    def set_bend_damping(self, damping_ratio: float) -> None:
+        """Damping of the compliant hinges: c = 2 ζ sqrt(k M_jj) from MuJoCo's joint-space
+        inertia at the present pose [N m s/rad]."""
+        if not self.bend_joints:
+            return
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        M = np.zeros((m.nv, m.nv))
+        if hasattr(d, "qM"):
+            mujoco.mj_fullM(m, M, d.qM)
+        else:
+            mujoco.mj_fullM(m, d, M)
+        for n in self.bend_joints:
+            j = m.joint(n).id
+            v = self.vadr[n]
+            m.dof_damping[v] = 2.0 * damping_ratio * math.sqrt(m.jnt_stiffness[j] * M[v, v])
 
     # ------------------------------------------------------------------ tyres
     def wheel_points(self) -> np.ndarray:
@@ -833,7 +941,7 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
                     solref: tuple[float, float] = (0.002, 1.0),
                     solimp: tuple[float, ...] = (0.9999, 0.9999, 0.001, 0.5, 2.0),
                     iterations: int = 100, joint_damping: float = 0.0,
-                    fixed_base: bool = False) -> Mechanics:
+                    fixed_base: bool = False, elastic: dict | None = None) -> Mechanics:
     """Build the plant's MuJoCo model from a machine description.
 
     Parameters
@@ -862,6 +970,11 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
         is applied by the plant).
     fixed_base : bool
         Weld the chassis to the world (no tyres): for tests of the loader alone.
+    elastic : dict, optional
+        Elastic deflection (``boom_stiffness``, ``tool_carrier_stiffness`` [N m/rad],
+        ``damping_ratio`` [-], optional ``knee_fraction`` [-]): compliant hinges
+        :data:`BEND_JOINTS` in the boom and between tool carrier and payload (see
+        :func:`_add_elastic_joints`); None = rigid.
 
     Returns
     -------
@@ -874,7 +987,17 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
     tyres = Tyres() if tyres is None else tyres
     if spec_m.vehicle is None:
         raise ValueError(f"machine {spec_m.name!r} declares no <vehicle>: the plant needs the carrier")
-    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(Path(spec_m.urdf_path)))
+    flex_tc = True
+    if elastic:
+        # the tool-carrier hinge carries only the payload: with a light payload its frequency
+        # sqrt(k / I) would exceed what the explicit step resolves (ω dt < 0.3); keep it rigid then
+        pc = np.asarray(payload.cog if payload.cog is not None else (0.5, 0.0, 0.0), dtype=float)
+        i_pl = payload.mass * (pc[0] ** 2 + pc[2] ** 2) + payload.inertia[1]
+        if payload.tool_mass > 0:
+            tcg = np.asarray(payload.tool_cog if payload.tool_cog is not None else pc, dtype=float)
+            i_pl += payload.tool_mass * (tcg[0] ** 2 + tcg[2] ** 2) + payload.tool_inertia[1]
+        flex_tc = i_pl >= float(elastic["tool_carrier_stiffness"]) * (timestep / 0.3) ** 2
+    spec = mujoco.MjSpec.from_string(_urdf_for_mujoco(Path(spec_m.urdf_path), spec_m, elastic, flex_tc))
     root = spec.worldbody.first_body()
     root_name = root.name
     if not fixed_base:
@@ -918,8 +1041,8 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
 
     # ---- payload on the tool carrier
     tc_name = _tc_link(spec_m)
-    tc = spec.body(tc_name)
     pl_default = _frame_in_link(spec, spec_m.payload_frame, tc_name)
+    tc = spec.body("tool_carrier_flex") if elastic else spec.body(tc_name)
     load_cog = np.asarray(payload.cog if payload.cog is not None else pl_default, dtype=float)
     if payload.tool_mass > 0:
         tcog = np.asarray(payload.tool_cog if payload.tool_cog is not None else pl_default, dtype=float)
@@ -959,6 +1082,12 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
     for j in spec.joints:
         if j.type == mujoco.mjtJoint.mjJNT_FREE or j.name == swing:
             continue
+        if elastic and j.name in BEND_JOINTS:
+            k = float(elastic["boom_stiffness"] if j.name == BEND_JOINTS[0] else elastic["tool_carrier_stiffness"])
+            j.stiffness = [k, 0.0, 0.0]
+            j.springref = 0.0
+            j.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+            continue
         if j.name not in stroke_joints:
             j.limited = mujoco.mjtLimited.mjLIMITED_FALSE
             j.damping = [joint_damping, 0.0, 0.0]
@@ -980,6 +1109,7 @@ def build_mechanics(machine: MachineSpec | str | Path, as_built: AsBuilt | None 
     data = mujoco.MjData(model)
     mech = Mechanics(spec_m, model, data, drawn, payload, tyres, terrain, STANDARD_GRAVITY,
                      machine_root=root_name, swing_joint=swing, _tc_link=tc_name)
+    mech.bend_joints = [n for n in BEND_JOINTS if elastic and n in mech.qadr]
     # start from the description's assembly hints
     for n, v in spec_m.assembly_q.items():
         if n in mech.qadr:

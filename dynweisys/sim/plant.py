@@ -50,8 +50,8 @@ from .sensors import ImuSensor, PressureSensor
 
 __all__ = ["Plant", "StrokeController", "effects_summary", "NOT_MODELLED"]
 
-#: Effects of the registry that the plant accepts but does not simulate yet (listed in the truth).
-NOT_MODELLED = ("elastic_deflection",)
+#: Effects of the registry that the plant accepts but does not simulate (listed in the truth).
+NOT_MODELLED: tuple[str, ...] = ()
 
 
 def _jsonable(v):
@@ -232,9 +232,10 @@ class Plant:
         if sw and payload.swing_length <= 0 and payload.mass > 0:
             payload = replace(payload, swing_length=float(sw["swing_length"]),
                               swing_damping=float(sw["swing_damping"]))
+        self.elastic = st.get("elastic_deflection")
         self.mech: Mechanics = build_mechanics(self.machine, self.as_built, payload, terrain, self._tyres,
                                                timestep=self.timestep, seed=self.seed,
-                                               fixed_base=self._fixed_base)
+                                               fixed_base=self._fixed_base, elastic=self.elastic)
         m = self.mech.model
         self._rev_joints = [n for n in self.mech.loader_joints
                             if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
@@ -298,7 +299,9 @@ class Plant:
             self._hang_swing_load()
         self._update_oil_mass()
         mech.settle_chassis()
-        forces = mech.static_cylinder_forces()
+        forces = mech.static_cylinder_forces()  # also deflects the compliant hinges, if any
+        if self.elastic:
+            mech.set_bend_damping(float(self.elastic.get("damping_ratio", 0.05)))
         strokes_now = mech.strokes()
         temp = float(self.settings.get("oil_temperature", 323.15))
         self.hyd_state = {}
@@ -447,6 +450,12 @@ class Plant:
         """
         mech = self.mech
         J = mech.closure_jacobian_loader()
+        if mech.bend_joints:  # compliant hinges held rigid
+            cols = {n: i for i, n in enumerate(mech.loader_joints)}
+            hold = np.zeros((len(mech.bend_joints), J.shape[1]))
+            for r, n in enumerate(mech.bend_joints):
+                hold[r, cols[n]] = 1.0
+            J = np.vstack([J, hold])
         _, sv, vt = np.linalg.svd(J)
         rank = int(np.sum(sv > 1e-9 * sv[0]))
         N = vt[rank:].T
@@ -542,6 +551,8 @@ class Plant:
                            ("closure_error", "m"), ("bearing_friction_j1", "Nm"),
                            ("load_ground_force", "N"), ("payload_supported", "1")):
             tch(name, unit)
+        for name in mech.bend_joints:
+            tch(name, "rad")
         for c in mach.cylinders:
             tch(f"stroke_{c.name}", "m")
             tch(f"stroke_rate_{c.name}", "m/s")
@@ -660,6 +671,8 @@ class Plant:
         tr["chassis_x"][i] = p0[0]
         tr["travel_speed"][i] = v_travel
         tr["closure_error"][i] = mech.closure_error()
+        for n in mech.bend_joints:
+            tr[n][i] = mech.joint_value(n)
         st = mech.strokes()
         sv = mech.stroke_velocities()
         for j, c in enumerate(mach.cylinders):
