@@ -225,6 +225,23 @@ def test_two_effects_selected_and_unexplained_flag(base):
     assert d2.left_unexplained and d2.selected == []
 
 
+def test_outlier_option_keeps_spikes_out_of_the_fit(base):
+    # ±400 kg spikes at 1 % of the samples swamp a 6 kg offset; a MAD cut lets it through
+    rng = np.random.default_rng(8)
+    spikes = np.where(rng.random(len(base)) < 0.01, 400.0, 0.0) * rng.choice([-1, 1], len(base))
+    offset = 6.0 * 2.95 * 9.81          # torque of 6 kg at D ≈ 2.95 g [N m]
+    tb = inject(base, "imu_bias", [offset, 0.0])
+    tb = tb.with_payload_est(tb.payload_est + spikes)
+    tb.tq1_meas = tb.tq1_meas + spikes * tb.denominator
+    cands = ["imu_bias", "inertia_error", "stribeck"]
+    plain = diagnose(tb, candidates=cands)
+    d = diagnose(tb, candidates=cands, outlier_mad=6.0)
+    assert plain.ranking[0].gain < 0.3 < 0.5 < d.ranking[0].gain
+    assert d.selected == ["imu_bias"] and d.settings["n_outliers"] >= 0.008 * len(base)
+    assert d.magnitudes[0]["coefficients"]["1"] == pytest.approx(offset, rel=0.1)
+    assert any("left out of the fits" in m for m in d.messages)
+
+
 def test_correction_subtracts_the_fitted_signature(base):
     tb, beta = inject(base, "inertia_error", magnitude_kg=10.0, seed=4, return_coefficients=True)
     c = Correction((CorrectionTerm("inertia_error", {}, beta, ("ddphi_bm", "ddphi_bu")),))

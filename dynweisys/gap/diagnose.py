@@ -855,6 +855,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              block_s: float = 10.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
              min_gain: float = 0.01, max_effects: int = 3, indistinguishable_r2: float = 0.9,
              unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
+             outlier_mad: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
@@ -880,6 +881,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         Structured remaining fraction above which the residual is left unexplained.
     min_denominator : float
         Samples with |D| below this are not used [N m/kg].
+    outlier_mad : float or None
+        Samples whose error deviates from the median by more than this many robust standard
+        deviations (1.4826 · MAD) are left out of fits and scores (dynamic spikes, e.g. at end
+        stops, would otherwise swamp slow effects); None (default) keeps all. Off by default
+        because it also removes the signal of spiky effects (an inertia error shows exactly at
+        the acceleration peaks). The where-tables and the spectrum use all usable samples.
     cycle_s : float
         Longest working cycle for the per-cycle median [s].
     fit_log : list, optional
@@ -910,6 +917,14 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     st = stage_residuals(table)
     e_all = st["e"]
     usable = _usable(table, e_all, min_denominator)
+    outliers = np.zeros(len(table), bool)
+    if outlier_mad is not None and usable.any():
+        med = float(np.median(e_all[usable]))
+        mad = 1.4826 * float(np.median(np.abs(e_all[usable] - med)))
+        if mad > 0:
+            outliers = usable & (np.abs(e_all - med) > outlier_mad * mad)
+    where_mask = usable.copy()
+    usable = usable & ~outliers
     rows = np.flatnonzero(usable)
     y = e_all[rows]
     ss0 = float(np.sum(y ** 2))
@@ -1032,7 +1047,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             messages.append(f"{k} cannot be told apart from " + ", ".join(
                 f"{n} (R²={r:.2f})" for n, r in v) + " on these data.")
     xc = cross_correlations(table, e_all, ok_all)
-    spec = residual_spectrum(table, e_all, usable)
+    spec = residual_spectrum(table, e_all, where_mask)
+    if outliers.any():
+        messages.append(f"{100 * outliers.sum() / max(where_mask.sum(), 1):.1f} % of the samples "
+                        f"deviate by more than {outlier_mad:g} robust standard deviations (MAD) "
+                        "and are left out of the fits and scores (they are in the 'where' "
+                        "tables and the spectrum).")
     if spec["pendulum_excess"] > 4.0:
         messages.append(f"Narrow-band peak at the pendulum frequency of a {spec['pendulum_length_m']:.2f} m "
                         f"rope ({spec['pendulum_excess']:.0f}× its flanks): swinging payload?")
@@ -1065,7 +1085,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
               else np.nan for k, v in st.items() if k in ("r_j1", "r_j2", "r_diff", "e",
                                                            "payload_error")}
     return Diagnosis(
-        capacity=capacity, stages=stages, where=where_table(table, usable),
+        capacity=capacity, stages=stages, where=where_table(table, where_mask),
         spectrum=spec, xcorr=xc,
         torque_lag_s=torque_lag(table, usable), ranking=ranking, steps=steps,
         selected=[d.name for d in selected], correction=correction, magnitudes=magnitudes,
@@ -1074,11 +1094,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
         messages=messages, shrink=shrink,
         series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
-                "e_corrected": e_corr, "usable": usable,
+                "e_corrected": e_corr, "usable": where_mask,
                 "recording_names": table.recording_names},
         settings={"block_s": block_s, "n_folds": n_folds, "guard_s": guard_s, "alpha": alpha,
                   "min_gain": min_gain, "max_effects": max_effects, "seed": seed,
                   "indistinguishable_r2": indistinguishable_r2, "n_samples": int(rows.size),
                   "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
+                  "outlier_mad": outlier_mad, "n_outliers": int(outliers.sum()),
                   "folds": folds},
     )

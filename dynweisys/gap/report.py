@@ -46,17 +46,31 @@ def _fig_time(d: Diagnosis, path: Path, max_recordings: int = 6) -> None:
     fig, axes = plt.subplots(len(rids), 1, figsize=(9, 1.9 * len(rids) + 0.6), squeeze=False,
                              sharey=True)
     names = s.get("recording_names", ())
+    from scipy.ndimage import median_filter
+
+    e_all = np.where(s["usable"], s["e"], np.nan)
+    lim = np.nanpercentile(np.abs(e_all), 99) * 1.3 if np.isfinite(e_all).any() else 1.0
     for ax, r in zip(axes[:, 0], rids, strict=True):
-        sel = (s["recording_id"] == r) & s["usable"]
+        sel = s["recording_id"] == r
         t = s["time"][sel]
-        ax.plot(t, s["e"][sel], color="0.6", lw=0.6, label="before")
-        ax.plot(t, s["e_corrected"][sel], color="C0", lw=0.6, label="after (held out)")
+        e = e_all[sel]                       # NaN where not usable: no lines across gaps
+        ec = np.where(s["usable"][sel], s["e_corrected"][sel], np.nan)
+        ax.plot(t, e, color="0.6", lw=0.6, label="before")
+        ax.plot(t, ec, color="C0", lw=0.6, label="after (held out)")
+        ok = np.isfinite(e)
+        if ok.sum() > 10:
+            k = max(3, int(1.0 / max(np.median(np.diff(t)), 1e-6)) | 1)
+            med = np.full(e.size, np.nan)
+            med[ok] = median_filter(e[ok], size=k, mode="nearest")
+            ax.plot(t, med, color="k", lw=1.2, label="before, 1-s median")
         ax.axhline(0, color="k", lw=0.5)
+        ax.set_ylim(-max(lim, 1.0), max(lim, 1.0))
         ax.set_ylabel("error [kg]")
         ax.set_title(names[r] if r < len(names) else f"recording {r}", fontsize=9, loc="left")
-    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=2)
+    axes[0, 0].legend(loc="upper right", fontsize=8, ncol=3)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("Payload error m_est − m_true (instantaneous, r_diff / D)", fontsize=10)
+    fig.suptitle("Payload error m_est − m_true (instantaneous, r_diff / D; y clipped at 1.3 × "
+                 "99th percentile)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -98,7 +112,7 @@ def _fig_spectrum(d: Diagnosis, path: Path) -> None:
                    label=f"pendulum 0.2–5 m ({100 * sp['pendulum_band_power']:.0f} % of power)")
         if np.isfinite(sp["peak_hz"]):
             ax.axvline(sp["peak_hz"], color="C3", lw=0.8, ls="--",
-                       label=f"peak {sp['peak_hz']:.2f} Hz")
+                       label=f"max above 0.1 Hz: {sp['peak_hz']:.2f} Hz")
         ax.set_xscale("log")
         ax.legend(fontsize=8)
     ax.set_xlabel("frequency [Hz]")
