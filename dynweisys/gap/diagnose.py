@@ -746,9 +746,9 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
 
 def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray]) -> str:
     """One-standard-error rule: the significant candidate with the fewest columns among
-    those whose block gains are not clearly below the best's (mean difference < its standard
+    those whose block gains are not clearly below the best significant one's (mean difference < its standard
     error over blocks); ties by gain."""
-    best = scores[0]
+    best = next(c for c in scores if c.significant)
     gb = gains[best.effect]
     pool = []
     for c in scores:
@@ -964,7 +964,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                 single_pred[name] = p
         scores.sort(key=lambda s: -s.gain)
         steps.append(scores)
-        if not scores or not scores[0].significant or len(selected) >= max_effects:
+        if not any(c.significant for c in scores) or len(selected) >= max_effects:
             break
         top = _parsimonious(scores, {k: v[2] for k, v in preds.items()})
         pred_sel, best, _ = preds[top]

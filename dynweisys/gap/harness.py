@@ -242,7 +242,10 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
     Parameters
     ----------
     scenario_factory : callable, optional
-        ``scenario_factory(seed) -> Scenario`` (default :func:`dynweisys.sim.scenarios.working_cycle`).
+        ``scenario_factory(seed) -> Scenario`` or a list of scenarios (e.g. an empty and a
+        loaded cycle: with one payload only, payload-proportional and pose-only signatures
+        cannot be told apart); default :func:`dynweisys.sim.scenarios.working_cycle`. A list
+        gives a list of ``(Recording, GroundTruth)``.
     **plant_kwargs
         Passed to :class:`dynweisys.sim.plant.Plant`.
     """
@@ -263,12 +266,14 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
                 else:
                     vals[p.field] = p.low + u * (p.high - p.low)
             pe = pe.enable(**{name: vals})
-        sc = (scenario_factory(seed) if scenario_factory is not None
-              else scenarios.working_cycle())
-        kw = {"payload": getattr(sc, "payload", None), "terrain": getattr(sc, "terrain", None)}
-        kw.update(plant_kwargs)
-        plant = Plant(effects=pe, seed=seed, **kw)
-        return plant.run(sc)
+        scs = (scenario_factory(seed) if scenario_factory is not None
+               else scenarios.working_cycle(seed=seed))
+        outs = []
+        for i, sc in enumerate(scs if isinstance(scs, list | tuple) else [scs]):
+            kw = {"payload": getattr(sc, "payload", None), "terrain": getattr(sc, "terrain", None)}
+            kw.update(plant_kwargs)
+            outs.append(Plant(effects=pe, seed=seed + i, **kw).run(sc))
+        return outs if isinstance(scs, list | tuple) else outs[0]
 
     return simulate
 
@@ -284,6 +289,8 @@ def plant_weigher(weigher=None) -> Callable:
     def weigh(out):
         from .residuals import from_weigh_result
 
+        if isinstance(out, list):
+            return ResidualTable.concat([weigh(o) for o in out])
         rec, truth = out
         w = weigher
         if w is None:
