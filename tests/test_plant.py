@@ -157,6 +157,20 @@ def test_load_rests_on_ground_then_lifts_off(loader_model):
     assert np.median(force[on]) < 0.6 * np.median(force[up])
 
 
+def test_realistic_plant_lift_off_is_smooth():
+    """All effects on (friction, bearings, elastic hinges, sensors…), a 1.5 t load set down and
+    lifted off the ground: loop closures < 0.1 mm and no numerical chatter of the linkage
+    (stroke-rate change per 10 ms sample < 0.05 m/s; chatter showed ≈0.2)."""
+    sc = S.working_cycle(payload_mass=1524.0)
+    sc.duration = 5.0
+    p = Plant(effects=PlantEffects.realistic(), payload=sc.payload, terrain=sc.terrain, seed=0)
+    rec, tr = p.run(sc)
+    assert np.nanmax(tr["closure_error"]) < 1e-4
+    for c in p.machine.cylinders:
+        assert np.abs(np.diff(tr[f"stroke_rate_{c.name}"])).max() < 0.05, c.name
+    assert all(np.isfinite(v).all() for v in rec.channels.values())
+
+
 def test_closure_error_while_moving():
     """Boom up and bucket in at high speed (and the end stops): loop closures stay < 0.1 mm."""
     p = Plant(effects=PlantEffects(), payload=weight(1024), seed=1)

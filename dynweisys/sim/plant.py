@@ -147,6 +147,10 @@ class Plant:
         ``valve=…``, ``line=…``), applied to every function before the effects.
     fixed_base : bool
         Weld the chassis to the ground (no tyres; for tests of the loader alone).
+    bearing_damping_limit : float
+        Upper limit of the bearings' LuGre bristle damping σ1 when ``elastic_deflection`` is on
+        [N m s/rad]: the explicit coupling with the light compliant-hinge bodies is unstable at
+        σ1 = 2e3 and dt = 1 ms (the effective value is in the truth's ``effects_used``).
 
     Examples
     --------
@@ -163,7 +167,8 @@ class Plant:
                  as_built: AsBuilt | None = None, payload: Payload | None = None,
                  terrain: Terrain | None = None, tyres: Tyres | None = None, seed: int = 0,
                  timestep: float = 1e-3, output_rate: float = 100.0, true_rate: float = 500.0,
-                 rest_pressure: float = 5.0e5, hydraulics: dict | None = None, fixed_base: bool = False):
+                 rest_pressure: float = 5.0e5, hydraulics: dict | None = None, fixed_base: bool = False,
+                 bearing_damping_limit: float = 200.0):
         self.urdf_path = Path(urdf_path) if urdf_path is not None else reference_urdf()
         self.machine: MachineSpec = read_machine_spec(self.urdf_path)
         self.effects = PlantEffects() if effects is None else effects
@@ -199,6 +204,10 @@ class Plant:
         sp = st.get("seal_friction")
         self.seal = {f: SealFriction.from_cylinders(self.machine.cylinders_of(f), sp) for f in self.functions} if sp else {}
         bp = st.get("bearing_friction")
+        if bp and st.get("elastic_deflection") and bp.bristle_damping > bearing_damping_limit:
+            # explicit bristle damping on the pins next to the light compliant-hinge bodies is
+            # unstable at dt = 1 ms (measured: chatter of the bucket linkage at 2e3, none at 2e2)
+            bp = replace(bp, bristle_damping=float(bearing_damping_limit))
         self.bearing = BearingFriction(bp) if bp else None
         # ---- controller
         v_full = {f: self.hyd[f].params.supply.pump_flow / float(self.hyd[f].params.area_a.sum())
@@ -237,8 +246,10 @@ class Plant:
                                                timestep=self.timestep, seed=self.seed,
                                                fixed_base=self._fixed_base, elastic=self.elastic)
         m = self.mech.model
+        # bearings: every hinge of the loader (not the compliant hinges of elastic deflection)
         self._rev_joints = [n for n in self.mech.loader_joints
-                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE]
+                            if m.jnt_type[m.joint(n).id] == mujoco.mjtJoint.mjJNT_HINGE
+                            and n not in self.mech.bend_joints]
         self._rev_vadr = np.array([self.mech.vadr[n] for n in self._rev_joints])
         self._rev_jid = np.array([m.joint(n).id for n in self._rev_joints])
         self._rev_child = np.array([m.jnt_bodyid[j] for j in self._rev_jid])
@@ -641,6 +652,8 @@ class Plant:
             "seed": self.seed,
             "effects": effects_summary(self.effects),
             "effects_on": list(self.effects.enabled_effects()),
+            "effects_used": {"bearing_friction": _jsonable(self.bearing.params) if self.bearing else None,
+                             "seal_friction": _jsonable(self.settings.get("seal_friction"))},
             "not_modelled": [n for n in NOT_MODELLED if self.effects.is_on(n)],
             "as_built": _jsonable(self.as_built),
             "as_built_draw": _jsonable(mech.as_built),
