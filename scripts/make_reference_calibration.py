@@ -142,7 +142,10 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds")}
     for n in rec:
         rec[n].meta["name"] = n
-    imu = ImuCalibration(machine=lm).fit(static_pose_recordings(work, lm))
+    # S4's static poses are not at rest on this plant (the tool carrier vibrates by 1.5-3° on its
+    # linkage): S4 keeps its nominal mounting; the scale factors are not fitted (with the poses'
+    # vibration they trade off against offsets and mounting angles and made φ_BM worse)
+    imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=False).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     ld = LineDropCalibration(machine=lm, imu_corrections=corr).fit(rec["boom_speeds"])
     fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(
@@ -150,8 +153,9 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     ld = LineDropCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_).fit(rec["boom_speeds"])
     fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(
         [rec["boom_speeds"], rec["bucket_speeds"]])
-    red = ReducedModelCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
-                                  line_drop=ld.line_drop_).fit(rec["boom_slow"])
+    # the thesis' uncompensated up/down mean (4.6.4); the friction-compensated variant
+    # (friction=fr.coefficients_) is reported by compare_with_truth
+    red = ReducedModelCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(rec["boom_slow"])
     commons = [load_recording(work / f"common_{m:.0f}kg") for m in COMMON_PAYLOADS]
     com = CommonSystemCalibration(machine=lm, imu_corrections=corr).fit(commons, payloads=list(COMMON_PAYLOADS))
     procs = {"imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
@@ -198,6 +202,13 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     out["r_cog_sum_true"] = r_true.tolist()
     out["r_cog_sum_fit"] = red.r_cog_sum_.tolist()
     out["m_r_error_mm"] = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_true.m_sum * r_true) / lm_true.m_sum)
+    lm = LoaderModel()
+    slow = load_recording(work / "boom_slow")
+    for label, kw in (("weighed_uncompensated", {}),
+                      ("weighed_compensated", {"friction": procs["friction"].coefficients_})):
+        e = ReducedModelCalibration(machine=lm, m_sum=lm_true.m_sum, imu_corrections=procs["imu"].corrections_,
+                                    line_drop=procs["line_drop"].line_drop_, **kw).fit(slow)
+        out[f"r_error_mm_{label}"] = float(1e3 * np.linalg.norm(e.r_cog_sum_ - r_true))
     imu_true = tr.meta["imu_params"]
     spec = read_machine_spec(reference_urdf())
     out["imu"] = {}

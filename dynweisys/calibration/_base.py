@@ -257,7 +257,7 @@ def movement_segments(kin: RecordingKinematics, function: str, loader_model: Loa
                       v_min: float = DEFAULT_STANDSTILL_VELOCITY, trim: float = DEFAULT_TRIM,
                       min_duration: float = 2.0, min_travel: float = 0.05,
                       max_speed: float | None = None, end_stroke_margin: float = 0.010,
-                      others_still: bool = True) -> list[Segment]:
+                      others_still: bool = True, min_blip: float = 0.02) -> list[Segment]:
     """Split a recording into movements of one function and mark each movement's box.
 
     A movement is a run of samples whose stroke velocity has one sign and exceeds ``v_min``; its
@@ -283,6 +283,10 @@ def movement_segments(kin: RecordingKinematics, function: str, loader_model: Loa
         Speed above which the movement is "too fast" for the procedure [m/s].
     end_stroke_margin : float
         Distance to an end stop that counts as "at the end stroke" [m].
+    min_blip : float
+        Runs with less stroke travel are not movements (drift, knocks, noise) and are skipped
+        without a warning [m]; so are runs during which another function moves more than twice
+        as fast (a cylinder following another one's movement).
     others_still : bool
         Exclude samples where another function moves faster than ``v_min`` and a quarter of
         this function's speed (the box needs one moving function; a cylinder that follows a
@@ -326,6 +330,17 @@ def movement_segments(kin: RecordingKinematics, function: str, loader_model: Loa
                         box &= ~(np.abs(vo) > np.maximum(v_min, 0.25 * np.abs(v)))
         seg_s = s[i:j]
         travel = float(np.nanmax(seg_s) - np.nanmin(seg_s)) if np.isfinite(seg_s).any() else 0.0
+        if travel < min_blip:  # drift, a knock or noise: not a movement of the operator
+            i = j
+            continue
+        follower = False
+        for fn, vo in kin.stroke_velocity.items():
+            if fn != function and np.isfinite(vo[i:j]).any():
+                # the cylinder only follows another function's movement (oil compression, play)
+                follower |= bool(np.nanmedian(np.abs(vo[i:j])) > 2.0 * np.nanmedian(np.abs(v[i:j])))
+        if follower:
+            i = j
+            continue
         speed = float(np.nanmedian(np.abs(v[box]))) if box.any() else float(np.nanmedian(np.abs(v[i:j])))
         seg = Segment(kin.name, function, d, i, j, box, speed, travel, float(np.count_nonzero(box)) / kin.sample_rate)
         what = f"{kin.name}: {function} {'up/out' if d > 0 else 'down/in'} movement at t={t[i]:.1f}-{t[j - 1]:.1f} s"

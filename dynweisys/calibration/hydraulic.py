@@ -115,10 +115,16 @@ class FrictionCalibration(CalibrationProcedure):
         Box trim at both ends and shortest box of a movement [s].
     step : int
         Decimation of the evaluation.
+    velocity_term : bool
+        Fit a nuisance term c_v·v alongside k1..k3 (not part of eq. 4.8 and not stored in the
+        coefficients): it takes up what grows with the speed but not with the pressures — viscous
+        friction and the line drop (A.19) — so that they do not bias the pressure dependence.
 
     Attributes
     ----------
     coefficients_ : FrictionCoefficients
+    velocity_coefficient_ : float
+        c_v of the nuisance term [N s/m] (0 without ``velocity_term``).
     f_load_ : dict
         F_load references {(function, pose key): (stroke bin centres [m], F_load [N])}.
     samples_ : dict of str to ndarray
@@ -137,11 +143,13 @@ class FrictionCalibration(CalibrationProcedure):
                  functions: Sequence[str] | None = None, reference: str = "compensated",
                  k_tanh: float = K_TANH_DEFAULT, nonnegative: bool = True, bin_width: float = 0.005,
                  pose_tolerance: float = 0.02, max_reference_speed: float = DEFAULT_MAX_REFERENCE_SPEED,
-                 trim: float = DEFAULT_TRIM, min_duration: float = 1.5, step: int = DEFAULT_STEP):
+                 trim: float = DEFAULT_TRIM, min_duration: float = 1.5, step: int = DEFAULT_STEP,
+                 velocity_term: bool = False):
         self.machine = machine
         self.imu_corrections = imu_corrections
         self.line_drop = line_drop
         self.functions = functions
+        self.velocity_term = velocity_term
         self.reference = reference
         self.k_tanh = k_tanh
         self.nonnegative = nonnegative
@@ -197,6 +205,8 @@ class FrictionCalibration(CalibrationProcedure):
             y = f - fm
             d = float(seg.direction)
             A = d * X - D
+            if self.velocity_term:  # nuisance c_v·v: viscous friction and any line drop left (both ∝ v)
+                A = np.column_stack([A, np.asarray(v, dtype=float)])
             ok = np.isfinite(y) & np.all(np.isfinite(A), axis=1)
             for name, val in (("y", y), ("A", A), ("X", X), ("speed", np.abs(v)), ("fmean", fm), ("D", D)):
                 out[name].append(val[ok])
@@ -272,6 +282,7 @@ class FrictionCalibration(CalibrationProcedure):
             k = lsq_linear(A, y, bounds=(0.0, np.inf)).x
         else:
             k = np.linalg.lstsq(A, y, rcond=None)[0]
+        self.velocity_coefficient_ = float(k[3]) if self.velocity_term else 0.0
         self.coefficients_ = FrictionCoefficients(float(k[0]), float(k[1]), float(k[2]), float(self.k_tanh))
         kk = np.array([k[0], k[1], k[2]])
         self.f_load_ = {key: (c, fm - (0.0 if self.reference == "mean" else dref @ kk)) for key, (c, fm, dref) in refs.items()}

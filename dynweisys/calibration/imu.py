@@ -129,6 +129,9 @@ class ImuCalibration(CalibrationProcedure):
         Shortest static recording [s] (warning below).
     fit_scale : bool
         Fit the x/z scale factors (else fixed at 1).
+    imus : sequence of str or None
+        IMUs to calibrate (default all); the others keep their nominal mounting angle and an
+        ideal output, and their readings are not used.
     robust_scale : float or None
         Residual (in standard deviations) above which a pose reading is down-weighted by a
         soft-L1 loss (a part vibrating at "standstill", a knock); None = plain least squares.
@@ -153,7 +156,8 @@ class ImuCalibration(CalibrationProcedure):
 
     def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.2,
                  prior_scale: float = 0.05, noise_floor: float = 0.002, max_rate: float = 0.01,
-                 min_duration: float = 1.0, fit_scale: bool = True, robust_scale: float | None = 5.0):
+                 min_duration: float = 1.0, fit_scale: bool = True, robust_scale: float | None = 5.0,
+                 imus: Sequence[str] | None = None):
         self.machine = machine
         self.prior_mount = prior_mount
         self.prior_offset = prior_offset
@@ -163,6 +167,7 @@ class ImuCalibration(CalibrationProcedure):
         self.min_duration = min_duration
         self.fit_scale = fit_scale
         self.robust_scale = robust_scale
+        self.imus = imus
 
     def fit(self, recordings, poses: Sequence[Mapping] | None = None) -> ImuCalibration:
         """Fit the IMU corrections from static pose recordings.
@@ -248,6 +253,15 @@ class ImuCalibration(CalibrationProcedure):
                              self.prior_scale if self.fit_scale else 1e-9])
         prior_mu = np.array([[nom[k], 0.0, 0.0, 1.0, 1.0] for k in range(3)])
         ok = np.isfinite(means)
+        use = [self.imus is None or i.name in self.imus for i in imus]
+        if self.imus is not None:
+            unknown_imus = set(self.imus) - {i.name for i in imus}
+            if unknown_imus:
+                raise ValueError(f"unknown IMU(s) {sorted(unknown_imus)}")
+        for k in range(3):
+            if not use[k]:
+                ok[:, k, :] = False
+        prior_sd_imu = np.array([prior_sd if use[k] else np.full(n_imu, 1e-9) for k in range(3)])
 
         def residuals(x):
             P, th, pb, p4 = unpack(x)
@@ -256,7 +270,7 @@ class ImuCalibration(CalibrationProcedure):
             pred = np.stack([GRAVITY * np.sin(ang) / P[None, :, 3] + P[None, :, 1],
                              GRAVITY * np.cos(ang) / P[None, :, 4] + P[None, :, 2]], axis=-1)
             r_data = ((pred - means) / sigmas)[ok]
-            r_prior = ((P - prior_mu) / prior_sd[None, :]).ravel()
+            r_prior = ((P - prior_mu) / prior_sd_imu).ravel()
             r_known = []
             for k, kn in enumerate(known):
                 for key, val in kn.items():
@@ -286,7 +300,13 @@ class ImuCalibration(CalibrationProcedure):
         sol = least_squares(robust, x0, method="trf", bounds=(lo, hi), x_scale="jac", xtol=1e-15,
                             ftol=1e-15, gtol=1e-15, max_nfev=4000)
         P, th, pb, p4 = unpack(sol.x)
-        J = sol.jac
+        # information of the plain (non-robust) residuals: what the pose geometry determines
+        r0 = residuals(sol.x)
+        J = np.empty((r0.size, sol.x.size))
+        for j in range(sol.x.size):
+            dx = np.zeros_like(sol.x)
+            dx[j] = 1e-7 * max(1.0, abs(sol.x[j]))
+            J[:, j] = (residuals(sol.x + dx) - r0) / dx[j]
         try:
             cov = np.linalg.inv(J.T @ J)
             sd = np.sqrt(np.clip(np.diag(cov), 0, None))[: 3 * n_imu].reshape(3, n_imu)
@@ -301,11 +321,13 @@ class ImuCalibration(CalibrationProcedure):
                                                         (float(P[k, 1]), 0.0, float(P[k, 2])),
                                                         (float(P[k, 3]), 1.0, float(P[k, 4])), goff)
             self.std_[imu.name] = {n: float(v) for n, v in zip(names, sd[k], strict=True)}
-            det = {n: bool(sd[k, j] < 0.5 * prior_sd[j]) for j, n in enumerate(names)}
+            det = {n: bool(use[k] and sd[k, j] < 0.5 * prior_sd[j]) for j, n in enumerate(names)}
             if not self.fit_scale:
                 det["scale_x"] = det["scale_z"] = False
             self.determined_[imu.name] = det
             und = [n for n, d in det.items() if not d and (self.fit_scale or not n.startswith("scale"))]
+            if not use[k]:
+                und = []
             if und:
                 warnings.append(f"{imu.name}: {', '.join(und)} not determined by the poses (kept near the "
                                 "prior); add poses with other orientations of this part")
