@@ -246,6 +246,15 @@ def test_effect_seal_friction_raises_lift_pressure(boom_up_runs):
     assert fr > 500.0  # thesis eq. 4.10 gives ≥ 700 N per cylinder
     assert np.all(tr0["friction_boom_cyl_l"] == 0.0)
     area_a = LoaderModel().spec.cylinders_of("boom")[0].area_a
+    # the truth's cylinder force is sim.hydraulics' F = p_A A_A − p_B A_B − F_friction
+    from dynweisys.sim.hydraulics import HydraulicFunction, HydraulicFunctionParams, HydraulicState
+
+    cyls = LoaderModel().spec.cylinders_of("boom")
+    hyd = HydraulicFunction(HydraulicFunctionParams.from_cylinders(cyls))
+    i = int(np.flatnonzero(mv)[len(np.flatnonzero(mv)) // 2])
+    st = HydraulicState(p_a=tr1["p_boom_a_chamber"][i], p_b=tr1["p_boom_b_chamber"][i])
+    want = hyd.cylinder_forces(st, [tr1[f"friction_{c.name}"][i] for c in cyls])
+    np.testing.assert_allclose([tr1[f"force_{c.name}"][i] for c in cyls], want, rtol=1e-12)
     assert dp > 0.0
     assert dp == pytest.approx(fr / area_a, rel=0.5)
 

@@ -200,6 +200,8 @@ class Plant:
         }
         self._fn_cyl = {f: np.array([i for i, c in enumerate(self.machine.cylinders) if c.function == f])
                         for f in self.functions}
+        self._force_maps = [(f, self._fn_cyl[f], self.hyd[f].params.area_a, self.hyd[f].params.area_b)
+                            for f in self.functions]
         # ---- friction
         sp = st.get("seal_friction")
         self.seal = {f: SealFriction.from_cylinders(self.machine.cylinders_of(f), sp) for f in self.functions} if sp else {}
@@ -427,10 +429,11 @@ class Plant:
         fr = self._friction_forces(dt, v) if self.seal else np.zeros(len(v))
         d.qfrc_applied[:] = 0.0
         d.xfrc_applied[:] = 0.0
-        force = np.zeros(len(v))
-        for f in self.functions:
-            idx = self._fn_cyl[f]
-            force[idx] = self.hyd[f].cylinder_forces(self.hyd_state[f], fr[idx])
+        # F = p_A A_A − p_B A_B − F_friction per cylinder (eq. 4.1, as HydraulicFunction.cylinder_forces)
+        force = np.empty(len(v))
+        for f, idx, aa, ab in self._force_maps:
+            st = self.hyd_state[f]
+            force[idx] = st.p_a * aa - st.p_b * ab - fr[idx]
         d.qfrc_applied[mech.cyl_vadr] = force
         tq_b = self._bearing_torques(dt) if self.bearing is not None else 0.0
         if self.hose:
@@ -595,7 +598,7 @@ class Plant:
             st_all = mech.data.qpos[mech.cyl_qadr]
             for f, idx in zip(self.functions, fn_idx, strict=True):
                 s_ref, v_ref = sc.stroke_reference(f, t)
-                cmds[f] = self.controller.command(f, s_ref, v_ref, float(st_all[idx].mean()))
+                cmds[f] = self.controller.command(f, s_ref, v_ref, float(sum(st_all[idx])) / len(idx))
             v_travel = sc.travel_speed(t)
             if sc.payload_schedule:
                 mech.set_load(*sc.payload_at(t))
