@@ -242,6 +242,16 @@ def test_outlier_option_keeps_spikes_out_of_the_fit(base):
     assert any("left out of the fits" in m for m in d.messages)
 
 
+def test_lowpass_option_keeps_the_coefficients(base):
+    tb, beta = inject(base, "extra_boom_mass", magnitude_kg=8.0, seed=5, return_coefficients=True)
+    d = diagnose(tb, candidates=["extra_boom_mass", "inertia_error", "stribeck"], lowpass_hz=1.0)
+    assert d.selected == ["extra_boom_mass"] and d.settings["lowpass_hz"] == 1.0
+    fitted = np.array(list(d.magnitudes[0]["coefficients"].values()))
+    assert np.linalg.norm(fitted - beta) < 0.1 * np.linalg.norm(beta)
+    # filtered white noise: most of the 4.5 kg noise is gone from the held-out error
+    assert d.shrink[-1]["rms_kg"] < 2.5
+
+
 def test_correction_subtracts_the_fitted_signature(base):
     tb, beta = inject(base, "inertia_error", magnitude_kg=10.0, seed=4, return_coefficients=True)
     c = Correction((CorrectionTerm("inertia_error", {}, beta, ("ddphi_bm", "ddphi_bu")),))

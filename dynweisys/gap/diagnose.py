@@ -487,15 +487,41 @@ class _Design:
     names: list
 
 
-def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Signature]
-             ) -> dict[str, list[_Design]]:
+def _lowpass_masked(table: ResidualTable, A: np.ndarray, mask: np.ndarray, cutoff_hz: float
+                    ) -> np.ndarray:
+    """Zero-phase low-pass of each column within each recording, after filling the samples
+    outside ``mask`` by linear interpolation (linear in A: a linear model y = Xβ carries over
+    to the filtered y and X with the same β)."""
+    A2 = np.asarray(A, float).reshape(len(table), -1)
+    fs = _sample_rate(table)
+    if cutoff_hz >= 0.5 * fs:
+        return A2.reshape(A.shape)
+    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
+    out = np.zeros_like(A2)
+    for r in np.unique(table.recording_id):
+        sel = np.flatnonzero(table.recording_id == r)
+        m = mask[sel]
+        for j in range(A2.shape[1]):
+            x = _filled(np.where(m, A2[sel, j], 0.0), m & np.isfinite(A2[sel, j]))
+            out[sel, j] = signal.sosfiltfilt(sos, x) if x.size > 15 else x
+    return out.reshape(A.shape)
+
+
+def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Signature],
+             lowpass: tuple | None = None) -> dict[str, list[_Design]]:
     D = table.denominator[rows]
     out: dict[str, list[_Design]] = {}
     for name, sig in candidates.items():
         lst = []
         for params in sig.grid:
             X, names = signature_columns(sig, table, params)
-            X = X[rows] / D[:, None]
+            if lowpass is not None:
+                mask, cutoff = lowpass
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    XD = X / table.denominator[:, None]
+                X = _lowpass_masked(table, XD, mask, cutoff)[rows]
+            else:
+                X = X[rows] / D[:, None]
             keep = np.sqrt(np.mean(X ** 2, axis=0)) > 0 if X.size else np.zeros(0, bool)
             if not keep.any():
                 continue
@@ -855,7 +881,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              block_s: float = 10.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
              min_gain: float = 0.01, max_effects: int = 3, indistinguishable_r2: float = 0.9,
              unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
-             outlier_mad: float | None = None,
+             outlier_mad: float | None = None, lowpass_hz: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
@@ -887,6 +913,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         stops, would otherwise swamp slow effects); None (default) keeps all. Off by default
         because it also removes the signal of spiky effects (an inertia error shows exactly at
         the acceleration peaks). The where-tables and the spectrum use all usable samples.
+    lowpass_hz : float or None
+        If given, the payload error and every signature column are low-passed (zero phase,
+        per recording) before fitting and scoring, so that slow effects (masses, scale,
+        friction levels) are judged on what a cycle median sees rather than on dynamic
+        spikes [Hz]. Linear, so the coefficients keep their meaning; the shrink table then
+        refers to the low-passed error.
     cycle_s : float
         Longest working cycle for the per-cycle median [s].
     fit_log : list, optional
@@ -927,6 +959,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     usable = usable & ~outliers
     rows = np.flatnonzero(usable)
     y = e_all[rows]
+    if lowpass_hz is not None:
+        y = _lowpass_masked(table, e_all, usable, lowpass_hz)[rows]
     ss0 = float(np.sum(y ** 2))
     folds_full = block_folds(table, usable, block_s=block_s, n_folds=n_folds, guard_s=guard_s,
                              seed=seed)
@@ -934,7 +968,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     pos[rows] = np.arange(rows.size)
     folds = [(pos[f.train], pos[f.test]) for f in folds_full]
     blocks = block_ids(table, block_s)[rows]
-    designs = _designs(table, rows, cands)
+    designs = _designs(table, rows, cands,
+                       None if lowpass_hz is None else (usable, lowpass_hz))
     cycles = cycle_ids(table, usable, cycle_s)[rows]
 
     # -- single-candidate ranking and greedy selection ------------------------------------
@@ -1026,6 +1061,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     ok_all = np.zeros(len(table), bool)
     ok_all[rows] = True
     noise_var = _white_noise_var(e_all, ok_all, table.recording_id)
+    if lowpass_hz is not None:   # the part of white noise that passes the filter
+        noise_var *= min(1.0, 2.0 * lowpass_hz / _sample_rate(table))
     remaining = float(np.mean((y - pred_sel) ** 2)) if y.size else 0.0
     ms0 = ss0 / y.size if y.size else 0.0
     unexpl = remaining / ms0 if ms0 > 0 else 0.0
@@ -1101,5 +1138,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                   "indistinguishable_r2": indistinguishable_r2, "n_samples": int(rows.size),
                   "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
                   "outlier_mad": outlier_mad, "n_outliers": int(outliers.sum()),
+                  "lowpass_hz": lowpass_hz,
                   "folds": folds},
     )

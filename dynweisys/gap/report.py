@@ -208,7 +208,11 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
     st = d.settings
     L += [f"{st['n_samples']} usable samples in {st['n_blocks']} blocks of {st['block_s']:g} s, "
           f"{st['n_folds']}-fold block cross-validation with {st['guard_s']:g} s guard bands; "
-          f"capacity {cap:g} kg.", ""]
+          f"capacity {cap:g} kg."
+          + (f" Fits and scores on the error low-passed at {st['lowpass_hz']:g} Hz."
+             if st.get("lowpass_hz") else "")
+          + (f" Samples beyond {st['outlier_mad']:g} MAD left out of fits "
+             f"({st.get('n_outliers', 0)})." if st.get("outlier_mad") else ""), ""]
     L += ["## Findings", ""]
     if d.selected:
         last = d.shrink[-1]
