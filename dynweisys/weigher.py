@@ -1,0 +1,406 @@
+"""The weighing pipeline: a recording (or a live stream) in, a payload signal with a status out.
+
+Per sample (thesis fig. 4.1, DESIGN §2)::
+
+    IMUs ──► PositionDetector (ch. 3) ──► φ_BM, φ_4, rates, strokes, stroke velocities
+    pressures ─► StaticModel (4.1) ──► TQ1_meas, TQ2_meas (friction, line drop, end strokes)
+    IMU S3 (or S2) ─► base motion (2.6) ─► PayloadSolver (4.42 full / 4.48 reduced) ─► m_L
+
+Every block takes its parameters from the machine description and a calibration record
+(:class:`~dynweisys.calibration.CalibrationRecord`); nothing here knows the reference loader or
+the simulator. One output row per input row: a sample that cannot be weighed carries NaN and a
+:class:`~dynweisys.flags.SampleFlag` saying why. The status of a sample is one of
+
+``valid``, ``standstill`` (valid number, but the seal friction is unknown at standstill, A.6),
+``end_stroke``, ``sensor_fault`` (pressure, IMU or position), ``not_determinable``.
+
+:class:`Weigher` is configured once (the machine and its calibration are immutable while
+weighing); :meth:`Weigher.run` weighs a whole recording, :meth:`Weigher.stream` returns a
+stateful :class:`WeighStream` whose ``update`` takes one sample at a time and gives the same
+numbers.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .calibration import CalibrationRecord
+from .dynamics import BaseMotion, ImuReading, ReducedDynamics, rest_base_motion, select_base_motion
+from .flags import SampleFlag
+from .hydraulics import DEFAULT_END_STROKE_MARGIN, THESIS_FRICTION, FrictionCoefficients, LineDrop
+from .model import GRAVITY, LoaderModel
+from .payload import CommonSystem, PayloadSolver
+from .position import ImuCorrection, PositionDetector
+from .static import StaticModel
+
+__all__ = ["STATUS_NAMES", "WeighResult", "WeighSample", "WeighStream", "Weigher", "status_of"]
+
+STATUS_NAMES = ("valid", "standstill", "end_stroke", "sensor_fault", "not_determinable")
+
+_FAULT = (SampleFlag.PRESSURE_MISSING | SampleFlag.PRESSURE_RANGE | SampleFlag.VELOCITY_INVALID
+          | SampleFlag.POSITION_UNKNOWN | SampleFlag.IMU_FAULT)
+
+DEFAULT_STANDSTILL_SPEED = 2e-3
+"""Stroke speed [m/s] below which a function counts as standing still (project choice: 2 mm/s is
+well inside the tanh transition of the friction model, eq. 4.11)."""
+
+
+def status_of(flags) -> np.ndarray:
+    """Status index per sample (into :data:`STATUS_NAMES`) from :class:`SampleFlag` bits.
+
+    Priority: sensor fault > end stroke > not determinable > standstill > valid.
+    """
+    f = np.atleast_1d(np.asarray(flags, dtype=np.int64))
+    out = np.zeros(f.shape, dtype=np.int64)
+    out[(f & int(SampleFlag.STANDSTILL)) != 0] = 1
+    out[(f & int(SampleFlag.NOT_DETERMINABLE)) != 0] = 4
+    out[(f & int(SampleFlag.END_STROKE)) != 0] = 2
+    out[(f & int(_FAULT)) != 0] = 3
+    return out
+
+
+# ------------------------------------------------------------------------------------- parameters
+def _imu_corrections(record: CalibrationRecord | None, lm: LoaderModel) -> dict[str, ImuCorrection]:
+    out = {}
+    if record is None or "imu" not in record:
+        return out
+    e = record.get("imu")
+    for imu in lm.spec.imus:
+        p = imu.name.lower()
+        if f"{p}_mount_angle" in e.values:
+            out[imu.name] = ImuCorrection(
+                mount_angle=float(e.value(f"{p}_mount_angle")),
+                offset=tuple(e.values.get(f"{p}_offset", ((0.0, 0.0, 0.0), ""))[0]),
+                scale=tuple(e.values.get(f"{p}_scale", ((1.0, 1.0, 1.0), ""))[0]),
+                gyro_offset=tuple(e.values.get(f"{p}_gyro_offset", ((0.0, 0.0, 0.0), ""))[0]),
+            )
+    return out
+
+
+def _friction(record: CalibrationRecord | None) -> FrictionCoefficients:
+    if record is None or "friction" not in record:
+        return THESIS_FRICTION
+    e = record.get("friction")
+    return FrictionCoefficients(k1=float(e.value("k1")), k2=float(e.value("k2")), k3=float(e.value("k3")),
+                                k_tanh=float(e.values.get("k_tanh", (THESIS_FRICTION.k_tanh, ""))[0]))
+
+
+def _line_drop(record: CalibrationRecord | None, functions) -> LineDrop | None:
+    if record is None:
+        return None
+    lam, quad = {}, {}
+    for key, e in record.entries.items():
+        if not key.startswith("line_drop"):
+            continue
+        for fn in functions:
+            if f"{fn}_laminar" in e.values:
+                lam[fn] = float(e.value(f"{fn}_laminar"))
+                quad[fn] = float(e.values.get(f"{fn}_quadratic", (0.0, ""))[0])
+    return LineDrop(laminar=lam, quadratic=quad) if lam else None
+
+
+def _reduced(record: CalibrationRecord | None, lm: LoaderModel) -> ReducedDynamics:
+    default = ReducedDynamics.from_loader(lm)
+    if record is None or "reduced_model" not in record:
+        return default
+    e = record.get("reduced_model")
+    return ReducedDynamics(m_sum=float(e.value("m_sum")), r_cog_sum_k3=np.asarray(e.value("r_cog_sum"), dtype=float),
+                           theta_sum=float(e.value("theta_sum")), r_n_k3=default.r_n_k3)
+
+
+def _common(record: CalibrationRecord | None) -> CommonSystem | None:
+    if record is None or "common_system" not in record:
+        return None
+    e = record.get("common_system")
+    half = 0.5 * float(e.value("window"))  # full width of the boom-stroke window
+    tol = float(e.values.get("bucket_tolerance", (0.02, ""))[0])
+    sb, su = float(e.value("stroke_boom")), float(e.value("stroke_bucket"))
+    return CommonSystem(a=float(e.value("a")), b=float(e.value("b")), stroke_window=(sb - half, sb + half),
+                        bucket_stroke_window=(su - tol, su + tol))
+
+
+# ------------------------------------------------------------------------------------- results
+@dataclass
+class WeighResult:
+    """Output of :meth:`Weigher.run`: one row per input sample (SI units).
+
+    Attributes
+    ----------
+    time : ndarray (n,) [s]
+    mass : ndarray (n,)
+        Payload m_L per sample [kg]; NaN where not weighable.
+    flags : ndarray (n,) int64
+        :class:`SampleFlag` bits (0 = valid).
+    status : ndarray (n,) int64
+        Index into :data:`STATUS_NAMES`.
+    signals : dict of str -> ndarray (n,)
+        Intermediate signals: ``phi_bm``, ``phi_4`` [rad], ``stroke_<fn>`` [m],
+        ``stroke_velocity_<fn>`` [m/s], ``tq1_meas``, ``tq2_meas`` [N m], ``model_difference``
+        [N m] (the empty loader's TQ1 − TQ2), ``denominator`` [r_N × f_L]_y, ``f_raw_<fn>`` [N],
+        ``common`` (the common system of A.7, NaN outside its window) [kg].
+    """
+
+    time: np.ndarray
+    mass: np.ndarray
+    flags: np.ndarray
+    status: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return len(self.time)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """Samples with a payload number (status valid or standstill)."""
+        return np.isfinite(self.mass) & (self.status <= 1)
+
+    def status_names(self) -> list[str]:
+        return [STATUS_NAMES[i] for i in self.status]
+
+    def to_dict(self) -> dict[str, np.ndarray]:
+        d = {"time_s": self.time, "mass_kg": self.mass, "flags": self.flags, "status": self.status}
+        d.update(self.signals)
+        return d
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write all signals as CSV (units in the column names at the edge)."""
+        import csv
+
+        path = Path(path)
+        cols = self.to_dict()
+        names = list(cols)
+        with path.open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(names + ["status_name"])
+            sn = self.status_names()
+            for i in range(len(self)):
+                w.writerow([f"{cols[k][i]:.9g}" if np.issubdtype(np.asarray(cols[k]).dtype, np.floating) else int(cols[k][i])
+                            for k in names] + [sn[i]])
+        return path
+
+
+@dataclass
+class WeighSample:
+    """Output of :meth:`WeighStream.update` for one sample."""
+
+    time: float
+    mass: float
+    flags: int
+    status: str
+    signals: dict[str, float] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------------- the weigher
+class Weigher:
+    """Weighs recordings of one machine with its calibration record.
+
+    Parameters
+    ----------
+    machine : str, Path or LoaderModel, optional
+        The machine description (default: the bundled reference loader).
+    calibration : CalibrationRecord, str or Path, optional
+        Calibration record; without one the nominal values are used (mounting angles of the URDF,
+        the thesis' friction fit eq. 4.10, the reduced model from the part masses, no line drop).
+    model : {"reduced", "full"}
+        Multi-body model of the empty loader: reduced (eq. 4.48, thesis default, 4.6) or full
+        (eq. 4.42).
+    source : {"S3", "S2"}
+        IMU that gives the base motion (4.5.2.4: S3).
+    use_imu : bool
+        False: the multi-body model sees constant gravity along −z of the chassis (the thesis'
+        "w/o IMU", 5.5) instead of the measured base motion.
+    friction : bool
+        Friction compensation (4.1.2) on/off.
+    pressure_delay : float, optional
+        Delay applied to the pressure channels to align them with the CAN IMUs [s] (2.5); default
+        from the calibration record's ``time_lag`` entry, else 0.
+    standstill_speed : float
+        Stroke speed below which a function stands still [m/s].
+    tare : float
+        Subtracted from the payload [kg] (4.3.3: a tool the model does not contain).
+    end_stroke_margin : float
+        Distance from a cylinder's end stop within which the pressure does not measure the force
+        (4.1.1) [m].
+    **position_kw
+        Passed to :class:`~dynweisys.position.PositionDetector` (e.g. ``observer_gain``).
+    """
+
+    def __init__(self, machine=None, calibration=None, *, model: str = "reduced", source: str = "S3",
+                 use_imu: bool = True, friction: bool = True, pressure_delay: float | None = None,
+                 standstill_speed: float = DEFAULT_STANDSTILL_SPEED, tare: float = 0.0,
+                 end_stroke_margin: float = DEFAULT_END_STROKE_MARGIN, **position_kw):
+        self.lm = machine if isinstance(machine, LoaderModel) else LoaderModel(machine)
+        if calibration is not None and not isinstance(calibration, CalibrationRecord):
+            calibration = CalibrationRecord.from_toml(calibration)
+        if calibration is not None and calibration.machine != self.lm.spec.name:
+            raise ValueError(f"calibration record is for {calibration.machine!r}, the machine is {self.lm.spec.name!r}")
+        if model not in ("reduced", "full"):
+            raise ValueError(f"model must be 'reduced' or 'full', got {model!r}")
+        if source not in ("S2", "S3"):
+            raise ValueError(f"source must be 'S2' or 'S3', got {source!r}")
+        self.calibration = calibration
+        self.functions = tuple(self.lm.functions)
+        self.model_kind, self.source, self.use_imu = model, source, use_imu
+        self.corrections = _imu_corrections(calibration, self.lm)
+        self.friction = _friction(calibration) if friction else None
+        self.line_drop = _line_drop(calibration, self.functions)
+        self.reduced = _reduced(calibration, self.lm)
+        self.common = _common(calibration)
+        if pressure_delay is None:
+            pressure_delay = float(calibration.get("time_lag", "pressure_delay", default=0.0)) if calibration else 0.0
+        self.pressure_delay = float(pressure_delay)
+        self.standstill_speed = float(standstill_speed)
+        self.static = StaticModel(self.lm, friction=self.friction, line_drop=self.line_drop,
+                                  end_stroke_margin=end_stroke_margin)
+        self.solver = PayloadSolver(self.lm, model=self.reduced if model == "reduced" else "full", tare=tare)
+        self._position_kw = dict(position_kw)
+        self.imu_names = [s.name for s in self.lm.spec.imus]
+
+    def _detector(self) -> PositionDetector:
+        return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)
+
+    # -------------------------------------------------------------------------------- batch
+    def run(self, recording, progress: bool = False) -> WeighResult:
+        """Weigh a whole recording (:class:`~dynweisys.recording.Recording` or mapping with ``t``).
+
+        Returns a :class:`WeighResult` with one row per input row.
+        """
+        if hasattr(recording, "channels"):
+            time = np.asarray(recording.time, dtype=float)
+            ch = dict(recording.channels)
+        else:
+            ch = {k: np.asarray(v) for k, v in recording.items()}
+            time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
+        n = len(time)
+        ch = self._delay_pressures(time, ch)
+        pos = self._detector().run({**ch, "t": time})
+        pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
+                     for fn in self.functions for s in ("a", "b")}
+        sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
+        st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv)
+        base = self._base_motion_batch(ch, pos, n)
+        est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pos["phi_bm"], pos["phi_4"], pos["dphi_bm"],
+                                      pos["dphi_4"], pos["ddphi_bm"], pos["ddphi_4"], base)
+        flags = np.asarray(pos["flags"], dtype=np.int64) | np.asarray(st.flags, dtype=np.int64) | np.asarray(est.flags, dtype=np.int64)
+        still = np.all([np.abs(np.nan_to_num(sv[fn], nan=np.inf)) < self.standstill_speed for fn in self.functions], axis=0)
+        flags = flags | np.where(still, int(SampleFlag.STANDSTILL), 0)
+        mass = np.where(status_of(flags) <= 1, est.mass, np.nan)
+        signals = {"phi_bm": pos["phi_bm"], "phi_4": pos["phi_4"], "tilt": pos["tilt"],
+                   "tq1_meas": np.asarray(st.tq1_meas), "tq2_meas": np.asarray(st.tq2_meas),
+                   "denominator": np.asarray(est.denominator),
+                   "model_difference": np.asarray(st.tq1_meas) - np.asarray(st.tq2_meas) - np.asarray(est.numerator)}
+        for fn in self.functions:
+            signals[f"stroke_{fn}"] = pos[f"stroke_{fn}"]
+            signals[f"stroke_velocity_{fn}"] = pos[f"stroke_velocity_{fn}"]
+            signals[f"f_raw_{fn}"] = np.asarray(st.f_raw[fn])
+            signals[f"f_friction_{fn}"] = np.asarray(st.f_friction[fn])
+        signals["common"] = self._common_batch(signals)
+        meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
+                "use_imu": self.use_imu, "friction": self.friction is not None,
+                "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay}
+        return WeighResult(time, mass, flags, status_of(flags), signals, meta)
+
+    def _delay_pressures(self, time: np.ndarray, ch: dict) -> dict:
+        if self.pressure_delay == 0.0 or len(time) < 2:
+            return ch
+        k = int(round(self.pressure_delay / float(np.median(np.diff(time)))))
+        if k <= 0:
+            return ch
+        out = dict(ch)
+        for key in list(ch):
+            if key.startswith("p_"):
+                a = np.asarray(ch[key], dtype=float)
+                out[key] = np.concatenate([np.full(k, np.nan), a[:-k]])
+        return out
+
+    def _base_motion_batch(self, ch: Mapping, pos: Mapping, n: int) -> BaseMotion:
+        if not self.use_imu:
+            b = rest_base_motion((0.0, 0.0, -GRAVITY))
+            return BaseMotion(np.tile(b.specific_force, (n, 1)), np.zeros((n, 3)), np.zeros((n, 3)))
+        readings = {name: ImuReading.from_channels(ch, name) for name in self.imu_names}
+        return select_base_motion(self.lm, readings, self.source, pos["phi_bm"], pos["dphi_bm"], pos["ddphi_bm"],
+                                  corrections=self.corrections or None)
+
+    def _common_batch(self, signals: Mapping) -> np.ndarray:
+        n = len(signals["phi_bm"])
+        if self.common is None or "boom" not in self.functions:
+            return np.full(n, np.nan)
+        m, _ = self.common.mass_batch(signals["f_raw_boom"], signals["stroke_boom"], signals["stroke_velocity_boom"])
+        if self.common.bucket_stroke_window is not None and "stroke_bucket" in signals:
+            lo, hi = self.common.bucket_stroke_window
+            s = signals["stroke_bucket"]
+            m = np.where((s >= lo) & (s <= hi), m, np.nan)
+        return np.asarray(m, dtype=float)
+
+    # -------------------------------------------------------------------------------- streaming
+    def stream(self) -> WeighStream:
+        """A stateful per-sample weigher giving the same numbers as :meth:`run`."""
+        return WeighStream(self)
+
+
+class WeighStream:
+    """Per-sample form of :class:`Weigher` (see :meth:`update`)."""
+
+    def __init__(self, weigher: Weigher):
+        self.w = weigher
+        self.detector = weigher._detector()
+        self._delay_samples: int | None = None
+        self._buf: deque = deque()
+        self._t_prev = math.nan
+
+    def update(self, sample: Mapping[str, float]) -> WeighSample:
+        """Weigh one sample: a mapping of channel -> value (SI) with ``t`` [s] (or ``time``)."""
+        w = self.w
+        s = dict(sample)
+        t = float(s.get("t", s.get("time", math.nan)))
+        s["t"] = t
+        if w.pressure_delay > 0.0:
+            if self._delay_samples is None:
+                dt = t - self._t_prev if math.isfinite(self._t_prev) else math.nan
+                if not math.isfinite(dt):
+                    self._t_prev = t
+                    self._buf.append({k: v for k, v in s.items() if k.startswith("p_")})
+                    s = {k: (math.nan if k.startswith("p_") else v) for k, v in s.items()}
+                    return self._weigh(s, t)
+                self._delay_samples = max(0, int(round(w.pressure_delay / dt)))
+            self._buf.append({k: v for k, v in s.items() if k.startswith("p_")})
+            if len(self._buf) > self._delay_samples:
+                s.update(self._buf.popleft())
+            else:
+                s.update({k: math.nan for k in s if k.startswith("p_")})
+        self._t_prev = t
+        return self._weigh(s, t)
+
+    def _weigh(self, s: Mapping, t: float) -> WeighSample:
+        w = self.w
+        pst = self.detector.update(s)
+        pressures = {f"{fn}_{x}": s.get(f"p_{fn}_{x}", math.nan) for fn in w.functions for x in ("a", "b")}
+        st = w.static.torques(pst.phi_bm, pst.phi_4, pressures, pst.stroke_velocities or None)
+        if w.use_imu:
+            readings = {name: ImuReading.from_channels(s, name) for name in w.imu_names}
+            base = select_base_motion(w.lm, readings, w.source, pst.phi_bm, pst.dphi_bm, pst.ddphi_bm,
+                                      corrections=w.corrections or None)
+        else:
+            base = rest_base_motion((0.0, 0.0, -GRAVITY))
+        est = w.solver.solve((st.tq1_meas, st.tq2_meas), pst.phi_bm, pst.phi_4, (pst.dphi_bm, pst.dphi_4),
+                             (pst.ddphi_bm, pst.ddphi_4), base)
+        flags = int(pst.flags) | int(st.flags) | int(est.flags)
+        sv = pst.stroke_velocities
+        if all(abs(sv.get(fn, math.inf)) < w.standstill_speed if math.isfinite(sv.get(fn, math.inf)) else False
+               for fn in w.functions):
+            flags |= int(SampleFlag.STANDSTILL)
+        status = int(status_of(flags)[0])
+        mass = float(est.mass) if status <= 1 else math.nan
+        sig = {"phi_bm": pst.phi_bm, "phi_4": pst.phi_4, "tq1_meas": float(st.tq1_meas), "tq2_meas": float(st.tq2_meas)}
+        for fn in w.functions:
+            sig[f"stroke_{fn}"] = pst.strokes.get(fn, math.nan)
+            sig[f"stroke_velocity_{fn}"] = sv.get(fn, math.nan)
+            sig[f"f_raw_{fn}"] = st.f_raw.get(fn, math.nan)
+        return WeighSample(t, mass, flags, STATUS_NAMES[status], sig)

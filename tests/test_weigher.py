@@ -1,0 +1,153 @@
+"""The weighing pipeline on plant recordings: rows, statuses, streaming = batch, bad input."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from dynweisys.flags import SampleFlag
+from dynweisys.recording import Recording
+from dynweisys.weigher import STATUS_NAMES, Weigher, status_of
+
+
+@pytest.fixture(scope="module")
+def weigher():
+    return Weigher()
+
+
+def test_one_row_per_input_row_and_end_stroke_flagged(plant_lift):
+    rec, _ = plant_lift
+    weigher = Weigher(end_stroke_margin=0.03)
+    res = weigher.run(rec)
+    assert len(res) == len(rec.time) and len(res.mass) == len(rec.time)
+    # the run starts and ends with the boom 15 mm off its end stop: inside a 30 mm margin (the
+    # uncalibrated IMUs put the estimate a few mm off)
+    est = res.signals["stroke_boom"]
+    near = est < rec_min_stroke(weigher) + 0.03
+    assert near[:50].all() and not near.all()
+    end = (res.flags & int(SampleFlag.END_STROKE)) != 0
+    np.testing.assert_array_equal(end[np.isfinite(est)], near[np.isfinite(est)] | _bucket_near(weigher, res)[np.isfinite(est)])
+    assert np.all(np.isnan(res.mass[res.status >= 2]))
+    # while lifted there are valid readings (their accuracy without a calibration record is a
+    # benchmark figure, not a test: the IMU and friction errors of the plant are uncalibrated here)
+    lifted = res.valid & (est > rec_min_stroke(weigher) + 0.05)
+    assert lifted.sum() > 300
+
+
+def _bucket_near(weigher, res):
+    c = weigher.lm.spec.cylinders_of("bucket")[0]
+    s = res.signals["stroke_bucket"]
+    return (s < c.stroke_min + 0.03) | (s > c.stroke_max - 0.03)
+
+
+def rec_min_stroke(weigher):
+    return weigher.lm.spec.cylinders_of("boom")[0].stroke_min
+
+
+def _with_faults(rec: Recording) -> Recording:
+    ch = {k: np.array(v, dtype=float) for k, v in rec.channels.items()}
+    n = len(rec.time)
+    rng = np.random.default_rng(0)
+    ch["p_boom_a"][rng.choice(n, 30, replace=False)] = np.nan  # pressure dropouts
+    ch["p_bucket_b"][400:410] = 5e8  # out of range
+    for k in ch:  # dropped CAN frames of S3
+        if k.startswith("s3_"):
+            ch[k][600:603] = np.nan
+    for k in ch:  # a long IMU outage of S4
+        if k.startswith("s4_"):
+            ch[k][800:900] = np.nan
+    return Recording(rec.time.copy(), ch, dict(rec.meta))
+
+
+def test_bad_input_is_flagged_not_dropped(weigher, plant_lift):
+    rec, _ = plant_lift
+    bad = _with_faults(rec)
+    res = weigher.run(bad)
+    assert len(res) == len(rec.time)
+    nan_p = np.isnan(bad.channels["p_boom_a"])
+    assert np.all(res.flags[nan_p] & int(SampleFlag.PRESSURE_MISSING))
+    assert np.all(res.flags[400:410] & int(SampleFlag.PRESSURE_RANGE))
+    assert np.all(np.isnan(res.mass[nan_p]))
+    # long S4 outage: position unknown after the coasting time, never a stale number
+    assert np.all(np.isnan(res.mass[860:900]))
+    assert np.all(res.status[860:900] == STATUS_NAMES.index("sensor_fault"))
+    # and the weigher recovers afterwards
+    assert np.isfinite(res.mass[1000:]).mean() > 0.5
+
+
+def test_streaming_equals_batch(weigher, plant_lift):
+    rec, _ = plant_lift
+    bad = _with_faults(rec)
+    batch = weigher.run(bad)
+    stream = weigher.stream()
+    keys = list(bad.channels)
+    out = np.array([stream.update({"t": t, **{k: bad.channels[k][i] for k in keys}}).mass
+                    for i, t in enumerate(bad.time)])
+    np.testing.assert_array_equal(np.isnan(out), np.isnan(batch.mass))
+    np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+
+
+def test_pressure_delay_streaming_equals_batch(plant_lift):
+    rec, _ = plant_lift
+    w = Weigher(pressure_delay=0.02)
+    sl = slice(300, 700)
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    batch = w.run(sub)
+    s = w.stream()
+    out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
+                    for i, t in enumerate(sub.time)])
+    assert np.all(np.isnan(batch.mass[:2]))  # the first two samples have no delayed pressure
+    np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+
+
+def test_status_priority():
+    f = np.array([0, SampleFlag.STANDSTILL, SampleFlag.END_STROKE | SampleFlag.STANDSTILL,
+                  SampleFlag.IMU_FAULT | SampleFlag.END_STROKE, SampleFlag.NOT_DETERMINABLE])
+    assert [STATUS_NAMES[i] for i in status_of(f)] == ["valid", "standstill", "end_stroke", "sensor_fault",
+                                                       "not_determinable"]
+
+
+def test_calibration_for_another_machine_is_rejected(tmp_path):
+    from dynweisys.calibration import CalibrationRecord
+
+    p = CalibrationRecord("some_other_loader").to_toml(tmp_path / "x.toml")
+    with pytest.raises(ValueError, match="calibration record is for 'some_other_loader'"):
+        Weigher(calibration=p)
+
+
+_SLICE = slice(250, 330)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(data=st.data())
+def test_streaming_weigher_never_raises_and_keeps_rows(weigher, plant_lift, data):
+    """Random NaNs, dropped samples, spikes and out-of-range values: no exception, one row each."""
+    rec, _ = plant_lift
+    keys = list(rec.channels)
+    n = _SLICE.stop - _SLICE.start
+    stream = weigher.stream()
+    count = 0
+    for i in range(n):
+        j = _SLICE.start + i
+        sample = {"t": float(rec.time[j]), **{k: float(rec.channels[k][j]) for k in keys}}
+        action = data.draw(st.sampled_from(["keep"] * 6 + ["nan", "drop", "spike", "huge", "inf"]))
+        k = data.draw(st.sampled_from(keys))
+        if action == "nan":
+            sample[k] = math.nan
+        elif action == "drop":
+            del sample[k]
+        elif action == "spike":
+            sample[k] *= data.draw(st.floats(-50, 50))
+        elif action == "huge":
+            sample[k] = 1e12
+        elif action == "inf":
+            sample[k] = math.inf
+        out = stream.update(sample)
+        assert out.status in STATUS_NAMES
+        assert math.isnan(out.mass) or (out.status in ("valid", "standstill") and math.isfinite(out.mass))
+        count += 1
+    assert count == n
