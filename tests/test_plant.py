@@ -323,6 +323,29 @@ def test_effect_elastic_deflection_statics():
     assert abs(mech.phi_bm - POSE[0]) < 2e-4
 
 
+def test_load_sensing_supply_keeps_outlet_pressure_low(loader_model):
+    """Load-sensing pump (default): lifting the empty boom, the rod side (outlet) sits at a few
+    bar that grow with the flow (return line, thesis fig. 4.7 / 5.4); the pump runs at load +
+    margin. A constant-pressure supply throttles the surplus in both metering edges and
+    pressurises the outlet side to ≈ 0.56 (p_relief − p_A)."""
+    b = S.ScenarioBuilder(loader_model.spec, {"boom": 0.1, "bucket": 0.2})
+    b.hold(0.3).move(0.02, boom=0.17).move(0.09, boom=0.5).hold(0.2)
+    sc = b.build("ls")
+    out = {}
+    for mode in ("load_sensing", "constant_pressure"):
+        p = Plant(effects=PlantEffects(), supply=mode, seed=0)
+        rec, tr = p.run(sc)
+        v = tr["stroke_rate_boom_cyl_l"]
+        slow, fast = (v > 0.015) & (v < 0.025), (v > 0.08) & (v < 0.1)
+        assert slow.sum() > 30 and fast.sum() > 30
+        out[mode] = (np.median(rec["p_boom_b"][slow]), np.median(rec["p_boom_b"][fast]),
+                     np.median(rec["p_boom_a"][slow]), np.median(tr["pump_pressure"][slow]))
+    pb_slow, pb_fast, pa_slow, pump = out["load_sensing"]
+    assert pb_slow < 15e5 and pb_fast > pb_slow
+    assert pump == pytest.approx(pa_slow + p.ls_margin, abs=5e5)
+    assert out["constant_pressure"][0] > 3 * pb_slow
+
+
 def test_terrain_slope_tilts_gravity():
     """On a 5° uphill slope the chassis pitches nose up: gravity in K2 gets a −x component
     g·sin(5°) (within the tyre deflection's share)."""

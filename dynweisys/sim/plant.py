@@ -147,6 +147,17 @@ class Plant:
         ``valve=…``, ``line=…``), applied to every function before the effects.
     fixed_base : bool
         Weld the chassis to the ground (no tyres; for tests of the loader alone).
+    supply : {"load_sensing", "constant_pressure"}
+        Pump model. ``"load_sensing"`` (default; closed-centre load-sensing tractor hydraulics):
+        the supply pressure follows the highest load pressure of the moving functions plus
+        ``load_sensing_margin``, capped by the relief setting, updated every
+        ``load_sensing_interval`` steps. ``"constant_pressure"``: the supply sits at the relief
+        setting (sim.hydraulics' default), which throttles the whole pressure difference in the
+        metering edges and pressurises the outlet side (≈ 0.56 (p_relief − p_A) on the rod side).
+    load_sensing_margin : float
+        LS margin Δp_LS [Pa] (15–25 bar usual).
+    load_sensing_interval : int
+        Update interval of the supply pressure [steps] (≈ the pump's response time scale).
     bearing_damping_limit : float
         Upper limit of the bearings' LuGre bristle damping σ1 when ``elastic_deflection`` is on
         [N m s/rad]: the explicit coupling with the light compliant-hinge bodies is unstable at
@@ -168,7 +179,8 @@ class Plant:
                  terrain: Terrain | None = None, tyres: Tyres | None = None, seed: int = 0,
                  timestep: float = 1e-3, output_rate: float = 100.0, true_rate: float = 500.0,
                  rest_pressure: float = 5.0e5, hydraulics: dict | None = None, fixed_base: bool = False,
-                 bearing_damping_limit: float = 200.0):
+                 bearing_damping_limit: float = 200.0, supply: str = "load_sensing",
+                 load_sensing_margin: float = 20.0e5, load_sensing_interval: int = 10):
         self.urdf_path = Path(urdf_path) if urdf_path is not None else reference_urdf()
         self.machine: MachineSpec = read_machine_spec(self.urdf_path)
         self.effects = PlantEffects() if effects is None else effects
@@ -200,6 +212,14 @@ class Plant:
         }
         self._fn_cyl = {f: np.array([i for i, c in enumerate(self.machine.cylinders) if c.function == f])
                         for f in self.functions}
+        if supply not in ("load_sensing", "constant_pressure"):
+            raise ValueError(f"supply must be 'load_sensing' or 'constant_pressure', got {supply!r}")
+        self.supply_mode = supply
+        self.ls_margin = float(load_sensing_margin)
+        self.ls_interval = max(1, int(load_sensing_interval))
+        self._relief = {f: self.hyd[f].params.supply.relief_pressure for f in self.functions}
+        self.pump_pressure = max(self._relief.values())
+        self._step_count = 0
         self._force_maps = [(f, self._fn_cyl[f], self.hyd[f].params.area_a, self.hyd[f].params.area_b)
                             for f in self.functions]
         # ---- friction
@@ -327,6 +347,7 @@ class Plant:
         self.bear_state = (self.bearing.initial_state(len(self._rev_joints) + len(mech.closure_sites))
                            if self.bearing else None)
         self._q_hose = (mech.phi_bm, mech.phi_4)
+        self._step_count = 0
         self.time = 0.0
         self.travel_speed = 0.0
         n = len(self.machine.cylinders)
@@ -424,6 +445,9 @@ class Plant:
         if travel_speed is not None:
             self.travel_speed = float(travel_speed)
         mech.travel_speed = self.travel_speed
+        if self.supply_mode == "load_sensing" and self._step_count % self.ls_interval == 0:
+            self._update_supply(commands)
+        self._step_count += 1
         mujoco.mj_step1(m, d)
         v = d.qvel[mech.cyl_vadr]
         fr = self._friction_forces(dt, v) if self.seal else np.zeros(len(v))
@@ -449,6 +473,23 @@ class Plant:
             idx = self._fn_cyl[f]
             self.hyd[f].step(self.hyd_state[f], dt, float(commands.get(f, 0.0)), s_new[idx], v_new[idx])
         self.time += dt
+
+    def _update_supply(self, commands: dict[str, float]) -> None:
+        """Load-sensing pump: supply pressure = max load pressure of the functions whose valve is
+        open (the chamber being fed) + margin, capped by each function's relief setting."""
+        loads = []
+        for f in self.functions:
+            u = float(commands.get(f, 0.0))
+            if abs(u) > self.hyd[f].params.valve.deadband:
+                st = self.hyd_state[f]
+                loads.append(st.p_a if u > 0 else st.p_b)
+        p_ls = (max(loads) if loads else 0.0) + self.ls_margin
+        self.pump_pressure = p_ls
+        for f in self.functions:
+            P = self.hyd[f].params
+            target = min(p_ls, self._relief[f])
+            if abs(P.supply.relief_pressure - target) > 1e3:
+                self.hyd[f].params = replace(P, supply=replace(P.supply, relief_pressure=target))
 
     # ------------------------------------------------------------------ true sensor signals
     def stroke_coordinates(self) -> tuple[np.ndarray, np.ndarray]:
@@ -563,7 +604,7 @@ class Plant:
                            ("phi_bm_rate", "rad/s"), ("phi_4_rate", "rad/s"), ("chassis_pitch", "rad"),
                            ("chassis_roll", "rad"), ("chassis_x", "m"), ("travel_speed", "m/s"),
                            ("closure_error", "m"), ("bearing_friction_j1", "Nm"),
-                           ("load_ground_force", "N"), ("payload_supported", "1")):
+                           ("load_ground_force", "N"), ("payload_supported", "1"), ("pump_pressure", "Pa")):
             tch(name, unit)
         for name in mech.bend_joints:
             tch(name, "rad")
@@ -665,6 +706,7 @@ class Plant:
             "imu_params": {n: _jsonable(s.params) for n, s in self.imus.items()},
             "pressure_sensor_params": {n: _jsonable(s.params) for n, s in self.pressure_sensors.items()},
             "gravity": mech.gravity,
+            "supply": {"mode": self.supply_mode, "load_sensing_margin": self.ls_margin},
             "timestep": dt,
             "true_rate": self.true_rate,
         }
@@ -687,6 +729,7 @@ class Plant:
         tr["chassis_x"][i] = p0[0]
         tr["travel_speed"][i] = v_travel
         tr["closure_error"][i] = mech.closure_error()
+        tr["pump_pressure"][i] = self.pump_pressure if self.supply_mode == "load_sensing" else max(self._relief.values())
         for n in mech.bend_joints:
             tr[n][i] = mech.joint_value(n)
         st = mech.strokes()
