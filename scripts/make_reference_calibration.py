@@ -9,8 +9,10 @@ The procedures never see the plant or its ground truth; :func:`compare_with_trut
 evaluation, printed at the end) does.
 
 Order (each step uses the previous ones): IMU (3.5, 3.6) → line drop without friction (A.8) →
-friction with that line drop (4.1.2.2) → line drop with that friction → friction again →
-reduced model with friction and line drop compensated (4.6.2–4.6.4) → common system (A.7).
+friction with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with
+a 1024-kg test weight, the second seal-load level that separates k1..k3) → line drop with that
+friction → friction again → reduced model with friction and line drop compensated (4.6.2–4.6.4)
+→ common system (A.7).
 
 Usage::
 
@@ -43,6 +45,8 @@ from dynweisys.recording import load_ground_truth, load_recording, save_ground_t
 
 #: Known test weights of the common-system calibration [kg] (thesis A.7: 0 and 1024 kg).
 COMMON_PAYLOADS = (0.0, 1024.0)
+#: Test weight of the loaded friction movements [kg].
+FRICTION_PAYLOAD = 1024.0
 #: Static poses (boom, bucket) as fractions of the stroke range; 0/1 are the end stops (margin 0).
 POSES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.3, 0.3), (0.5, 0.7), (0.7, 0.4),
          (0.4, 0.9), (0.6, 0.1))
@@ -77,6 +81,14 @@ def _scenarios(seed: int) -> dict:
         b.move(v, **{fk: 0.85}).hold(1.5).move(v, **{fk: 0.15}).hold(1.5)
     out["bucket_speeds"] = (b.build("bucket_speeds", payload=no_payload(), seed=seed,
                                     description="calibration: bucket up/down at several speeds"), {})
+    # slow up/down pairs with a test weight: a second pressure level for the friction plane
+    # (fig. 4.11 needs different seal loads; the speeds alone hardly change this plant's pressures)
+    b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.15})
+    b.hold(2.0).move(0.015, **{fb: 0.7}).hold(1.5).move(0.015, **{fb: 0.1}).hold(1.5)
+    b.move(0.05, **{fk: 0.45}).hold(1.5).move(0.015, **{fk: 0.85}).hold(1.5).move(0.015, **{fk: 0.45}).hold(1.0)
+    out["loaded_slow"] = (b.build("loaded_slow", payload=known_weight(FRICTION_PAYLOAD), seed=seed,
+                                  description=f"calibration: slow boom and bucket up/down with {FRICTION_PAYLOAD:.0f} kg"),
+                          {"load_case": f"{FRICTION_PAYLOAD:.0f}kg"})
     for mass in COMMON_PAYLOADS:
         b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.13})
         b.hold(2.0).move(0.05, **{fb: 0.7}).hold(1.0)
@@ -139,7 +151,7 @@ def static_pose_recordings(work: Path, lm: LoaderModel) -> list:
 def calibrate(work: Path, plots: Path | None = None) -> dict:
     """Run the procedures on the recordings in ``work``; returns the fitted procedures."""
     lm = LoaderModel()
-    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds")}
+    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow")}
     for n in rec:
         rec[n].meta["name"] = n
     # S4's static poses are not at rest on this plant (the tool carrier vibrates by 1.5-3° on its
@@ -148,14 +160,15 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=False).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     ld = LineDropCalibration(machine=lm, imu_corrections=corr).fit(rec["boom_speeds"])
-    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(
-        [rec["boom_speeds"], rec["bucket_speeds"]])
+    moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"]]
+    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(moves)
     ld = LineDropCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_).fit(rec["boom_speeds"])
-    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(
-        [rec["boom_speeds"], rec["bucket_speeds"]])
-    # the thesis' uncompensated up/down mean (4.6.4); the friction-compensated variant
-    # (friction=fr.coefficients_) is reported by compare_with_truth
-    red = ReducedModelCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(rec["boom_slow"])
+    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(moves)
+    # friction compensated before the up/down mean: this plant's friction differs by ≈ 2.9 kN
+    # between boom up and down, which the thesis' plain mean (4.6.4) does not cancel
+    # (compare_with_truth reports both variants)
+    red = ReducedModelCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
+                                  line_drop=ld.line_drop_).fit(rec["boom_slow"])
     commons = [load_recording(work / f"common_{m:.0f}kg") for m in COMMON_PAYLOADS]
     com = CommonSystemCalibration(machine=lm, imu_corrections=corr).fit(commons, payloads=list(COMMON_PAYLOADS))
     procs = {"imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
@@ -204,10 +217,13 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     out["m_r_error_mm"] = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_true.m_sum * r_true) / lm_true.m_sum)
     lm = LoaderModel()
     slow = load_recording(work / "boom_slow")
-    for label, kw in (("weighed_uncompensated", {}),
-                      ("weighed_compensated", {"friction": procs["friction"].coefficients_})):
-        e = ReducedModelCalibration(machine=lm, m_sum=lm_true.m_sum, imu_corrections=procs["imu"].corrections_,
-                                    line_drop=procs["line_drop"].line_drop_, **kw).fit(slow)
+    corr = procs["imu"].corrections_
+    fc = procs["friction"].coefficients_
+    for label, kw in (("weighed_uncompensated", {"imu_corrections": corr}),
+                      ("weighed_compensated", {"friction": fc, "imu_corrections": corr}),
+                      ("weighed_compensated_nominal_imu", {"friction": fc})):
+        e = ReducedModelCalibration(machine=lm, m_sum=lm_true.m_sum, line_drop=procs["line_drop"].line_drop_,
+                                    **kw).fit(slow)
         out[f"r_error_mm_{label}"] = float(1e3 * np.linalg.norm(e.r_cog_sum_ - r_true))
     imu_true = tr.meta["imu_params"]
     spec = read_machine_spec(reference_urdf())

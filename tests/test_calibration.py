@@ -89,12 +89,13 @@ class Machine:
     """Quasi-static generator of recordings of the as-built loader."""
 
     def __init__(self, urdf, tilt=0.0, friction=TRUE_FRICTION, line_resistance=LINE_RESISTANCE,
-                 imu_errors=None, seed=0):
+                 imu_errors=None, seed=0, return_resistance=RETURN_RESISTANCE):
         self.lm = LoaderModel(urdf)
         self.geo = loader_geometry(self.lm)
         self.tilt = tilt
         self.friction = friction
         self.line_resistance = line_resistance
+        self.return_resistance = return_resistance
         self.imu_errors = imu_errors or {}
         self.rng = np.random.default_rng(seed)
         self.fns = self.lm.functions
@@ -136,7 +137,7 @@ class Machine:
             cyl = self.lm.spec.cylinders_of(fn)
             a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
             v = np.gradient(strokes[fn], DT)
-            pb = P0 + RETURN_RESISTANCE * a_b * np.abs(v)
+            pb = P0 + self.return_resistance * a_b * np.abs(v)
             pa = (f_load[fn] + pb * a_b) / a_a
             for _ in range(6):  # friction depends on the pressures (eq. 4.11): fixed point
                 fr = (hy.function_friction_force(pa, pb, v, cyl, self.friction) if self.friction is not None
@@ -332,6 +333,24 @@ def test_friction_without_line_drop_absorbs_it(friction_recordings, held_out, no
     assert est.score(held_out[0]) >= 0.80
     assert est.report_["f_measured_mean"] > 1.2 * FrictionCalibration(
         machine=nominal, line_drop=TRUE_LINE_DROP).fit(friction_recordings).report_["f_measured_mean"]
+
+
+def test_friction_needs_a_second_seal_load_level(urdf, nominal):
+    """Without a return pressure that grows with the speed, every up/down pair only measures its
+    mean friction: k1..k3 are not separable (warned). A slow pair with a test weight (its own
+    meta['load_case']) adds a seal-load level and the plane is recovered (fig. 4.11)."""
+    m = Machine(urdf, seed=13, line_resistance=0.0, return_resistance=0.0)
+    empty = [_updown(m, v, f"flat_{v}", lo=1.10, hi=1.36)[0] for v in (0.02, 0.06)]
+    s = m.strokes_path({"boom": 1.10, "bucket": BUCKET}, [("boom", 1.36, 0.02), ("boom", 1.10, 0.02)])
+    loaded = m.record(s, payload=800.0, name="loaded", meta={"load_case": "800kg"})[0]
+    est = FrictionCalibration(machine=nominal, functions=["boom"]).fit(empty)
+    assert any("poorly separated" in w for w in est.report_["warnings"])
+    est = FrictionCalibration(machine=nominal, functions=["boom"]).fit(empty + [loaded])
+    assert not any("poorly separated" in w for w in est.report_["warnings"])
+    c = est.coefficients_
+    for fp in (15e3, 40e3):  # Σ over the two cylinders: k1 Σ F_sealPiston + 2 k3 (F_sealRod ≈ 0 here)
+        true = TRUE_FRICTION.k1 * fp + TRUE_FRICTION.k2 * 2 * P0 * 7.07e-4 + 2 * TRUE_FRICTION.k3
+        assert c.k1 * fp + c.k2 * 2 * P0 * 7.07e-4 + 2 * c.k3 == pytest.approx(true, rel=0.10)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -549,14 +568,15 @@ def test_plant_friction_held_out(plant_calibration):
 @pytest.mark.slow
 @_SLOW
 def test_plant_reduced_model(plant_calibration):
-    """m_Sum·r_cogSum against the as-built machine. Measured 77 mm (thesis' uncompensated mean)
-    and 92 mm (friction-compensated): the plant's friction differs by ≈ 2.9 kN between boom up
-    and down (its meter-out lowering raises the pressures), which the up/down mean of 4.6.4
-    does not cancel; with the plant's true seal friction removed the same fit is within 25 mm."""
+    """m_Sum·r_cogSum against the as-built machine. Measured 31 mm friction-compensated (77 mm
+    with the thesis' uncompensated mean): the plant's friction differs by ≈ 2.9 kN between boom
+    up and down (its valve raises the pressures while lowering), which the up/down mean of 4.6.4
+    does not cancel; with the plant's true seal friction removed the fit is within 25 mm."""
     *_, cmp = plant_calibration
-    assert cmp["m_r_error_mm"] < 100.0
+    assert cmp["m_r_error_mm"] < 40.0
+    assert cmp["r_error_mm_weighed_compensated"] < cmp["r_error_mm_weighed_uncompensated"]
     if cmp["m_r_error_mm"] >= 30.0:
-        pytest.xfail(f"merged CoG {cmp['m_r_error_mm']:.0f} mm off (bar 30 mm): asymmetric plant friction")
+        pytest.xfail(f"merged CoG {cmp['m_r_error_mm']:.0f} mm off (bar 30 mm): friction-model residual (asymmetric rod seal, viscous), hose forces")
 
 
 @pytest.mark.slow

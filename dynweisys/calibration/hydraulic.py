@@ -108,7 +108,9 @@ class FrictionCalibration(CalibrationProcedure):
     bin_width : float
         Stroke bin of the F_load reference [m].
     pose_tolerance : float
-        Other functions' strokes that differ by less than this share a reference [m].
+        Other functions' strokes that differ by less than this share a reference [m]; so do
+        recordings with the same ``meta['load_case']`` (a label for the payload, default None:
+        the empty loader), since F_load depends on the pose and the payload.
     max_reference_speed : float
         Speed above which the reference movement is "too fast" [m/s].
     trim, min_duration : float
@@ -177,8 +179,8 @@ class FrictionCalibration(CalibrationProcedure):
                     f, pa, pb = _function_forces(lm, fn, kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
                                                  v, self.line_drop)
                     X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
-                    moves.append((fn, _group_key(kin, fn, b, self.pose_tolerance), seg, kin.strokes[fn][b], f,
-                                  pa, pb, v, X))
+                    key = _group_key(kin, fn, b, self.pose_tolerance) + (rec.meta.get("load_case"),)
+                    moves.append((fn, key, seg, kin.strokes[fn][b], f, pa, pb, v, X))
         return fns, moves
 
     @staticmethod
@@ -283,6 +285,23 @@ class FrictionCalibration(CalibrationProcedure):
         else:
             k = np.linalg.lstsq(A, y, rcond=None)[0]
         self.velocity_coefficient_ = float(k[3]) if self.velocity_term else 0.0
+        # identifiability: with the compensated reference every reference pair only measures its
+        # mean friction ½ k·(X_up + X_down); the split between the pressure terms and k3 (and so
+        # the up/down difference) needs movements at other seal loads (a payload, other speeds)
+        An = A / np.maximum(np.linalg.norm(A, axis=0), 1e-300)
+        sv = np.linalg.svd(An, compute_uv=False)
+        cond = float(sv[0] / sv[-1]) if sv[-1] > 0 else float("inf")
+        dof = max(y.size - A.shape[1], 1)
+        sigma2 = float(np.sum((y - A @ k) ** 2)) / dof
+        try:
+            k_std = np.sqrt(np.clip(np.diag(np.linalg.inv(A.T @ A)) * sigma2, 0, None))[:3]
+        except np.linalg.LinAlgError:
+            k_std = np.full(3, np.inf)
+        if cond > 100.0:  # project choice: 496 without, 51 with a loaded pair on the reference plant
+            warnings.append(f"k1, k2, k3 are poorly separated by these movements (condition {cond:.0f}): the seal "
+                            "loads hardly vary between them; add slow up/down movements with a test weight "
+                            "(meta['load_case']) so that the pressure dependence and the up/down difference "
+                            "of the friction are identifiable")
         self.coefficients_ = FrictionCoefficients(float(k[0]), float(k[1]), float(k[2]), float(self.k_tanh))
         kk = np.array([k[0], k[1], k[2]])
         self.f_load_ = {key: (c, fm - (0.0 if self.reference == "mean" else dref @ kk)) for key, (c, fm, dref) in refs.items()}
@@ -301,6 +320,8 @@ class FrictionCalibration(CalibrationProcedure):
             "residual_max": float(np.max(np.abs(res))),
             "f_measured_mean": float(np.mean(f_meas)),
             "reference_bias": float(np.mean(np.abs(data["D"] @ kk))),
+            "condition": cond,
+            "k_std": k_std.tolist(),
             "speeds": sorted({round(m[2].speed, 4) for m in moves}),
             "warnings": warnings,
         }
