@@ -4,10 +4,12 @@
 
 - the closed-chain multibody model on tyres (:mod:`dynweisys.sim.mechanics`, MuJoCo),
 - one :class:`~dynweisys.sim.hydraulics.HydraulicFunction` per hydraulic function (valve,
-  lines, chamber pressures); its cylinder forces drive the prismatic stroke joints,
+  lines, chamber pressures); its cylinder forces drive the prismatic stroke joints; a
+  load-sensing pump (supply pressure = highest load pressure + margin) feeds the valves,
 - seal friction (LuGre, :mod:`dynweisys.sim.friction`) on the strokes and bearing friction on
   the revolute joints and closure pins,
-- hose forces (joint springs at J1/J2), oil mass in the cylinders,
+- hose forces (joint springs at J1/J2), oil mass in the cylinders, elastic deflection
+  (compliant hinges in the boom and between tool carrier and payload),
 - sensors (:mod:`dynweisys.sim.sensors`): the true pressures at the sensor taps (line drop,
   eq. A.22) and MuJoCo's accelerometers/gyros at the IMU sites (specific force in sensor axes)
   are buffered at ``true_rate`` and passed through the sensor models at the end of a run (noise,
