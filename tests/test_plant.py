@@ -398,6 +398,27 @@ def test_scenario_registry_builds():
             assert all(c.stroke_min <= s <= c.stroke_max for _, s in pts), (name, f)
 
 
+@pytest.mark.parametrize("name", ["test_configuration_3", "swinging_load", "bale_handling", "multi_truck_job"])
+def test_scenarios_run(name):
+    """A few scenarios with changing or special payloads run (first 1.5 s), all effects on."""
+    sc = S.SCENARIOS[name](seed=1)
+    sc.duration = 1.5
+    rec, tr = Plant(effects=PlantEffects.realistic(), payload=sc.payload, terrain=sc.terrain, seed=1).run(sc)
+    assert all(np.isfinite(v).all() for v in rec.channels.values())
+    assert np.nanmax(tr["closure_error"]) < 1e-4
+    assert np.all(tr["tool_mass"] == sc.payload.tool_mass)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"), reason="slow: set DYNWEISYS_SLOW=1")
+@pytest.mark.parametrize("name", sorted(S.SCENARIOS))
+def test_every_scenario_runs_fully(name):
+    sc = S.SCENARIOS[name](seed=1)
+    rec, tr = Plant(effects=PlantEffects.realistic(), payload=sc.payload, terrain=sc.terrain, seed=1).run(sc)
+    assert all(np.isfinite(v).all() for v in rec.channels.values())
+    assert np.nanmax(tr["closure_error"]) < 1e-4
+
+
 def benchmark_working_cycle(duration: float = 60.0, effects: str = "realistic") -> float:
     """Seconds of wall time per 60 simulated seconds of working cycles (prints and returns)."""
     sc = S.working_cycle(cycles=2)

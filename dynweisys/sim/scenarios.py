@@ -60,6 +60,7 @@ __all__ = [
     "calibration_static_poses",
     "multi_truck_job",
     "swinging_load",
+    "bale_handling",
     "hold",
 ]
 
@@ -702,6 +703,23 @@ def swinging_load(payload_mass: float = 800.0, rope_length: float = 0.8, speed: 
     return b.build("swinging_load", payload=pl, seed=seed, description="swinging payload", **kw)
 
 
+def bale_handling(bale_mass: float = 350.0, clamp_mass: float = 280.0, travel_speed: float = 1.2,
+                  travel_time: float = 6.0, seed: int = 0, urdf_path=None, **kw) -> Scenario:
+    """A round bale in a bale clamp (a tool with its load far ahead of the carrier): lift, travel,
+    stack high, travel back, lower. The clamp is tool mass (reported as ``tool_mass``)."""
+    from .mechanics import bale_clamp
+
+    m = _machine(urdf_path)
+    b, fb, fk = _b(m, boom=0.1, bucket=0.1)
+    pl = bale_clamp(bale_mass, clamp_mass)
+    b.hold(1.5).move(0.06, **{fb: 0.3}).hold(0.5)
+    b.drive(travel_speed, travel_time, **{fb: 0.9, f"speed_{fb}": 0.06, fk: 0.2, f"speed_{fk}": 0.03})
+    b.hold(1.0).move(0.05, **{fk: 0.35}).hold(1.0).move(0.05, **{fk: 0.2})
+    b.drive(-travel_speed, travel_time, **{fb: 0.1, f"speed_{fb}": 0.06})
+    b.hold(1.5)
+    return b.build("bale_handling", payload=pl, seed=seed, description="bale clamp: lift, travel, stack", **kw)
+
+
 SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "hold": hold,
     "test_configuration_1": configuration_1,
@@ -718,6 +736,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "calibration_static_poses": calibration_static_poses,
     "multi_truck_job": multi_truck_job,
     "swinging_load": swinging_load,
+    "bale_handling": bale_handling,
 }
 """Scenario name → function (keyword arguments: the function's parameters, plus ``seed``)."""
 
