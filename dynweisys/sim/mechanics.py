@@ -591,10 +591,7 @@ class Mechanics:
                 m.body_inertia[b] = _box_inertia(mass, (0.5, 0.8, 0.4))
             m.body_mass[b] = mass
         if cog_k4 is not None:
-            if self.swing_joint:
-                m.body_pos[b] = np.asarray(cog_k4, dtype=float)
-            else:
-                m.body_pos[b] = np.asarray(cog_k4, dtype=float)
+            m.body_pos[b] = np.asarray(cog_k4, dtype=float)  # a swinging load: its hinge
 
     def apply_ground_support(self) -> float:
         """Vertical ground force on a load resting on the terrain (``Payload.ground_clearance``).
@@ -898,19 +895,11 @@ class Mechanics:
         resid(p)
         # the horizontal anchors carry the downhill force of a slope: preload them
         self.reset_wheel_anchors()
-        g_along = total_mass * self.gravity
-        _, R = self.chassis_pose()
-        heading = R[:, 0].copy()
-        heading[2] = 0
-        heading /= np.linalg.norm(heading)
-        lateral = np.array([-heading[1], heading[0], 0.0])
         gx, gy = self.terrain.gradient(x0, y0)
-        # downhill force = −m g ∇z (small-angle); spread over four tyres
-        f_down = -g_along * np.array([gx, gy]) / np.sqrt(1 + gx * gx + gy * gy)
+        # downhill force −m g ∇z / |n| on the machine, carried equally by the four tyre springs
+        f_down = -total_mass * self.gravity * np.array([gx, gy]) / np.sqrt(1 + gx * gx + gy * gy)
         kh = v.tyre_stiffness * self.tyres.horizontal_stiffness_ratio
-        pre = -f_down / (4 * kh)
-        self.reset_wheel_anchors(np.tile(pre, (4, 1)))
-        del lateral
+        self.reset_wheel_anchors(np.tile(-f_down / (4 * kh), (4, 1)))
         mujoco.mj_forward(m, d)
 
     # ------------------------------------------------------------------ IMUs
