@@ -96,6 +96,9 @@ class StrokeController:
         Proportional gain [1/m] (1/kp is the error that opens the valve fully).
     deadband_comp : float
         Added command in the direction of motion to bridge the valve's spool overlap [-].
+    hold_tolerance : float
+        While the reference stands still, errors below this leave the valve closed [m] (the
+        operator lets go of the lever; no dithering around the target).
     """
 
     v_full: dict[str, float]
