@@ -58,7 +58,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
-from .residuals import GRAVITY, ResidualTable, stage_residuals, time_derivative
+from .residuals import GRAVITY, ResidualTable, per_recording, stage_residuals, time_derivative
 from .signatures import SIGNATURES, Correction, CorrectionTerm, Signature, signature_columns
 
 __all__ = [
@@ -448,7 +448,6 @@ def _lowpass(table: ResidualTable, x: np.ndarray, cutoff_hz: float) -> np.ndarra
 
     def f(t, a):
         return signal.sosfiltfilt(sos, a) if a.size > 15 else a
-    from .residuals import per_recording
     return per_recording(table, f, np.nan_to_num(x))
 
 
