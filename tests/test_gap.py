@@ -308,7 +308,10 @@ def test_harness_with_fake_plant():
     res = run_benchmark(sim, weigh, effects=["extra_boom_mass", "inertia_error",
                                              "sensor_time_lag"],
                         pairs=[("extra_boom_mass", "inertia_error")], n_null=2,
-                        magnitude_range=(10.0, 20.0), seed=1)
+                        magnitude_range=(10.0, 20.0), seed=1,
+                        diagnose_kwargs={"candidates": [
+                            "extra_boom_mass", "oil_mass", "hose_forces", "inertia_error",
+                            "sensor_time_lag", "imu_scale", "stribeck", "seal_friction"]})
     s = res.summary()
     assert s["top1"] == 1.0 and s["pairs_top2"] == 1.0 and s["null_clean"] == 1.0
     assert s["shrink"] > TARGETS["shrink"]
