@@ -280,6 +280,10 @@ def test_report_builds(tmp_path, base):
     text = md.read_text()
     for section in ("## Findings", "## Where", "## Which", "## How far", "extra_boom_mass"):
         assert section in text
+    import json
+
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert summary["selected"] == d.selected and summary["ranking"][0]["effect"] == d.top[0]
     for f in FIGURES:
         p = tmp_path / "rep" / f
         assert p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG"

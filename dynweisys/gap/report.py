@@ -24,7 +24,7 @@ import numpy as np
 from .diagnose import Diagnosis, diagnose
 from .residuals import ResidualTable
 
-__all__ = ["write_report", "diagnose_main", "FIGURES"]
+__all__ = ["write_report", "diagnosis_summary", "diagnose_main", "FIGURES"]
 
 #: File names of the figures.
 FIGURES = ("residual_time.png", "regimes.png", "spectrum.png", "xcorr.png", "ranking.png")
@@ -179,9 +179,44 @@ def _f(x, fmt=".1f"):
     return "—" if x is None or (isinstance(x, float) and not np.isfinite(x)) else format(x, fmt)
 
 
+def _plain(x):
+    if isinstance(x, dict):
+        return {str(k): _plain(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_plain(v) for v in x]
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+def diagnosis_summary(diagnosis: Diagnosis) -> dict:
+    """The diagnosis' findings as plain data (JSON-ready; arrays and series left out)."""
+    d = diagnosis
+    return _plain({
+        "capacity_kg": d.capacity, "selected": d.selected, "messages": d.messages,
+        "ranking": [{"effect": c.effect, "params": c.params, "heldout_gain": c.gain,
+                     "p_value": c.p_value, "significant": c.significant,
+                     "n_columns": c.n_columns} for c in d.ranking],
+        "magnitudes": d.magnitudes, "collinear_groups": d.collinear_groups,
+        "indistinguishable": {k: [[n, r] for n, r in v] for k, v in d.indistinguishable.items()},
+        "shrink": d.shrink, "stages": d.stages,
+        "unexplained_fraction": d.unexplained_fraction,
+        "structured_unexplained_fraction": d.structured_unexplained_fraction,
+        "noise_floor_kg": d.noise_floor_kg, "left_unexplained": d.left_unexplained,
+        "torque_lag_s": d.torque_lag_s,
+        "spectrum": {k: d.spectrum.get(k) for k in ("peak_hz", "pendulum_band_power",
+                                                     "pendulum_length_m", "pendulum_excess")},
+        "xcorr": [{k: r[k] for k in ("input", "best_lag_s", "rho_best", "rho_0", "misaligned")}
+                  for r in d.xcorr],
+        "settings": {k: v for k, v in d.settings.items() if k not in ("usable_index", "folds")},
+    })
+
+
 def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap diagnosis"
                  ) -> Path:
-    """Write ``report.md`` and the figures of :data:`FIGURES` into ``out_dir``.
+    """Write ``report.md``, ``summary.json`` and the figures of :data:`FIGURES` into ``out_dir``.
 
     Parameters
     ----------
@@ -279,6 +314,10 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
     L.append("")
     md = out / "report.md"
     md.write_text("\n".join(L), encoding="utf-8")
+    import json
+
+    (out / "summary.json").write_text(json.dumps(diagnosis_summary(d), indent=1),
+                                      encoding="utf-8")
     return md
 
 
