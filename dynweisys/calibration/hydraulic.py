@@ -189,6 +189,8 @@ class FrictionCalibration(CalibrationProcedure):
         curve = np.asarray(curve, dtype=float)
         if curve.ndim == 1:
             ok = np.isfinite(curve)
+            if not ok.any():
+                return np.full(np.shape(s), np.nan)
             return np.interp(s, centres[ok], curve[ok], left=np.nan, right=np.nan)
         return np.column_stack([FrictionCalibration._at(centres, curve[:, j], s) for j in range(curve.shape[1])])
 
@@ -272,7 +274,12 @@ class FrictionCalibration(CalibrationProcedure):
                 cd, _ = binned_mean(dn[3], dn[4], edges, 2)
                 xu = np.column_stack([binned_mean(up[3], up[8][:, j], edges, 2)[0] for j in range(3)])
                 xd = np.column_stack([binned_mean(dn[3], dn[8][:, j], edges, 2)[0] for j in range(3)])
-                refs[(fn, key)] = (0.5 * (edges[1:] + edges[:-1]), 0.5 * (cu + cd), 0.5 * (xu - xd))  # eq. 4.4
+                fmean = 0.5 * (cu + cd)  # eq. 4.4
+                if np.count_nonzero(np.isfinite(fmean)) < 3:
+                    warnings.append(f"{fn} at pose {key}: slow up and down movements share fewer than 3 stroke "
+                                    "bins; no F_load reference")
+                    continue
+                refs[(fn, key)] = (0.5 * (edges[1:] + edges[:-1]), fmean, 0.5 * (xu - xd))
         data = self._rows(moves, refs)
         if data is None:
             raise ValueError("FrictionCalibration: no function has a slow up and down reference movement. "
