@@ -89,13 +89,14 @@ class Machine:
     """Quasi-static generator of recordings of the as-built loader."""
 
     def __init__(self, urdf, tilt=0.0, friction=TRUE_FRICTION, line_resistance=LINE_RESISTANCE,
-                 imu_errors=None, seed=0, return_resistance=RETURN_RESISTANCE):
+                 imu_errors=None, seed=0, return_resistance=RETURN_RESISTANCE, pressure_offsets=None):
         self.lm = LoaderModel(urdf)
         self.geo = loader_geometry(self.lm)
         self.tilt = tilt
         self.friction = friction
         self.line_resistance = line_resistance
         self.return_resistance = return_resistance
+        self.pressure_offsets = pressure_offsets or {}
         self.imu_errors = imu_errors or {}
         self.rng = np.random.default_rng(seed)
         self.fns = self.lm.functions
@@ -149,8 +150,8 @@ class Machine:
                 pb = np.where(low, (P0 * a_a - f_raw) / a_b, pb)
             pa_m = pa + self.line_resistance * a_a * v  # sensors upstream/downstream (A.22)
             pb_m = pb - self.line_resistance * a_b * v
-            ch[f"p_{fn}_a"] = pa_m + self.rng.normal(0, PRESSURE_NOISE, n)
-            ch[f"p_{fn}_b"] = pb_m + self.rng.normal(0, PRESSURE_NOISE, n)
+            ch[f"p_{fn}_a"] = pa_m + self.rng.normal(0, PRESSURE_NOISE, n) + self.pressure_offsets.get(f"p_{fn}_a", 0.0)
+            ch[f"p_{fn}_b"] = pb_m + self.rng.normal(0, PRESSURE_NOISE, n) + self.pressure_offsets.get(f"p_{fn}_b", 0.0)
             truth[f"friction_{fn}"] = fr
             truth[f"dp_b_{fn}"] = self.line_resistance * a_b * v
             truth[f"v_{fn}"] = v
@@ -255,6 +256,29 @@ def test_reduced_model_nominal_mass_and_friction(slow_runs, nominal):
     assert est.report_["residual_rms"] < 0.01 * est.t_max_
     # Θ_Sum: the box of eq. 4.47 / A.13 (339.98 kg m² for the nominal machine)
     assert est.theta_sum_ == pytest.approx(339.98, abs=0.01)
+
+
+def test_pressure_offsets_matter_and_are_calibrated(urdf, nominal):
+    """Sensor zero offsets (+0.35 / −0.69 bar, as drawn by the plant) bias m_Sum·r_cogSum by
+    several cm; a recording of the depressurised lines gives them back (sensor zero)."""
+    from dynweisys.calibration.procedures import PressureOffsetCalibration
+
+    off = {"p_boom_a": 0.35e5, "p_boom_b": -0.69e5, "p_bucket_a": -0.44e5, "p_bucket_b": 0.07e5}
+    m = Machine(urdf, seed=101, pressure_offsets=off)
+    rec, truth = _updown(m, 0.025, "offsets")
+    n = 300
+    zero = Recording(np.arange(n) * DT, {k: v + m.rng.normal(0, PRESSURE_NOISE, n) for k, v in off.items()},
+                     meta={"name": "depressurised"})
+    po = PressureOffsetCalibration(machine=nominal).fit(zero)
+    for k, v in off.items():
+        assert po.offsets_[k] == pytest.approx(v, abs=3 * PRESSURE_NOISE / math.sqrt(n))
+    r_true = _true_cog(m.lm, truth)
+    raw = ReducedModelCalibration(machine=nominal, m_sum=m.lm.m_sum).fit(rec)
+    cal = ReducedModelCalibration(machine=nominal, m_sum=m.lm.m_sum, pressure_offsets=po.offsets_).fit(rec)
+    assert np.linalg.norm(raw.r_cog_sum_ - r_true) > 0.03
+    assert np.linalg.norm(cal.r_cog_sum_ - r_true) < 0.03
+    assert PressureOffsetCalibration(machine=nominal).fit(
+        Recording(zero.time, {k: v + 3e5 for k, v in zero.channels.items()})).report_["warnings"]
 
 
 def test_reduced_model_warnings(urdf, nominal):
@@ -501,7 +525,7 @@ def test_calibrate_main_writes_and_updates(tmp_path, lifts):
     assert line_drop_from_record(CalibrationRecord.from_toml(out)) == line_drop_from_record(rec)
     with pytest.raises(ValueError, match="unknown calibration procedure"):
         calibrate_main("nope", paths, output=out)
-    assert set(PROCEDURES) == {"imu", "reduced_model", "friction", "line_drop", "common_system"}
+    assert set(PROCEDURES) == {"pressure_offsets", "imu", "reduced_model", "friction", "line_drop", "common_system"}
 
 
 def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal):

@@ -153,7 +153,7 @@ def _corrections_key(corrections) -> tuple:
 
 def analyse_recording(name: str, recording: Recording, loader_model: LoaderModel,
                       corrections=None, step: int = DEFAULT_STEP,
-                      smooth_time: float = 0.5) -> RecordingKinematics:
+                      smooth_time: float = 0.5, pressure_offsets=None) -> RecordingKinematics:
     """Position detection (chapter 3) and strokes (3.8) of a recording at every ``step``-th sample.
 
     Results are cached per recording object, loader model, corrections and settings (a
@@ -173,6 +173,9 @@ def analyse_recording(name: str, recording: Recording, loader_model: LoaderModel
         Decimation of the static evaluation (the observer runs on every sample).
     smooth_time : float
         Window of the centred moving average on the strokes before differentiation [s].
+    pressure_offsets : mapping of channel to float, optional
+        Zero offsets of the pressure sensors [Pa] (``PressureOffsetCalibration``), subtracted
+        from the pressures.
 
     Returns
     -------
@@ -185,10 +188,18 @@ def analyse_recording(name: str, recording: Recording, loader_model: LoaderModel
         per_rec = {}
     if key in per_rec and per_rec[key][0] is loader_model:
         kin = per_rec[key][1]
-        return kin if kin.name == name else RecordingKinematics(**{**kin.__dict__, "name": name})
+        kin = kin if kin.name == name else RecordingKinematics(**{**kin.__dict__, "name": name})
+        return _with_offsets(kin, pressure_offsets)
     kin = _analyse(name, recording, loader_model, corrections, step, smooth_time)
     per_rec[key] = (loader_model, kin)
-    return kin
+    return _with_offsets(kin, pressure_offsets)
+
+
+def _with_offsets(kin: RecordingKinematics, pressure_offsets) -> RecordingKinematics:
+    if not pressure_offsets:
+        return kin
+    p = {k: v - float(pressure_offsets.get(f"p_{k}", 0.0)) for k, v in kin.pressures.items()}
+    return RecordingKinematics(**{**kin.__dict__, "pressures": p})
 
 
 def _analyse(name, recording, loader_model, corrections, step, smooth_time) -> RecordingKinematics:

@@ -27,7 +27,7 @@ from ._base import (
     movement_segments,
 )
 
-__all__ = ["FrictionCalibration", "LineDropCalibration", "CommonSystemCalibration"]
+__all__ = ["PressureOffsetCalibration", "FrictionCalibration", "LineDropCalibration", "CommonSystemCalibration"]
 
 #: Slowest speed still accepted as the "very slow" reference movement of eq. 4.4 [m/s]: twice
 #: the thesis' ≈ 0.015 m/s (4.1.2.2). Faster references raise a warning.
@@ -61,6 +61,84 @@ def _group_key(kin, fn: str, box: np.ndarray, tol: float) -> tuple:
             med = float(np.nanmedian(s[box])) if box.any() else float("nan")
             key.append(round(med / tol) if math.isfinite(med) else None)
     return tuple(key)
+
+
+# =============================================================================================
+class PressureOffsetCalibration(CalibrationProcedure):
+    """Zero offsets of the pressure sensors from a recording of the depressurised hydraulics.
+
+    Not a procedure of the thesis, but the first one of any pressure-based scale: with the
+    engine off and the lines relieved (valve floated, the loader resting on the ground or on its
+    end stops) every sensor reads its zero offset. An offset of ΔpA on the piston side changes the
+    raw force by ΔpA·A_A (eq. 4.3), i.e. ≈ 0.35 bar ≈ 350 N on the reference boom — several
+    per cent of the empty loader's torque and so of r_cogSum (4.6.2).
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description (the functions, hence the channel names).
+    max_offset : float
+        A mean reading above this is taken as "not depressurised" (warning) [Pa].
+    max_std : float
+        A reading fluctuating more than this is not at rest (warning) [Pa].
+
+    Attributes
+    ----------
+    offsets_ : dict of str to float
+        Offset per channel ``p_<function>_<a|b>`` [Pa].
+    report_ : dict
+        ``n_samples``, ``std`` per channel [Pa], ``warnings``.
+    """
+
+    key = "pressure_offsets"
+    title = "PressureOffsetCalibration (sensor zero, depressurised lines)"
+
+    def __init__(self, machine=None, max_offset: float = 2.0e5, max_std: float = 0.3e5):
+        self.machine = machine
+        self.max_offset = max_offset
+        self.max_std = max_std
+
+    def fit(self, recordings) -> PressureOffsetCalibration:
+        """Mean sensor readings of depressurised recordings = their zero offsets.
+
+        Raises
+        ------
+        ValueError
+            If a pressure channel of the machine is missing from all recordings.
+        """
+        lm = self._loader_model()
+        recs = as_recordings(recordings)
+        chans = [f"p_{fn}_{s}" for fn in lm.functions for s in ("a", "b")]
+        warnings, offsets, stds, n = [], {}, {}, 0
+        for ch in chans:
+            x = np.concatenate([r.channels[ch] for _, r in recs if ch in r.channels] or [np.array([])])
+            x = x[np.isfinite(x)]
+            if x.size == 0:
+                raise ValueError(f"no recording has the pressure channel {ch!r}")
+            offsets[ch], stds[ch] = float(np.mean(x)), float(np.std(x))
+            n = max(n, int(x.size))
+            if abs(offsets[ch]) > self.max_offset:
+                warnings.append(f"{ch} reads {offsets[ch] / 1e5:.2f} bar: the line is not depressurised")
+            if stds[ch] > self.max_std:
+                warnings.append(f"{ch} fluctuates by {stds[ch] / 1e5:.2f} bar: not at rest")
+        self.offsets_ = offsets
+        self.recordings_ = [nm for nm, _ in recs]
+        self.report_ = {"n_samples": n, "std": stds, "warnings": warnings}
+        return self
+
+    def _values(self):
+        return {ch: (v, "Pa") for ch, v in self.offsets_.items()}
+
+    def _plot(self, plt):
+        fig, ax = plt.subplots(figsize=(6, 3.5))
+        names = list(self.offsets_)
+        ax.bar(names, [self.offsets_[k] / 1e5 for k in names],
+               yerr=[self.report_["std"][k] / 1e5 for k in names])
+        ax.set_ylabel("zero offset [bar]")
+        ax.set_title("Pressure sensor zero offsets")
+        ax.grid(True, axis="y", alpha=0.3)
+        fig.tight_layout()
+        return fig
 
 
 # =============================================================================================
@@ -117,6 +195,9 @@ class FrictionCalibration(CalibrationProcedure):
         Box trim at both ends and shortest box of a movement [s].
     step : int
         Decimation of the evaluation.
+    pressure_offsets : mapping of channel to float, optional
+        Zero offsets of the pressure sensors [Pa] from :class:`PressureOffsetCalibration`
+        (``{"p_boom_a": ...}``), subtracted from the readings before everything else.
     velocity_term : bool
         Fit a nuisance term c_v·v alongside k1..k3 (not part of eq. 4.8 and not stored in the
         coefficients): it takes up what grows with the speed but not with the pressures — viscous
@@ -146,7 +227,7 @@ class FrictionCalibration(CalibrationProcedure):
                  k_tanh: float = K_TANH_DEFAULT, nonnegative: bool = True, bin_width: float = 0.005,
                  pose_tolerance: float = 0.02, max_reference_speed: float = DEFAULT_MAX_REFERENCE_SPEED,
                  trim: float = DEFAULT_TRIM, min_duration: float = 1.5, step: int = DEFAULT_STEP,
-                 velocity_term: bool = False):
+                 velocity_term: bool = False, pressure_offsets=None):
         self.machine = machine
         self.imu_corrections = imu_corrections
         self.line_drop = line_drop
@@ -161,13 +242,15 @@ class FrictionCalibration(CalibrationProcedure):
         self.trim = trim
         self.min_duration = min_duration
         self.step = step
+        self.pressure_offsets = pressure_offsets
 
     # -- shared by fit and score
     def _movements(self, lm, recs, warnings):
         fns = list(self.functions) if self.functions is not None else list(lm.functions)
         moves = []  # (fn, key, segment, stroke, f_raw, p_a, p_b, v, X)
         for name, rec in recs:
-            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step,
+                                    pressure_offsets=self.pressure_offsets)
             for fn in fns:
                 for seg in movement_segments(kin, fn, lm, DEFAULT_STANDSTILL_VELOCITY, self.trim,
                                              self.min_duration, 0.05):
@@ -422,6 +505,9 @@ class LineDropCalibration(CalibrationProcedure):
         Box trim and shortest box [s].
     step : int
         Decimation.
+    pressure_offsets : mapping of channel to float, optional
+        Zero offsets of the pressure sensors [Pa] from :class:`PressureOffsetCalibration`
+        (``{"p_boom_a": ...}``), subtracted from the readings before everything else.
 
     Attributes
     ----------
@@ -439,7 +525,7 @@ class LineDropCalibration(CalibrationProcedure):
     def __init__(self, machine=None, imu_corrections=None, function: str = "boom",
                  friction: FrictionCoefficients | None = None, quadratic: bool = False,
                  min_speed_ratio: float = 2.0, bin_width: float = 0.01, trim: float = DEFAULT_TRIM,
-                 min_duration: float = 1.0, step: int = DEFAULT_STEP):
+                 min_duration: float = 1.0, step: int = DEFAULT_STEP, pressure_offsets=None):
         self.machine = machine
         self.imu_corrections = imu_corrections
         self.function = function
@@ -450,6 +536,7 @@ class LineDropCalibration(CalibrationProcedure):
         self.trim = trim
         self.min_duration = min_duration
         self.step = step
+        self.pressure_offsets = pressure_offsets
 
     def fit(self, recordings) -> LineDropCalibration:
         """Identify the line drop of ``function`` from lifting movements at different speeds.
@@ -479,7 +566,8 @@ class LineDropCalibration(CalibrationProcedure):
         warnings: list[str] = []
         lifts = []
         for name, rec in recs:
-            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step,
+                                    pressure_offsets=self.pressure_offsets)
             for seg in movement_segments(kin, fn, lm, DEFAULT_STANDSTILL_VELOCITY, self.trim, self.min_duration, 0.05):
                 warnings.extend(seg.warnings)
                 if seg.direction > 0 and seg.box.any():
@@ -609,6 +697,9 @@ class CommonSystemCalibration(CalibrationProcedure):
         The lifting function (boom).
     step : int
         Decimation (1 = every sample; the window is short).
+    pressure_offsets : mapping of channel to float, optional
+        Zero offsets of the pressure sensors [Pa] from :class:`PressureOffsetCalibration`
+        (``{"p_boom_a": ...}``), subtracted from the readings before everything else.
 
     Attributes
     ----------
@@ -624,7 +715,7 @@ class CommonSystemCalibration(CalibrationProcedure):
 
     def __init__(self, machine=None, stroke_boom: float = 1.167, stroke_bucket: float = 1.202,
                  window: float = 0.02, bucket_tolerance: float = 0.02, imu_corrections=None,
-                 function: str = "boom", step: int = 2):
+                 function: str = "boom", step: int = 2, pressure_offsets=None):
         self.machine = machine
         self.stroke_boom = stroke_boom
         self.stroke_bucket = stroke_bucket
@@ -633,6 +724,7 @@ class CommonSystemCalibration(CalibrationProcedure):
         self.imu_corrections = imu_corrections
         self.function = function
         self.step = step
+        self.pressure_offsets = pressure_offsets
 
     def fit(self, recordings, payloads: Sequence[float] | None = None) -> CommonSystemCalibration:
         """Fit a, b from boom-up recordings with known payloads.
@@ -670,7 +762,8 @@ class CommonSystemCalibration(CalibrationProcedure):
         cyl = lm.spec.cylinders_of(fn)
         forces, warnings, n = [], [], 0
         for (name, rec), _m in zip(recs, payloads, strict=True):
-            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step,
+                                    pressure_offsets=self.pressure_offsets)
             s, v = kin.strokes[fn], kin.stroke_velocity[fn]
             with np.errstate(invalid="ignore"):
                 sel = (np.abs(s - self.stroke_boom) <= 0.5 * self.window) & (v > DEFAULT_STANDSTILL_VELOCITY)

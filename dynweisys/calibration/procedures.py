@@ -10,6 +10,7 @@ key                         class                                  thesis
 ``friction``                :class:`FrictionCalibration`           4.1.2.2 (eqs. 4.4–4.10)
 ``line_drop``               :class:`LineDropCalibration`           A.8 (eq. A.26)
 ``common_system``           :class:`CommonSystemCalibration`       A.7 (eq. A.16)
+``pressure_offsets``        :class:`PressureOffsetCalibration`     (sensor zero; not in thesis)
 =========================== ====================================== ===========================
 
 :func:`build_record` collects fitted procedures into a
@@ -32,7 +33,12 @@ from dynweisys.hydraulics import FrictionCoefficients, LineDrop
 from dynweisys.position import ImuCorrection
 
 from ._base import CalibrationProcedure, NotFittedError
-from .hydraulic import CommonSystemCalibration, FrictionCalibration, LineDropCalibration
+from .hydraulic import (
+    CommonSystemCalibration,
+    FrictionCalibration,
+    LineDropCalibration,
+    PressureOffsetCalibration,
+)
 from .imu import ImuCalibration
 from .record import CalibrationRecord, CalibrationRecordError
 from .reduced_model import ReducedModelCalibration
@@ -46,7 +52,9 @@ __all__ = [
     "FrictionCalibration",
     "LineDropCalibration",
     "CommonSystemCalibration",
+    "PressureOffsetCalibration",
     "build_record",
+    "pressure_offsets_from_record",
     "imu_corrections_from_record",
     "friction_from_record",
     "line_drop_from_record",
@@ -56,8 +64,8 @@ __all__ = [
 
 #: Procedure key (CLI name, record entry) → class.
 PROCEDURES: dict[str, type[CalibrationProcedure]] = {
-    c.key: c for c in (ImuCalibration, ReducedModelCalibration, FrictionCalibration, LineDropCalibration,
-                       CommonSystemCalibration)
+    c.key: c for c in (PressureOffsetCalibration, ImuCalibration, ReducedModelCalibration, FrictionCalibration,
+                       LineDropCalibration, CommonSystemCalibration)
 }
 
 
@@ -110,6 +118,13 @@ def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorre
     return out
 
 
+def pressure_offsets_from_record(record: CalibrationRecord) -> dict[str, float]:
+    """Pressure-sensor zero offsets {channel: Pa} from the ``pressure_offsets`` entry ({} if absent)."""
+    if "pressure_offsets" not in record:
+        return {}
+    return {k: float(v) for k, (v, _) in record.get("pressure_offsets").values.items()}
+
+
 def friction_from_record(record: CalibrationRecord) -> FrictionCoefficients | None:
     """FrictionCoefficients from the record's ``friction`` entry (None if absent)."""
     if "friction" not in record:
@@ -142,14 +157,15 @@ def calibrate_main(procedure: str, recordings: Sequence[str | Path], machine: st
 
     What ``dynweisys calibrate PROCEDURE RECORDING... --machine URDF -o calibration/NAME.toml
     --plot`` does. An existing record at ``output`` is updated (the procedure's entry replaced);
-    the IMU corrections of an existing ``imu`` entry are used by the other procedures, and the
-    friction of a ``friction`` entry by the line-drop procedure.
+    the IMU corrections of an existing ``imu`` entry and the sensor offsets of a
+    ``pressure_offsets`` entry are used by the other procedures, and the friction of a
+    ``friction`` entry by the line-drop procedure.
 
     Parameters
     ----------
     procedure : str
-        A key of :data:`PROCEDURES` (``imu``, ``reduced_model``, ``friction``, ``line_drop``,
-        ``common_system``).
+        A key of :data:`PROCEDURES` (``pressure_offsets``, ``imu``, ``reduced_model``,
+        ``friction``, ``line_drop``, ``common_system``).
     recordings : sequence of paths
         Recording files (``NAME`` or ``NAME.csv``; see :mod:`dynweisys.recording`).
     machine : path, optional
@@ -196,6 +212,10 @@ def calibrate_main(procedure: str, recordings: Sequence[str | Path], machine: st
             corr = imu_corrections_from_record(record)
             if corr:
                 settings["imu_corrections"] = corr
+        if "pressure_offsets" in params and "pressure_offsets" not in settings:
+            off = pressure_offsets_from_record(record)
+            if off:
+                settings["pressure_offsets"] = off
         if "friction" in params and "friction" not in settings:
             fr = friction_from_record(record)
             if fr is not None:

@@ -107,6 +107,9 @@ class ReducedModelCalibration(CalibrationProcedure):
         cosine is poorly determined (warning).
     step : int
         Decimation of the static evaluation.
+    pressure_offsets : mapping of channel to float, optional
+        Zero offsets of the pressure sensors [Pa] from :class:`PressureOffsetCalibration`
+        (``{"p_boom_a": ...}``), subtracted from the readings before everything else.
 
     Attributes
     ----------
@@ -136,7 +139,7 @@ class ReducedModelCalibration(CalibrationProcedure):
     def __init__(self, machine=None, m_sum: float | None = None, imu_corrections=None,
                  friction=None, line_drop=None, bin_width: float = math.radians(1.0), max_speed: float = DEFAULT_MAX_SPEED_REDUCED,
                  trim: float = DEFAULT_TRIM, min_duration: float = 3.0,
-                 min_range: float = math.radians(30.0), step: int = DEFAULT_STEP):
+                 min_range: float = math.radians(30.0), step: int = DEFAULT_STEP, pressure_offsets=None):
         self.machine = machine
         self.m_sum = m_sum
         self.imu_corrections = imu_corrections
@@ -148,6 +151,7 @@ class ReducedModelCalibration(CalibrationProcedure):
         self.min_duration = min_duration
         self.min_range = min_range
         self.step = step
+        self.pressure_offsets = pressure_offsets
 
     def fit(self, recordings) -> ReducedModelCalibration:
         """Fit r_cogSum from slow empty boom up/down recordings.
@@ -173,7 +177,8 @@ class ReducedModelCalibration(CalibrationProcedure):
         up_x, up_y, up_t, dn_x, dn_y, dn_t = [], [], [], [], [], []
         n_used = 0
         for name, rec in recs:
-            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step)
+            kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step,
+                                    pressure_offsets=self.pressure_offsets)
             segs = movement_segments(kin, "boom", lm, DEFAULT_STANDSTILL_VELOCITY, self.trim,
                                      self.min_duration, 0.05, self.max_speed)
             if not segs:
