@@ -309,8 +309,13 @@ class LoaderModel:
         if check_limits:
             self._check_range(self.spec.j1, phi_bm, "boom angle phi_bm")
             self._check_range(self.spec.j2, phi_4, "tool-carrier angle phi_4")
-        elif not (np.isfinite(phi_bm) and np.isfinite(phi_4)):
-            raise UnreachablePoseError(f"pose ({phi_bm}, {phi_4}) is not finite")
+        else:
+            # without the limit check a pose may lie somewhat beyond the end stops, but never far
+            # outside the joint ranges (and never non-finite): the continuation would not end
+            for name, val in ((self.spec.j1, phi_bm), (self.spec.j2, phi_4)):
+                lo, hi = self.limits[name]
+                if not (np.isfinite(val) and lo - 1.0 <= val <= hi + 1.0):
+                    raise UnreachablePoseError(f"pose value {val!r} of joint {name!r} is far outside [{lo:.4g}, {hi:.4g}]")
         memo = self._memo
         if q_guess is None and memo is not None and memo[0] == phi_bm and memo[1] == phi_4 and (memo[2] or not check_limits):
             return memo[3].copy()
@@ -333,6 +338,8 @@ class LoaderModel:
         i1, i2 = self.independent
         a0, b0 = q[i1], q[i2]
         n = max(1, int(np.ceil(max(abs(phi_bm - a0), abs(phi_4 - b0)) / max_step)))
+        if n > 400:
+            raise UnreachablePoseError(f"pose ({phi_bm:.4g}, {phi_4:.4g}) is too far from the last solution")
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
             self._set_independent(q, a0 + t * (phi_bm - a0), b0 + t * (phi_4 - b0))
             q = self._newton(q)

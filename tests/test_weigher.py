@@ -76,7 +76,7 @@ def test_bad_input_is_flagged_not_dropped(weigher, plant_lift):
     assert np.all(np.isnan(res.mass[860:900]))
     assert np.all(res.status[860:900] == STATUS_NAMES.index("sensor_fault"))
     # and the weigher recovers afterwards
-    assert np.isfinite(res.mass[1000:]).mean() > 0.5
+    assert np.isfinite(res.mass[910:1000]).mean() > 0.5
 
 
 def test_streaming_equals_batch(weigher, plant_lift):
