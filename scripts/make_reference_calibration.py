@@ -8,7 +8,8 @@ the calibration procedures of :mod:`dynweisys.calibration.procedures` on the *re
 The procedures never see the plant or its ground truth; :func:`compare_with_truth` (an
 evaluation, printed at the end) does.
 
-Order (each step uses the previous ones): IMU (3.5, 3.6) → line drop without friction (A.8) →
+Order (each step uses the previous ones): pressure-sensor zero (depressurised lines) → IMU (3.5,
+3.6) → line drop without friction (A.8) →
 friction with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with
 a 1024-kg test weight, the second seal-load level that separates k1..k3) → line drop with that
 friction → friction again → reduced model with friction and line drop compensated (4.6.2–4.6.4)
@@ -36,6 +37,7 @@ from dynweisys.calibration.procedures import (
     FrictionCalibration,
     ImuCalibration,
     LineDropCalibration,
+    PressureOffsetCalibration,
     ReducedModelCalibration,
     build_record,
 )
@@ -116,9 +118,28 @@ def _simulate_one(args) -> tuple[str, float]:
     return name, time.perf_counter() - t0
 
 
+def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0) -> None:
+    """The sensors' zero reading: engine off, lines relieved (every chamber at 0 bar gauge).
+
+    The plant has no depressurised state, so the operator's zero recording is the plant's own
+    pressure sensors (same seed, same drawn errors) measuring 0 Pa.
+    """
+    from dynweisys.recording import Recording
+    from dynweisys.sim import scenarios as S
+    from dynweisys.sim.plant import Plant
+
+    plant = Plant(None, effects=S.resolve_effects("realistic"), seed=seed)
+    t = np.arange(0.0, duration, 0.001)
+    t_out = np.arange(0.0, duration - 0.05, 0.01)
+    ch = {k: s.measure(t, np.zeros_like(t), t_out=t_out) for k, s in plant.pressure_sensors.items()}
+    save_recording(Recording(t_out, ch, meta={"name": "pressure_zero", "sample_rate": 100.0}), work / "pressure_zero")
+
+
 def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False) -> None:
     """Run the calibration manoeuvres on the plant (realistic effects) into ``work``."""
     work.mkdir(parents=True, exist_ok=True)
+    if not (reuse and (work / "pressure_zero.csv").is_file()):
+        simulate_zero(work, seed)
     todo = [n for n in _scenarios(seed) if not (reuse and (work / f"{n}.csv").is_file())]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
         for name, wall in ex.map(_simulate_one, [(n, seed, str(work)) for n in todo]):
@@ -159,19 +180,23 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     # vibration they trade off against offsets and mounting angles and made φ_BM worse)
     imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=False).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
-    ld = LineDropCalibration(machine=lm, imu_corrections=corr).fit(rec["boom_speeds"])
+    po = PressureOffsetCalibration(machine=lm).fit(load_recording(work / "pressure_zero"))
+    off = po.offsets_
+    ld = LineDropCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off).fit(rec["boom_speeds"])
     moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"]]
-    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(moves)
-    ld = LineDropCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_).fit(rec["boom_speeds"])
-    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_).fit(moves)
+    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_, pressure_offsets=off).fit(moves)
+    ld = LineDropCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
+                             pressure_offsets=off).fit(rec["boom_speeds"])
+    fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_, pressure_offsets=off).fit(moves)
     # friction compensated before the up/down mean: this plant's friction differs by ≈ 2.9 kN
     # between boom up and down, which the thesis' plain mean (4.6.4) does not cancel
     # (compare_with_truth reports both variants)
     red = ReducedModelCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
-                                  line_drop=ld.line_drop_).fit(rec["boom_slow"])
+                                  line_drop=ld.line_drop_, pressure_offsets=off).fit(rec["boom_slow"])
     commons = [load_recording(work / f"common_{m:.0f}kg") for m in COMMON_PAYLOADS]
-    com = CommonSystemCalibration(machine=lm, imu_corrections=corr).fit(commons, payloads=list(COMMON_PAYLOADS))
-    procs = {"imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
+    com = CommonSystemCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off).fit(
+        commons, payloads=list(COMMON_PAYLOADS))
+    procs = {"pressure_offsets": po, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
     if plots is not None:
         for k, p in procs.items():
             p.plot(plots / f"{k}.png")
@@ -219,9 +244,11 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     slow = load_recording(work / "boom_slow")
     corr = procs["imu"].corrections_
     fc = procs["friction"].coefficients_
-    for label, kw in (("weighed_uncompensated", {"imu_corrections": corr}),
-                      ("weighed_compensated", {"friction": fc, "imu_corrections": corr}),
-                      ("weighed_compensated_nominal_imu", {"friction": fc})):
+    off = procs["pressure_offsets"].offsets_
+    for label, kw in (("weighed_uncompensated", {"imu_corrections": corr, "pressure_offsets": off}),
+                      ("weighed_compensated", {"friction": fc, "imu_corrections": corr, "pressure_offsets": off}),
+                      ("weighed_compensated_no_zero", {"friction": fc, "imu_corrections": corr}),
+                      ("weighed_compensated_nominal_imu", {"friction": fc, "pressure_offsets": off})):
         e = ReducedModelCalibration(machine=lm, m_sum=lm_true.m_sum, line_drop=procs["line_drop"].line_drop_,
                                     **kw).fit(slow)
         out[f"r_error_mm_{label}"] = float(1e3 * np.linalg.norm(e.r_cog_sum_ - r_true))
@@ -247,6 +274,8 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     out["line_drop"] = rows
     out["friction"] = {"k": procs["friction"].coefficients_.to_dict(), "r2": procs["friction"].report_["r2"]}
     out["common_system"] = {"a": procs["common_system"].a_, "b": procs["common_system"].b_}
+    out["pressure_offsets"] = {"fit": procs["pressure_offsets"].offsets_,
+                               "true": {k: v["offset"] for k, v in tr.meta["pressure_sensor_params"].items()}}
     return out
 
 

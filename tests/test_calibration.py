@@ -594,15 +594,16 @@ def test_plant_friction_held_out(plant_calibration):
 @_SLOW
 def test_plant_reduced_model(plant_calibration):
     """m_Sum·r_cogSum against the as-built machine (the plant's load-sensing pump, seed 1).
-    Measured: 66 mm (friction-compensated) / 64 mm (thesis' uncompensated mean). Of these,
-    ≈ 35 mm are the pressure sensors' zero offsets (+0.35 / −0.69 bar on the boom, ≈ 0.9 kN of
-    raw force; 32 mm without sensor errors), which no procedure here calibrates; with the true
-    seal friction removed from the chamber pressures the fit is within 19 mm."""
+    Measured: 43 mm (friction-compensated) / 42 mm (thesis' uncompensated mean) with the sensor
+    zero of PressureOffsetCalibration, 66 mm without it. The rest is mostly the rod-side sensor's
+    negative zero offset (−0.69 bar), which its 0-bar range clip hides from the zero recording
+    (32 mm with no sensor errors at all); with the true seal friction removed from the chamber
+    pressures the fit is within 19 mm."""
     *_, cmp = plant_calibration
     assert cmp["m_r_error_mm"] < 80.0
     if cmp["m_r_error_mm"] >= 30.0:
-        pytest.xfail(f"merged CoG {cmp['m_r_error_mm']:.0f} mm off (bar 30 mm): pressure-sensor zero offsets "
-                     "are not calibrated")
+        pytest.xfail(f"merged CoG {cmp['m_r_error_mm']:.0f} mm off (bar 30 mm): a negative pressure-sensor "
+                     "zero offset is clipped in the zero recording")
 
 
 @pytest.mark.slow

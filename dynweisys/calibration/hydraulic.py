@@ -119,6 +119,9 @@ class PressureOffsetCalibration(CalibrationProcedure):
             n = max(n, int(x.size))
             if abs(offsets[ch]) > self.max_offset:
                 warnings.append(f"{ch} reads {offsets[ch] / 1e5:.2f} bar: the line is not depressurised")
+            if np.mean(x == x.min()) > 0.5:
+                warnings.append(f"{ch} sits at {x.min() / 1e5:.2f} bar most of the time (clipped at its range "
+                                "minimum?): a negative zero offset cannot be seen")
             if stds[ch] > self.max_std:
                 warnings.append(f"{ch} fluctuates by {stds[ch] / 1e5:.2f} bar: not at rest")
         self.offsets_ = offsets
