@@ -322,12 +322,18 @@ def recording_paths(path: str | Path, truth: bool = False, must_exist: bool = Fa
     return base.with_name(base.name + tag + ".csv"), base.with_name(base.name + tag + ".json")
 
 
-def _fmt(x: float) -> str:
-    if math.isnan(x):
-        return "nan"
-    if x == int(x) and abs(x) < 1e15:
-        return str(int(x))
-    return repr(float(x))
+def _format_column(col: np.ndarray) -> list[str]:
+    """Text of one column: Python's shortest round-trip repr, integers without ``.0``, NaN as
+    ``nan``."""
+    out = []
+    for x in col.tolist():
+        if x != x:
+            out.append("nan")
+        elif x.is_integer() and abs(x) < 1e15:
+            out.append(str(int(x)))
+        else:
+            out.append(repr(x))
+    return out
 
 
 def _save(tab: _Table, path, truth: bool) -> tuple[Path, Path]:
@@ -345,8 +351,11 @@ def _save(tab: _Table, path, truth: bool) -> tuple[Path, Path]:
         data.append((tab.channels[ch] - off) / fac)
     buf = io.StringIO()
     buf.write(",".join(cols) + "\n")
-    for row in zip(*data, strict=True):
-        buf.write(",".join(_fmt(v) for v in row) + "\n")
+    # shortest round-trip repr per value; integral values without ".0" (readable time/zeros)
+    str_cols = [_format_column(col) for col in data]
+    for row in zip(*str_cols, strict=True):
+        buf.write(",".join(row))
+        buf.write("\n")
     csv_path.write_text(buf.getvalue())
     doc = {
         "format": _FORMAT_TRUTH if truth else _FORMAT_REC,
