@@ -46,6 +46,7 @@ __all__ = [
     "THESIS_TEST_WEIGHTS",
     "simulate_main",
     "resolve_effects",
+    "list_scenarios",
     "configuration_1",
     "configuration_2",
     "configuration_3",
@@ -739,6 +740,17 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "bale_handling": bale_handling,
 }
 """Scenario name → function (keyword arguments: the function's parameters, plus ``seed``)."""
+
+
+def list_scenarios() -> dict[str, str]:
+    """Scenario name → first line of its description (for ``dynweisys simulate --help``).
+
+    Examples
+    --------
+    >>> "working_cycle" in list_scenarios()
+    True
+    """
+    return {name: (fn.__doc__ or "").strip().split("\n")[0] for name, fn in SCENARIOS.items()}
 
 
 def resolve_effects(effects):
