@@ -55,6 +55,125 @@ def _cmd_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import run_demo
+
+    r = run_demo(args.machine, args.calibration, payload=args.payload, seed=args.seed, out_dir=args.output,
+                 effects=args.effects, progress=not args.quiet)
+    print(f"{r['machine']}: working cycle with a known payload of {r['payload']:.0f} kg "
+          f"(calibration: {r['calibration'] or 'none, nominal parameters'})")
+    print(f"  DynWeiSys cycle median   {r['cycle_median']:8.1f} kg  error {r['error_kg']:+7.1f} kg = "
+          f"{r['error_pct_capacity']:+.2f} % of the {r['capacity']:.0f} kg capacity")
+    if np.isfinite(r["common_median"]):
+        e = r["common_median"] - r["payload"]
+        print(f"  common system (A.7)      {r['common_median']:8.1f} kg  error {e:+7.1f} kg = "
+              f"{100 * e / r['capacity']:+.2f} % of capacity")
+    print(f"  valid readings while lifted: {100 * r['valid_fraction']:.0f} %")
+    print(f"wrote {r['plot']} and {r['csv']}")
+    return 0
+
+
+def _cmd_weigh(args: argparse.Namespace) -> int:
+    from .importers import load_mapping, read_any
+    from .weigher import Weigher
+
+    if args.mapping:
+        mapping, options = load_mapping(args.mapping)
+        rec = read_any(args.recording, mapping=mapping, **options)
+    else:
+        rec = read_any(args.recording)
+    w = Weigher(args.machine, args.calibration, model=args.model, friction=not args.no_friction)
+    if args.progress or len(rec.time) > 60_000:
+        from tqdm import tqdm
+
+        stream = w.stream()
+        keys = list(rec.channels)
+        rows = [stream.update({"t": t, **{k: rec.channels[k][i] for k in keys}})
+                for i, t in enumerate(tqdm(rec.time, unit="sample", desc="weighing"))]
+        mass = np.array([r.mass for r in rows])
+        status = [r.status for r in rows]
+        res = None
+    else:
+        res = w.run(rec)
+        mass, status = res.mass, res.status_names()
+    out = Path(args.output)
+    if res is not None:
+        res.to_csv(out)
+    else:
+        out.write_text("time_s,mass_kg,status\n" + "".join(f"{t:.4f},{m:.3f},{s}\n" for t, m, s in zip(rec.time, mass, status, strict=True)))
+    valid = np.isfinite(mass)
+    print(f"{len(mass)} samples, {valid.sum()} with a payload; median of the valid readings "
+          f"{np.nanmedian(mass) if valid.any() else float('nan'):.1f} kg; wrote {out}")
+    if args.plot:
+        from .report import plot_payload
+
+        png = plot_payload(rec.time, mass, np.nan, w.lm.spec.capacity, out.with_suffix(".png"))
+        print(f"wrote {png}")
+    return 0
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    from .sim.scenarios import SCENARIOS, simulate_main
+
+    if args.scenario not in SCENARIOS:
+        print(f"dynweisys simulate: unknown scenario {args.scenario!r}; known: {', '.join(sorted(SCENARIOS))}",
+              file=sys.stderr)
+        return 2
+    r = simulate_main(args.scenario, seed=args.seed, out_dir=args.output, urdf_path=args.machine,
+                      effects=args.effects, progress=not args.quiet)
+    print(f"simulated {r['simulated']:.1f} s in {r['wall_time']:.1f} s; wrote {r['recording']} and {r['truth']}")
+    return 0
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .calibration.procedures import calibrate_main
+
+    rec = calibrate_main(args.procedure, args.recordings, machine=args.machine, output=args.output, plot=args.plot)
+    entry = rec.get(args.procedure) if args.procedure in rec else None
+    if entry is not None:
+        for k, (v, u) in entry.values.items():
+            print(f"  {k} = {v} {u}")
+        for wmsg in entry.warnings:
+            print(f"  warning: {wmsg}")
+    print(f"wrote {args.output or 'calibration/<machine>.toml'}")
+    return 0
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from .gap.report import diagnose_main
+    from .gap.residuals import from_weigh_result
+    from .recording import load_recording
+    from .weigher import Weigher
+
+    def make_table(path, machine, calibration, payload):
+        rec = load_recording(path)
+        res = Weigher(machine, calibration).run(rec)
+        return from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
+
+    from .model import LoaderModel
+
+    cap = LoaderModel(args.machine).spec.capacity
+    out = diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
+                        make_table=make_table, capacity=cap)
+    print(f"wrote the diagnosis to {out}")
+    return 0
+
+
+def _cmd_import(args: argparse.Namespace) -> int:
+    from .importers import convert_file
+
+    rec, paths = convert_file(args.source, args.output, args.mapping)
+    print(f"{len(rec.time)} samples, channels {', '.join(sorted(rec.channels))}; wrote {paths[0]}")
+    return 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from .benchmark import run_benchmark
+
+    run_benchmark(out_dir=args.output, quick=args.quick, seed=args.seed)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="dynweisys", description="Dynamic, CoG-independent loader weighing.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -64,6 +183,65 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--strokes", help="BOOM_M,BUCKET_M cylinder pin-to-pin lengths")
     s.add_argument("-o", "--output", default="loader.png", type=Path)
     s.set_defaults(func=_cmd_show)
+
+    s = sub.add_parser("demo", help="simulate a working cycle with a known payload and weigh it (the main job)")
+    s.add_argument("--machine", default=None, help="machine URDF (default: the reference loader)")
+    s.add_argument("--calibration", default=None, help="calibration record (default: calibration/<machine>.toml)")
+    s.add_argument("--payload", type=float, default=1024.0, help="known payload [kg] (thesis test weights 306/1024/1524/1724)")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--effects", default="realistic", help="plant effects: realistic, none, or a comma list")
+    s.add_argument("-o", "--output", default="demo_out", type=Path, help="output folder")
+    s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    s.set_defaults(func=_cmd_demo)
+
+    s = sub.add_parser("weigh", help="weigh a recording (own format, CSV with --mapping, or MDF4)")
+    s.add_argument("recording")
+    s.add_argument("--machine", default=None)
+    s.add_argument("--calibration", default=None)
+    s.add_argument("--mapping", default=None, help="channel mapping (JSON/TOML) for CSV or MDF4 files")
+    s.add_argument("--model", choices=("reduced", "full"), default="reduced")
+    s.add_argument("--no-friction", action="store_true")
+    s.add_argument("--progress", action="store_true", help="stream sample by sample with a progress bar")
+    s.add_argument("--plot", action="store_true")
+    s.add_argument("-o", "--output", default="payload.csv")
+    s.set_defaults(func=_cmd_weigh)
+
+    s = sub.add_parser("simulate", help="run a plant scenario and write a recording + ground truth")
+    s.add_argument("scenario")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--machine", default=None)
+    s.add_argument("--effects", default=None, help="realistic, none, or a comma list (default: the scenario's)")
+    s.add_argument("-o", "--output", default="sim_out", type=Path)
+    s.add_argument("-q", "--quiet", action="store_true")
+    s.set_defaults(func=_cmd_simulate)
+
+    s = sub.add_parser("calibrate", help="fit one calibration procedure from recordings")
+    s.add_argument("procedure")
+    s.add_argument("recordings", nargs="+")
+    s.add_argument("--machine", default=None)
+    s.add_argument("-o", "--output", default=None)
+    s.add_argument("--plot", action="store_true")
+    s.set_defaults(func=_cmd_calibrate)
+
+    s = sub.add_parser("diagnose", help="diagnose the sim-to-real gap on recordings with a known payload")
+    s.add_argument("recordings", nargs="+")
+    s.add_argument("--machine", default=None)
+    s.add_argument("--calibration", default=None)
+    s.add_argument("--payload", type=float, required=True, help="known payload of the recordings [kg] (0 = empty)")
+    s.add_argument("-o", "--output", default="diagnosis", type=Path)
+    s.set_defaults(func=_cmd_diagnose)
+
+    s = sub.add_parser("import", help="convert a CSV/MDF4 logger file to the project's recording format")
+    s.add_argument("source")
+    s.add_argument("--mapping", default=None)
+    s.add_argument("-o", "--output", required=True)
+    s.set_defaults(func=_cmd_import)
+
+    s = sub.add_parser("benchmark", help="reproduce the thesis' evaluation on the plant (long)")
+    s.add_argument("-o", "--output", default="benchmark_out", type=Path)
+    s.add_argument("--quick", action="store_true", help="a small version (minutes)")
+    s.add_argument("--seed", type=int, default=0)
+    s.set_defaults(func=_cmd_benchmark)
     return p
 
 

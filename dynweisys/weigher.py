@@ -332,11 +332,8 @@ class Weigher:
         n = len(signals["phi_bm"])
         if self.common is None or "boom" not in self.functions:
             return np.full(n, np.nan)
-        m, _ = self.common.mass_batch(signals["f_raw_boom"], signals["stroke_boom"], signals["stroke_velocity_boom"])
-        if self.common.bucket_stroke_window is not None and "stroke_bucket" in signals:
-            lo, hi = self.common.bucket_stroke_window
-            s = signals["stroke_bucket"]
-            m = np.where((s >= lo) & (s <= hi), m, np.nan)
+        m, _ = self.common.mass_batch(signals["f_raw_boom"], signals["stroke_boom"], signals["stroke_velocity_boom"],
+                                      bucket_stroke=signals.get("stroke_bucket"))
         return np.asarray(m, dtype=float)
 
     # -------------------------------------------------------------------------------- streaming
