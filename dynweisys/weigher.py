@@ -307,17 +307,28 @@ class Weigher:
                 "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay}
         return WeighResult(time, mass, flags, status_of(flags), signals, meta)
 
+    def _delay_split(self, dt: float) -> tuple[int, float]:
+        """Pressure delay as k whole samples plus a fraction α of one: p(t − d) ≈ (1 − α) p[i−k] + α p[i−k−1]."""
+        x = self.pressure_delay / dt
+        k = int(np.floor(x + 1e-9))
+        return k, float(x - k) if x - k > 1e-9 else 0.0
+
     def _delay_pressures(self, time: np.ndarray, ch: dict) -> dict:
         if self.pressure_delay == 0.0 or len(time) < 2:
             return ch
-        k = int(round(self.pressure_delay / float(np.median(np.diff(time)))))
-        if k <= 0:
-            return ch
+        k, a = self._delay_split(float(np.median(np.diff(time))))
         out = dict(ch)
+        n = len(time)
         for key in list(ch):
             if key.startswith("p_"):
-                a = np.asarray(ch[key], dtype=float)
-                out[key] = np.concatenate([np.full(k, np.nan), a[:-k]])
+                p = np.asarray(ch[key], dtype=float)
+                d = np.full(n, np.nan)
+                d[k:] = p[: n - k]
+                if a:
+                    d2 = np.full(n, np.nan)
+                    d2[k + 1:] = p[: n - k - 1]
+                    d = (1.0 - a) * d + a * d2
+                out[key] = d
         return out
 
     def _base_motion_batch(self, ch: Mapping, pos: Mapping, n: int) -> BaseMotion:
@@ -348,30 +359,38 @@ class WeighStream:
     def __init__(self, weigher: Weigher):
         self.w = weigher
         self.detector = weigher._detector()
-        self._delay_samples: int | None = None
+        self._split: tuple[int, float] | None = None
         self._buf: deque = deque()
         self._t_prev = math.nan
 
     def update(self, sample: Mapping[str, float]) -> WeighSample:
-        """Weigh one sample: a mapping of channel -> value (SI) with ``t`` [s] (or ``time``)."""
+        """Weigh one sample: a mapping of channel -> value (SI) with ``t`` [s] (or ``time``).
+
+        With a pressure delay, the pressures of this sample are used ``pressure_delay`` later
+        (interpolated between samples; the sample period is taken from the first two samples).
+        """
         w = self.w
         s = dict(sample)
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
         if w.pressure_delay > 0.0:
-            if self._delay_samples is None:
-                dt = t - self._t_prev if math.isfinite(self._t_prev) else math.nan
-                if not math.isfinite(dt):
-                    self._t_prev = t
-                    self._buf.append({k: v for k, v in s.items() if k.startswith("p_")})
-                    s = {k: (math.nan if k.startswith("p_") else v) for k, v in s.items()}
-                    return self._weigh(s, t)
-                self._delay_samples = max(0, int(round(w.pressure_delay / dt)))
-            self._buf.append({k: v for k, v in s.items() if k.startswith("p_")})
-            if len(self._buf) > self._delay_samples:
-                s.update(self._buf.popleft())
-            else:
-                s.update({k: math.nan for k in s if k.startswith("p_")})
+            pressures = {k: v for k, v in s.items() if k.startswith("p_")}
+            self._buf.append(pressures)
+            if self._split is None and math.isfinite(self._t_prev) and t > self._t_prev:
+                self._split = w._delay_split(t - self._t_prev)
+            keys = [k for k in s if k.startswith("p_")]
+            for k in keys:
+                s[k] = math.nan
+            if self._split is not None:
+                kk, a = self._split
+                need = kk + (2 if a else 1)
+                while len(self._buf) > need:
+                    self._buf.popleft()
+                if len(self._buf) >= need:
+                    cur, prev = self._buf[-1 - kk], (self._buf[-2 - kk] if a else None)
+                    for k in keys:
+                        v = cur.get(k, math.nan)
+                        s[k] = (1.0 - a) * v + a * prev.get(k, math.nan) if a else v
         self._t_prev = t
         return self._weigh(s, t)
 

@@ -616,3 +616,33 @@ def test_plant_line_drop(plant_calibration):
         assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=0.30)
     if any(abs(r["dp_b_fit"] / r["dp_b_true"] - 1) > 0.10 for r in cmp["line_drop"]):
         pytest.xfail("line drop > 10 % off: viscous friction absorbed (A.24 assumes equal friction)")
+
+
+# ---------------------------------------------------------------- time lag (2.5), on the plant
+@pytest.fixture(scope="module")
+def empty_moves_with_lag():
+    """Empty boom up/down twice: without and with a 30 ms CAN delay of the IMUs (otherwise ideal)."""
+    from dynweisys.sim.effects import PlantEffects
+    from dynweisys.sim.plant import Plant
+    from dynweisys.sim.scenarios import configuration_1
+
+    sc = configuration_1(payload_mass=0.0, speeds=(0.08,), low=0.1, high=0.8, bucket=0.4, dwell=0.5, seed=5)
+    out = {}
+    for lag in (0.0, 0.03):
+        eff = PlantEffects().enable(sensor_time_lag={"imu_delay": lag}) if lag else PlantEffects()
+        plant = Plant(None, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=5)
+        out[lag] = plant.run(sc, progress=False)[0]
+    return out
+
+
+def test_time_lag_recovers_an_injected_imu_delay(empty_moves_with_lag):
+    from dynweisys.calibration.time_lag import TimeLagCalibration
+
+    grid = np.arange(0.0, 0.0651, 0.005)
+    base = TimeLagCalibration(payload=0.0, delays=grid, calibration=None).fit([empty_moves_with_lag[0.0]])
+    lag = TimeLagCalibration(payload=0.0, delays=grid, calibration=None).fit([empty_moves_with_lag[0.03]])
+    # the plant's own IMU lag (rate differentiator) is common to both runs: the difference is the injection
+    assert lag.delay_ - base.delay_ == pytest.approx(0.03, abs=0.0075)
+    assert lag.report_["spread_at_best_kg"] < 0.9 * lag.report_["spread_at_zero_kg"]  # measured 0.81
+    entry = lag.to_entry()
+    assert entry.value("pressure_delay") == lag.delay_ and entry.values["pressure_delay"][1] == "s"

@@ -93,14 +93,14 @@ def test_streaming_equals_batch(weigher, plant_lift):
 
 def test_pressure_delay_streaming_equals_batch(plant_lift):
     rec, _ = plant_lift
-    w = Weigher(pressure_delay=0.02)
+    w = Weigher(pressure_delay=0.025)  # 2.5 samples: whole and fractional part
     sl = slice(300, 700)
     sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
     batch = w.run(sub)
     s = w.stream()
     out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
                     for i, t in enumerate(sub.time)])
-    assert np.all(np.isnan(batch.mass[:2]))  # the first two samples have no delayed pressure
+    assert np.all(np.isnan(batch.mass[:3]))  # the first three samples have no delayed pressure
     np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
 
 
@@ -151,3 +151,14 @@ def test_streaming_weigher_never_raises_and_keeps_rows(weigher, plant_lift, data
         assert math.isnan(out.mass) or (out.status in ("valid", "standstill") and math.isfinite(out.mass))
         count += 1
     assert count == n
+
+
+def test_fractional_pressure_delay_is_linear_interpolation():
+    """p(t − d) by interpolation between samples: compare with numpy.interp on a smooth signal."""
+    w = Weigher(pressure_delay=0.037)
+    t = np.arange(0, 2, 0.01)
+    p = 1e7 + 1e6 * np.sin(3 * t)
+    out = w._delay_pressures(t, {"p_boom_a": p, "s3_ax": t})
+    ok = t >= 0.037 + 0.01
+    np.testing.assert_allclose(out["p_boom_a"][ok], np.interp(t[ok] - 0.037, t, p), rtol=1e-12)
+    assert np.all(np.isnan(out["p_boom_a"][:4])) and out["s3_ax"] is t

@@ -63,9 +63,11 @@ __all__ = [
 ]
 
 #: Procedure key (CLI name, record entry) → class.
+from .time_lag import TimeLagCalibration  # noqa: E402  (after the other procedures it builds on)
+
 PROCEDURES: dict[str, type[CalibrationProcedure]] = {
     c.key: c for c in (PressureOffsetCalibration, ImuCalibration, ReducedModelCalibration, FrictionCalibration,
-                       LineDropCalibration, CommonSystemCalibration)
+                       LineDropCalibration, CommonSystemCalibration, TimeLagCalibration)
 }
 
 

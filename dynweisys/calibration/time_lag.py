@@ -1,0 +1,107 @@
+"""Time alignment of the pressure sensors against the CAN IMUs (thesis 2.5).
+
+The analog pressures arrive earlier than the IMU signals on the CAN bus, and an IMU that derives its
+angular acceleration from the rate adds its own lag (2.5); the thesis delays the pressures to align
+them. The delay is not visible at standstill, only in motion: the payload reading of a known load
+then oscillates with the accelerations when the torques of the static model (pressures) and of the
+multi-body model (IMUs) are out of step. This procedure weighs recordings of a known load (the empty
+loader: 0 kg) for a grid of pressure delays and keeps the one with the smallest robust spread of the
+reading during motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._base import CalibrationProcedure
+
+__all__ = ["TimeLagCalibration"]
+
+
+def _load(r):
+    from ..recording import Recording, load_recording
+
+    return r if isinstance(r, Recording) else load_recording(r)
+
+
+class TimeLagCalibration(CalibrationProcedure):
+    """Pressure delay that aligns the pressures with the IMUs.
+
+    Parameters
+    ----------
+    machine : str, Path or LoaderModel, optional
+        The machine description.
+    payload : float
+        Known payload of the recordings [kg] (0: empty loader).
+    delays : sequence of float
+        Candidate delays [s] (default 0 … 60 ms in 2.5 ms steps).
+    calibration : CalibrationRecord, optional
+        Record whose other entries (IMU, friction, reduced model) configure the weigher used.
+    min_speed : float
+        Boom or bucket stroke speed above which a sample counts as "in motion" [m/s].
+
+    Attributes
+    ----------
+    delay_ : float
+        Chosen pressure delay [s].
+    spreads_ : ndarray
+        Robust spread (1.4826 · MAD) of the reading in motion per candidate [kg].
+    """
+
+    key = "time_lag"
+    title = "TimeLagCalibration (thesis 2.5: pressures delayed to the CAN IMUs)"
+
+    def __init__(self, machine=None, payload: float = 0.0, delays=None, calibration=None, min_speed: float = 0.01):
+        self.machine = machine
+        self.payload = payload
+        self.delays = delays
+        self.calibration = calibration
+        self.min_speed = min_speed
+
+    def fit(self, recordings) -> TimeLagCalibration:
+        from ..weigher import Weigher
+
+        recs = [_load(r) for r in (recordings if isinstance(recordings, (list, tuple)) else [recordings])]
+        lm = self._loader_model()
+        delays = np.asarray(self.delays if self.delays is not None else np.arange(0.0, 0.0601, 0.0025), dtype=float)
+        spreads, counts, warnings = [], [], []
+        for d in delays:
+            w = Weigher(lm, self.calibration, pressure_delay=float(d))
+            errs = []
+            for rec in recs:
+                res = w.run(rec)
+                moving = np.zeros(len(res), dtype=bool)
+                for fn in lm.functions:
+                    moving |= np.abs(np.nan_to_num(res.signals[f"stroke_velocity_{fn}"])) > self.min_speed
+                ok = res.valid & moving
+                errs.append(res.mass[ok] - self.payload)
+            e = np.concatenate(errs) if errs else np.array([])
+            counts.append(e.size)
+            spreads.append(1.4826 * np.median(np.abs(e - np.median(e))) if e.size else np.nan)
+        spreads = np.array(spreads)
+        if np.all(~np.isfinite(spreads)) or max(counts) < 200:
+            warnings.append("too short: fewer than 200 samples in motion; the delay is not determined")
+        i = int(np.nanargmin(spreads)) if np.isfinite(spreads).any() else 0
+        if i in (0, len(delays) - 1) and np.isfinite(spreads).any():
+            warnings.append(f"the best delay {delays[i] * 1e3:.1f} ms lies at the end of the searched range")
+        self.delays_ = delays
+        self.spreads_ = spreads
+        self.delay_ = float(delays[i])
+        self.recordings_ = [str(getattr(r, "meta", {}).get("name", f"recording_{k}")) for k, r in enumerate(recs)]
+        self.report_ = {"n_samples_in_motion": int(max(counts) if counts else 0), "spread_at_best_kg": float(spreads[i]),
+                        "spread_at_zero_kg": float(spreads[0]), "warnings": warnings}
+        return self
+
+    def _values(self):
+        return {"pressure_delay": (self.delay_, "s")}
+
+    def _plot(self, plt):
+        fig, ax = plt.subplots(figsize=(6, 4))
+        ax.plot(self.delays_ * 1e3, self.spreads_, "o-")
+        ax.axvline(self.delay_ * 1e3, color="tab:red", label=f"chosen {self.delay_ * 1e3:.1f} ms")
+        ax.set_xlabel("pressure delay [ms]")
+        ax.set_ylabel("spread of the reading in motion [kg]")
+        ax.set_title("Time alignment pressures ↔ IMUs (2.5)")
+        ax.legend()
+        fig.tight_layout()
+        return fig
