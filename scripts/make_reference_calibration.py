@@ -194,7 +194,8 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     red = ReducedModelCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
                                   line_drop=ld.line_drop_, pressure_offsets=off).fit(rec["boom_slow"])
     commons = [load_recording(work / f"common_{m:.0f}kg") for m in COMMON_PAYLOADS]
-    com = CommonSystemCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off).fit(
+    com = CommonSystemCalibration(machine=lm, stroke_boom=1.167, stroke_bucket=1.202,  # thesis A.7
+                                 imu_corrections=corr, pressure_offsets=off).fit(
         commons, payloads=list(COMMON_PAYLOADS))
     procs = {"pressure_offsets": po, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
     if plots is not None:

@@ -525,7 +525,8 @@ def test_calibrate_main_writes_and_updates(tmp_path, lifts):
     assert line_drop_from_record(CalibrationRecord.from_toml(out)) == line_drop_from_record(rec)
     with pytest.raises(ValueError, match="unknown calibration procedure"):
         calibrate_main("nope", paths, output=out)
-    assert set(PROCEDURES) == {"pressure_offsets", "imu", "reduced_model", "friction", "line_drop", "common_system"}
+    assert set(PROCEDURES) == {"pressure_offsets", "imu", "reduced_model", "friction", "line_drop", "common_system",
+                               "time_lag"}
 
 
 def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal):

@@ -689,7 +689,8 @@ class CommonSystemCalibration(CalibrationProcedure):
     machine : str, Path, LoaderModel or None
         Nominal machine description.
     stroke_boom, stroke_bucket : float
-        Calibrated measuring position [m] (thesis A.7: 1.167 m and 1.202 m).
+        Calibrated measuring position [m] (thesis A.7 used 1.167 m and 1.202 m on its loader);
+        default the middle of each function's stroke range.
     window : float
         Width of the boom-stroke window [m].
     bucket_tolerance : float
@@ -716,7 +717,7 @@ class CommonSystemCalibration(CalibrationProcedure):
     key = "common_system"
     title = "CommonSystemCalibration (thesis A.7, eq. A.16)"
 
-    def __init__(self, machine=None, stroke_boom: float = 1.167, stroke_bucket: float = 1.202,
+    def __init__(self, machine=None, stroke_boom: float | None = None, stroke_bucket: float | None = None,
                  window: float = 0.02, bucket_tolerance: float = 0.02, imu_corrections=None,
                  function: str = "boom", step: int = 2, pressure_offsets=None):
         self.machine = machine
@@ -763,17 +764,25 @@ class CommonSystemCalibration(CalibrationProcedure):
         fn = self.function
         others = [f for f in lm.functions if f != fn]
         cyl = lm.spec.cylinders_of(fn)
+
+        def mid(f):
+            c = lm.spec.cylinders_of(f)[0]
+            return 0.5 * (c.stroke_min + c.stroke_max)
+
+        self.stroke_boom_ = float(self.stroke_boom) if self.stroke_boom is not None else mid(fn)
+        self.stroke_bucket_ = (float(self.stroke_bucket) if self.stroke_bucket is not None
+                               else (mid(others[0]) if others else float("nan")))
         forces, warnings, n = [], [], 0
         for (name, rec), _m in zip(recs, payloads, strict=True):
             kin = analyse_recording(name, rec, lm, self.imu_corrections, self.step,
                                     pressure_offsets=self.pressure_offsets)
             s, v = kin.strokes[fn], kin.stroke_velocity[fn]
             with np.errstate(invalid="ignore"):
-                sel = (np.abs(s - self.stroke_boom) <= 0.5 * self.window) & (v > DEFAULT_STANDSTILL_VELOCITY)
+                sel = (np.abs(s - self.stroke_boom_) <= 0.5 * self.window) & (v > DEFAULT_STANDSTILL_VELOCITY)
             if not sel.any():
-                raise ValueError(f"{name}: the {fn} does not pass stroke {self.stroke_boom} m while lifting")
+                raise ValueError(f"{name}: the {fn} does not pass stroke {self.stroke_boom_} m while lifting")
             for o in others:
-                dev = float(np.nanmedian(kin.strokes[o][sel])) - self.stroke_bucket
+                dev = float(np.nanmedian(kin.strokes[o][sel])) - self.stroke_bucket_
                 if abs(dev) > self.bucket_tolerance:
                     warnings.append(f"{name}: {o} stroke is {dev * 1e3:+.0f} mm off the calibrated position")
             f = hy.function_raw_force(kin.pressures[f"{fn}_a"][sel], kin.pressures[f"{fn}_b"][sel], cyl)
@@ -797,8 +806,8 @@ class CommonSystemCalibration(CalibrationProcedure):
         return self.a_ * np.asarray(f_raw, dtype=float) + self.b_
 
     def _values(self):
-        return {"a": (self.a_, "kg/N"), "b": (self.b_, "kg"), "stroke_boom": (float(self.stroke_boom), "m"),
-                "stroke_bucket": (float(self.stroke_bucket), "m"), "window": (float(self.window), "m")}
+        return {"a": (self.a_, "kg/N"), "b": (self.b_, "kg"), "stroke_boom": (self.stroke_boom_, "m"),
+                "stroke_bucket": (self.stroke_bucket_, "m"), "window": (float(self.window), "m")}
 
     def _plot(self, plt):
         fig, ax = plt.subplots(figsize=(6, 4))

@@ -56,9 +56,22 @@ __all__ = [
 #: Benchmark targets (fractions).
 TARGETS = {"top1": 0.90, "shrink": 0.50, "pairs_top2": 0.80, "null_clean": 0.90}
 
-#: Reduced-model constants of the synthetic loader (Table A.2, eq. A.13): m_Sum [kg],
-#: CoG distance from J1 [m], Θ_Sum [kg m²], |r_N| [m].
-_M_SUM, _R_COG, _THETA, _R_N = 541.5, 1.776, 339.98, 2.95
+
+def _synthetic_loader() -> tuple[float, float, float, float]:
+    """Reduced-model numbers of the synthetic tables (m_Sum [kg], |r_cogSum| [m], Θ_Sum [kg m²],
+    |r_N| [m]), taken from the bundled reference loader's description so that no machine constant
+    is written into the code."""
+    global _SYNTH
+    if _SYNTH is None:
+        from ..model import LoaderModel
+
+        lm = LoaderModel()
+        rm = lm.reduced_model(0.0, 0.3)
+        _SYNTH = (rm.m_sum, rm.l_cog_sum, rm.theta_sum, float(np.linalg.norm(lm.j2_position_k3)))
+    return _SYNTH
+
+
+_SYNTH: tuple[float, float, float, float] | None = None
 
 
 def _moves(rng, t, low, high, speed_range, hold_range):
@@ -112,6 +125,7 @@ def synthetic_table(seed: int = 0, n_recordings: int = 3, duration: float = 60.0
         dpbm, dp4 = np.gradient(pbm, t), np.gradient(p4, t)
         ddpbm, ddp4 = np.gradient(dpbm, t), np.gradient(dp4, t)
         pg = pbm + tilt
+        _M_SUM, _R_COG, _THETA, _R_N = _synthetic_loader()
         D = _R_N * (GRAVITY * np.cos(pg) + _R_N * 0.2 * ddpbm)
         tq1m = _M_SUM * GRAVITY * _R_COG * np.cos(pg + 0.17) + _THETA * ddpbm
         tq2m = 150.0 * GRAVITY * 0.45 * np.cos(pg + p4 + 0.3) + 25.0 * (ddpbm + ddp4)
