@@ -218,6 +218,8 @@ def calibrate_main(procedure: str, recordings: Sequence[str | Path], machine: st
             off = pressure_offsets_from_record(record)
             if off:
                 settings["pressure_offsets"] = off
+        if "calibration" in params and "calibration" not in settings:
+            settings["calibration"] = record  # the whole record (TimeLagCalibration weighs with it)
         if "friction" in params and "friction" not in settings:
             fr = friction_from_record(record)
             if fr is not None:
