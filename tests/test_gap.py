@@ -373,3 +373,13 @@ def test_register_all_fills_the_registry_slots(base):
     finally:
         effects.EFFECTS.clear()
         effects.EFFECTS.update(saved)
+
+
+def test_registry_slots_filled_when_the_diagnosis_is_loaded():
+    import dynweisys.gap  # noqa: F401
+    from dynweisys.effects import EFFECTS
+    from dynweisys.gap.signatures import SIGNATURES
+
+    both = [n for n in SIGNATURES if n in EFFECTS]
+    assert len(both) >= 15
+    assert all(EFFECTS[n].signature is not None and EFFECTS[n].correction is not None for n in both)

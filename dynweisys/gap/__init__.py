@@ -19,7 +19,12 @@ The diagnosis never imports :mod:`dynweisys.sim` and reads no truth beyond the k
 
 from .diagnose import Diagnosis, diagnose
 from .residuals import ResidualTable, stage_residuals
-from .signatures import CORRECTIONS, SIGNATURES, Correction, CorrectionTerm, Signature
+from .signatures import CORRECTIONS, SIGNATURES, Correction, CorrectionTerm, Signature, register_all
+
+# The effects registry keeps, per effect, the plant switch, the estimator correction and the
+# diagnosis signature together (DESIGN §7); the last two live here and join the registry when the
+# diagnosis is loaded (an in-process registration, nothing is read or written).
+register_all()
 
 __all__ = [
     "ResidualTable",
