@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import dataclasses
 import subprocess
 import sys
 from dataclasses import fields
@@ -83,7 +84,9 @@ def test_lookups_and_slot_registration(monkeypatch):
     with pytest.raises(ValueError, match="unknown category"):
         effect_names("magic")
     monkeypatch.setattr(fx_mod, "EFFECTS", dict(EFFECTS))  # restore after the test
-    assert fx_mod.EFFECTS["line_pressure_drop"].correction is None
+    # start from empty slots (dynweisys.gap fills them when it is imported)
+    fx_mod.EFFECTS["line_pressure_drop"] = dataclasses.replace(fx_mod.EFFECTS["line_pressure_drop"],
+                                                               correction=None, signature=None)
 
     def sig(q):
         return np.column_stack([q["v"]])
