@@ -39,7 +39,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from urdf_tools import cyl_visual, elev, inertial, joint, link, rot, tri, xz
+from urdf_tools import close_extension, cyl_visual, elev, inertial, joint, link, rot, tri, xz
 
 # ---- Table A.3 ----
 A, B, G, I, K, N, O, P, R, S, U = 0.415, 1.160, 1.590, 0.250, 0.227, 2.950, 0.350, 0.229, 1.413, 1.913, 2.724
@@ -216,12 +216,8 @@ def build() -> str:
         hints.update({f"boom_cyl_{side}_base": -cb_dir, f"boom_cyl_{side}_stroke": z1,
                       f"bucket_cyl_{side}_base": -bu_dir, f"bucket_cyl_{side}_stroke": z2,
                       f"o_link_{side}_pivot": -beta, f"i_link_{side}_pin": -i_dir})
-    ext.append("    <assembly>\n")
-    for k, v in hints.items():
-        ext.append(f"      <q joint=\"{k}\" value=\"{v:.9f}\"/>\n")
-    ext.append("    </assembly>\n  </dynweisys>\n")
     out.extend(ext)
-    out.append("</robot>\n")
+    out.append(close_extension(hints))
     return "".join(out)
 
 

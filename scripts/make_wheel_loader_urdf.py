@@ -22,7 +22,7 @@ import math
 from pathlib import Path
 
 import numpy as np
-from urdf_tools import cyl_visual, elev, inertial, joint, link, rot, xz
+from urdf_tools import close_extension, cyl_visual, elev, inertial, joint, link, rot, xz
 
 N = 2.70  # J1 -> J2 [m]
 BOOM_BASE_K2 = 0.55 * np.array([math.cos(math.radians(-100.0)), math.sin(math.radians(-100.0))])
@@ -173,12 +173,8 @@ def build() -> str:
     for side in ("l", "r"):
         hints[f"boom_cyl_{side}_base"] = -elev(mount_k2 - BOOM_BASE_K2)
         hints[f"boom_cyl_{side}_stroke"] = float(np.linalg.norm(mount_k2 - BOOM_BASE_K2))
-    ext.append("    <assembly>\n")
-    for k, v in hints.items():
-        ext.append(f"      <q joint=\"{k}\" value=\"{v:.9f}\"/>\n")
-    ext.append("    </assembly>\n  </dynweisys>\n")
     out.extend(ext)
-    out.append("</robot>\n")
+    out.append(close_extension(hints))
     return "".join(out)
 
 

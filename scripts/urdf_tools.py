@@ -62,3 +62,11 @@ def cyl_visual(length, radius, rgba) -> str:
     )
 
 
+
+
+def close_extension(hints: dict[str, float]) -> str:
+    """The ``<assembly>`` hints, the end of the ``<dynweisys>`` element and of ``<robot>``."""
+    lines = ["    <assembly>\n"]
+    lines += [f"      <q joint=\"{k}\" value=\"{v:.9f}\"/>\n" for k, v in hints.items()]
+    lines.append("    </assembly>\n  </dynweisys>\n</robot>\n")
+    return "".join(lines)
