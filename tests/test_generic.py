@@ -69,3 +69,27 @@ def test_the_check_can_fail(tmp_path):
     skip = _docstring_nodes(tree)
     found = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and id(n) not in skip and n.value == 2.95]
     assert found == [2.95]
+
+
+HARNESS = {"cli.py", "demo.py", "benchmark.py", "gap/harness.py"}  # may run the plant (documented)
+
+
+def test_the_wall_estimator_and_calibration_never_touch_the_simulator():
+    """No estimator or calibration module imports dynweisys.sim or reads a ground-truth file."""
+    root = Path(dynweisys.__file__).parent
+    offenders = []
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith("sim/") or rel in HARNESS:
+            continue
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ImportFrom):
+                mod = ("." * node.level) + (node.module or "")
+                names = [a.name for a in node.names]
+                if ".sim" in mod or mod.startswith("sim") or "dynweisys.sim" in mod or (mod in (".", "..") and "sim" in names):
+                    offenders.append(f"{rel}: from {mod} import {names}")
+                if "load_ground_truth" in names or "GroundTruth" in names:
+                    offenders.append(f"{rel}: imports {names} from {mod}")
+            elif isinstance(node, ast.Import):
+                offenders += [f"{rel}: import {a.name}" for a in node.names if a.name.startswith("dynweisys.sim")]
+    assert not offenders, "\n".join(offenders)
