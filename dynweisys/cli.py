@@ -148,7 +148,10 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     def make_table(path, machine, calibration, payload):
         rec = load_recording(path)
         res = Weigher(machine, calibration).run(rec)
-        return from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
+        table = from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
+        if payload > 0:  # a test weight: only its lifted phases (the weighing logic's lifts) count
+            table.valid &= _lifted(res)
+        return table
 
     from .model import LoaderModel
 
@@ -157,6 +160,23 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
                         make_table=make_table, capacity=cap)
     print(f"wrote the diagnosis to {out}")
     return 0
+
+
+def _lifted(res) -> np.ndarray:
+    """Samples inside the lifts that the weighing logic detects (lift-off to dump / set-down)."""
+    from .logic import WeighingLogic
+
+    logic = WeighingLogic()
+    logic.run(res.time, res.mass, res.flags, boom_stroke=res.signals.get("stroke_boom"),
+              boom_velocity=res.signals.get("stroke_velocity_boom"), bucket_stroke=res.signals.get("stroke_bucket"))
+    mask = np.zeros(len(res.time), dtype=bool)
+    for lift in logic.totals().to_dict()["lifts"]:
+        t0 = lift.get("t_lift_off", np.nan)
+        t1 = lift.get("t_end", np.nan)
+        t1 = res.time[-1] if t1 is None or not np.isfinite(t1) else t1
+        if t0 is not None and np.isfinite(t0):
+            mask |= (res.time >= t0) & (res.time <= t1)
+    return mask
 
 
 def _cmd_import(args: argparse.Namespace) -> int:
@@ -223,7 +243,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--plot", action="store_true")
     s.set_defaults(func=_cmd_calibrate)
 
-    s = sub.add_parser("diagnose", help="diagnose the sim-to-real gap on recordings with a known payload")
+    s = sub.add_parser("diagnose", help="diagnose the sim-to-real gap on recordings with a known payload "
+                                        "(with a test weight, only the lifts the weighing logic detects count)")
     s.add_argument("recordings", nargs="+")
     s.add_argument("--machine", default=None)
     s.add_argument("--calibration", default=None)

@@ -32,3 +32,21 @@ def test_show_rejects_unreachable_pose(tmp_path, capsys):
 def test_show_rejects_bad_numbers():
     with pytest.raises(SystemExit, match="comma-separated"):
         main(["show", "--pose", "abc"])
+
+
+def test_weigh_and_diagnose_commands_on_a_plant_recording(tmp_path, capsys, plant_lift):
+    from dynweisys.recording import save_recording
+
+    rec, _ = plant_lift
+    path = save_recording(rec, tmp_path / "lift.csv")
+    path = path[0] if isinstance(path, tuple) else path
+    out = tmp_path / "payload.csv"
+    assert main(["weigh", str(path), "-o", str(out)]) == 0
+    lines = out.read_text().splitlines()
+    assert len(lines) == len(rec.time) + 1  # header + one row per input row
+    assert "with a payload" in capsys.readouterr().out
+    rep = tmp_path / "diag"
+    assert main(["diagnose", str(path), "--payload", "1024", "-o", str(rep)]) == 0
+    text = (rep / "report.md").read_text()
+    assert text.startswith("# Gap diagnosis") and "usable samples" in text
+    assert (rep / "summary.json").is_file()
