@@ -144,8 +144,10 @@ def run_benchmark(out_dir: str | Path = "benchmark_out", quick: bool = False, se
     if example is not None:
         res, lifted, m, filt = example
         png = out / "payload_example.png"
-        plot_payload(res.time, np.where(lifted, res.mass, np.nan), m, cap, png, common=res.signals["common"],
-                     filtered=filt, title=f"working cycle, {m} kg")
+        import matplotlib.pyplot as plt
+
+        plt.close(plot_payload(res.time, np.where(lifted, res.mass, np.nan), m, cap, png, common=res.signals["common"],
+                               filtered=filt, title=f"working cycle, {m} kg"))
         rep.image(png.name, "payload over time (fig. 5.3 layout)")
     path = rep.save(out / "report.md")
     print(rep.render(out))

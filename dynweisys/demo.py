@@ -96,9 +96,11 @@ def run_demo(machine: str | Path | None = None, calibration: str | Path | None =
                        common=common, filtered=filt,
                        title=f"{weigher.lm.spec.name}: working cycle, {payload:.0f} kg "
                              f"({'calibrated' if record else 'nominal parameters'})")
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
     png = out / "demo.png"
     csv = res.to_csv(out / "demo.csv")
-    del fig
     return {"machine": weigher.lm.spec.name, "payload": payload, "cycle_median": med, "error_kg": med - payload,
             "error_pct_capacity": 100 * (med - payload) / cap, "common_median": cm, "capacity": cap,
             "plot": png, "csv": csv, "valid_fraction": float(ok.sum() / max(lifted.sum(), 1)),
