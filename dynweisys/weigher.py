@@ -267,7 +267,7 @@ class Weigher:
         return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)
 
     # -------------------------------------------------------------------------------- batch
-    def run(self, recording, progress: bool = False) -> WeighResult:
+    def run(self, recording) -> WeighResult:
         """Weigh a whole recording (:class:`~dynweisys.recording.Recording` or mapping with ``t``).
 
         Returns a :class:`WeighResult` with one row per input row.
@@ -289,9 +289,9 @@ class Weigher:
         est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pos["phi_bm"], pos["phi_4"], pos["dphi_bm"],
                                       pos["dphi_4"], pos["ddphi_bm"], pos["ddphi_4"], base)
         flags = np.asarray(pos["flags"], dtype=np.int64) | np.asarray(st.flags, dtype=np.int64) | np.asarray(est.flags, dtype=np.int64)
-        still = np.all([np.abs(np.nan_to_num(sv[fn], nan=np.inf)) < self.standstill_speed for fn in self.functions], axis=0)
-        flags = flags | np.where(still, int(SampleFlag.STANDSTILL), 0)
-        mass = np.where(status_of(flags) <= 1, est.mass, np.nan)
+        flags = flags | np.where(self._standstill(sv), int(SampleFlag.STANDSTILL), 0)
+        status = status_of(flags)
+        mass = np.where(status <= 1, est.mass, np.nan)
         signals = {"phi_bm": pos["phi_bm"], "phi_4": pos["phi_4"], "tilt": pos["tilt"],
                    "tq1_meas": np.asarray(st.tq1_meas), "tq2_meas": np.asarray(st.tq2_meas),
                    "denominator": np.asarray(est.denominator),
@@ -305,7 +305,12 @@ class Weigher:
         meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
                 "use_imu": self.use_imu, "friction": self.friction is not None,
                 "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay}
-        return WeighResult(time, mass, flags, status_of(flags), signals, meta)
+        return WeighResult(time, mass, flags, status, signals, meta)
+
+    def _standstill(self, stroke_velocity: Mapping) -> np.ndarray:
+        """True where every function's stroke speed is below ``standstill_speed`` (unknown = moving)."""
+        return np.all([np.abs(np.nan_to_num(np.asarray(stroke_velocity.get(fn, np.nan), dtype=float), nan=np.inf))
+                       < self.standstill_speed for fn in self.functions], axis=0)
 
     def _delay_split(self, dt: float) -> tuple[int, float]:
         """Pressure delay as k whole samples plus a fraction α of one: p(t − d) ≈ (1 − α) p[i−k] + α p[i−k−1]."""
@@ -409,8 +414,7 @@ class WeighStream:
                              (pst.ddphi_bm, pst.ddphi_4), base)
         flags = int(pst.flags) | int(st.flags) | int(est.flags)
         sv = pst.stroke_velocities
-        if all(abs(sv.get(fn, math.inf)) < w.standstill_speed if math.isfinite(sv.get(fn, math.inf)) else False
-               for fn in w.functions):
+        if w._standstill(sv):
             flags |= int(SampleFlag.STANDSTILL)
         status = int(status_of(flags)[0])
         mass = float(est.mass) if status <= 1 else math.nan
