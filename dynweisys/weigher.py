@@ -31,12 +31,18 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import CalibrationRecord
+from .calibration.procedures import (
+    friction_from_record,
+    imu_corrections_from_record,
+    line_drop_from_record,
+    reduced_model_from_record,
+)
 from .dynamics import BaseMotion, ImuReading, ReducedDynamics, rest_base_motion, select_base_motion
 from .flags import SampleFlag
-from .hydraulics import DEFAULT_END_STROKE_MARGIN, THESIS_FRICTION, FrictionCoefficients, LineDrop
+from .hydraulics import DEFAULT_END_STROKE_MARGIN, THESIS_FRICTION, FrictionCoefficients
 from .model import GRAVITY, LoaderModel
 from .payload import CommonSystem, PayloadSolver
-from .position import ImuCorrection, PositionDetector
+from .position import PositionDetector
 from .static import StaticModel
 
 __all__ = ["STATUS_NAMES", "WeighResult", "WeighSample", "WeighStream", "Weigher", "status_of"]
@@ -66,52 +72,17 @@ def status_of(flags) -> np.ndarray:
 
 
 # ------------------------------------------------------------------------------------- parameters
-def _imu_corrections(record: CalibrationRecord | None, lm: LoaderModel) -> dict[str, ImuCorrection]:
-    out = {}
-    if record is None or "imu" not in record:
-        return out
-    e = record.get("imu")
-    for imu in lm.spec.imus:
-        p = imu.name.lower()
-        if f"{p}_mount_angle" in e.values:
-            out[imu.name] = ImuCorrection(
-                mount_angle=float(e.value(f"{p}_mount_angle")),
-                offset=tuple(e.values.get(f"{p}_offset", ((0.0, 0.0, 0.0), ""))[0]),
-                scale=tuple(e.values.get(f"{p}_scale", ((1.0, 1.0, 1.0), ""))[0]),
-                gyro_offset=tuple(e.values.get(f"{p}_gyro_offset", ((0.0, 0.0, 0.0), ""))[0]),
-            )
-    return out
-
-
 def _friction(record: CalibrationRecord | None) -> FrictionCoefficients:
-    if record is None or "friction" not in record:
-        return THESIS_FRICTION
-    e = record.get("friction")
-    return FrictionCoefficients(k1=float(e.value("k1")), k2=float(e.value("k2")), k3=float(e.value("k3")),
-                                k_tanh=float(e.values.get("k_tanh", (THESIS_FRICTION.k_tanh, ""))[0]))
-
-
-def _line_drop(record: CalibrationRecord | None, functions) -> LineDrop | None:
-    if record is None:
-        return None
-    lam, quad = {}, {}
-    for key, e in record.entries.items():
-        if not key.startswith("line_drop"):
-            continue
-        for fn in functions:
-            if f"{fn}_laminar" in e.values:
-                lam[fn] = float(e.value(f"{fn}_laminar"))
-                quad[fn] = float(e.values.get(f"{fn}_quadratic", (0.0, ""))[0])
-    return LineDrop(laminar=lam, quadratic=quad) if lam else None
+    fr = friction_from_record(record) if record is not None else None
+    return fr if fr is not None else THESIS_FRICTION
 
 
 def _reduced(record: CalibrationRecord | None, lm: LoaderModel) -> ReducedDynamics:
     default = ReducedDynamics.from_loader(lm)
     if record is None or "reduced_model" not in record:
         return default
-    e = record.get("reduced_model")
-    return ReducedDynamics(m_sum=float(e.value("m_sum")), r_cog_sum_k3=np.asarray(e.value("r_cog_sum"), dtype=float),
-                           theta_sum=float(e.value("theta_sum")), r_n_k3=default.r_n_k3)
+    r = reduced_model_from_record(record)
+    return ReducedDynamics(m_sum=r["m_sum"], r_cog_sum_k3=r["r_cog_sum"], theta_sum=r["theta_sum"], r_n_k3=default.r_n_k3)
 
 
 def _common(record: CalibrationRecord | None) -> CommonSystem | None:
@@ -248,9 +219,9 @@ class Weigher:
         self.calibration = calibration
         self.functions = tuple(self.lm.functions)
         self.model_kind, self.source, self.use_imu = model, source, use_imu
-        self.corrections = _imu_corrections(calibration, self.lm)
+        self.corrections = imu_corrections_from_record(calibration) if calibration is not None else {}
         self.friction = _friction(calibration) if friction else None
-        self.line_drop = _line_drop(calibration, self.functions)
+        self.line_drop = line_drop_from_record(calibration) if calibration is not None else None
         self.reduced = _reduced(calibration, self.lm)
         self.common = _common(calibration)
         if pressure_delay is None:
