@@ -35,6 +35,7 @@ from .calibration.procedures import (
     friction_from_record,
     imu_corrections_from_record,
     line_drop_from_record,
+    pressure_offsets_from_record,
     reduced_model_from_record,
 )
 from .dynamics import BaseMotion, ImuReading, ReducedDynamics, rest_base_motion, select_base_motion
@@ -222,6 +223,7 @@ class Weigher:
         self.corrections = imu_corrections_from_record(calibration) if calibration is not None else {}
         self.friction = _friction(calibration) if friction else None
         self.line_drop = line_drop_from_record(calibration) if calibration is not None else None
+        self.pressure_offsets = pressure_offsets_from_record(calibration) if calibration is not None else {}
         self.reduced = _reduced(calibration, self.lm)
         self.common = _common(calibration)
         if pressure_delay is None:
@@ -250,7 +252,7 @@ class Weigher:
             ch = {k: np.asarray(v) for k, v in recording.items()}
             time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
         n = len(time)
-        ch = self._delay_pressures(time, ch)
+        ch = self._delay_pressures(time, self._zero_pressures(ch))
         pos = self._detector().run({**ch, "t": time})
         pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
                      for fn in self.functions for s in ("a", "b")}
@@ -282,6 +284,16 @@ class Weigher:
         """True where every function's stroke speed is below ``standstill_speed`` (unknown = moving)."""
         return np.all([np.abs(np.nan_to_num(np.asarray(stroke_velocity.get(fn, np.nan), dtype=float), nan=np.inf))
                        < self.standstill_speed for fn in self.functions], axis=0)
+
+    def _zero_pressures(self, ch: dict) -> dict:
+        """Subtract the record's pressure-sensor zero offsets (``pressure_offsets`` entry) [Pa]."""
+        if not self.pressure_offsets:
+            return ch
+        out = dict(ch)
+        for key, off in self.pressure_offsets.items():
+            if key in out:
+                out[key] = np.asarray(out[key], dtype=float) - off
+        return out
 
     def _delay_split(self, dt: float) -> tuple[int, float]:
         """Pressure delay as k whole samples plus a fraction α of one: p(t − d) ≈ (1 − α) p[i−k] + α p[i−k−1]."""
@@ -349,6 +361,12 @@ class WeighStream:
         s = dict(sample)
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
+        for key, off in w.pressure_offsets.items():
+            if key in s:
+                try:
+                    s[key] = float(s[key]) - off
+                except (TypeError, ValueError):  # a malformed value is flagged downstream, not raised here
+                    s[key] = math.nan
         if w.pressure_delay > 0.0:
             pressures = {k: v for k, v in s.items() if k.startswith("p_")}
             self._buf.append(pressures)

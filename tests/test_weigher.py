@@ -162,3 +162,29 @@ def test_fractional_pressure_delay_is_linear_interpolation():
     ok = t >= 0.037 + 0.01
     np.testing.assert_allclose(out["p_boom_a"][ok], np.interp(t[ok] - 0.037, t, p), rtol=1e-12)
     assert np.all(np.isnan(out["p_boom_a"][:4])) and out["s3_ax"] is t
+
+
+def test_pressure_offsets_of_the_record_are_subtracted(weigher, plant_lift):
+    """A sensor zero offset in the recording and the same offset in the record cancel (batch and stream);
+    without the record the payload moves by the offset's torque, so the entry is really applied."""
+    from dynweisys.calibration import CalibrationEntry, CalibrationRecord
+
+    rec, _ = plant_lift
+    sl = slice(400, 520)
+    offsets = {"p_boom_a": 2.0e5, "p_boom_b": -0.5e5, "p_bucket_a": 0.3e5}
+    shifted = {k: (v[sl] + offsets.get(k, 0.0)) for k, v in rec.channels.items()}
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    sub_shifted = Recording(rec.time[sl], shifted, {})
+    cal = CalibrationRecord(weigher.lm.spec.name)
+    cal.add("pressure_offsets", CalibrationEntry("test", {k: (v, "Pa") for k, v in offsets.items()}))
+    w_cal = Weigher(calibration=cal)
+    ref = weigher.run(sub).mass
+    ok = np.isfinite(ref)
+    assert ok.sum() > 50
+    np.testing.assert_allclose(w_cal.run(sub_shifted).mass[ok], ref[ok], rtol=1e-9, atol=1e-6)
+    s = w_cal.stream()
+    out = np.array([s.update({"t": t, **{k: sub_shifted.channels[k][i] for k in shifted}}).mass
+                    for i, t in enumerate(sub.time)])
+    np.testing.assert_allclose(out[ok], ref[ok], rtol=1e-9, atol=1e-6)
+    # the offsets move the uncorrected payload by tens of kg: the entry matters
+    assert np.nanmedian(np.abs(weigher.run(sub_shifted).mass[ok] - ref[ok])) > 20.0
