@@ -158,7 +158,6 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     cap = LoaderModel(args.machine).spec.capacity
     out = diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
                         make_table=make_table, capacity=cap)
-    print(f"wrote the diagnosis to {out}")
     return 0
 
 
@@ -172,7 +171,9 @@ def _lifted(res) -> np.ndarray:
     mask = np.zeros(len(res.time), dtype=bool)
     for lift in logic.totals().to_dict()["lifts"]:
         t0 = lift.get("t_lift_off", np.nan)
-        t1 = lift.get("t_end", np.nan)
+        t1 = lift.get("t_release", np.nan)  # up to the start of the dump or set-down
+        if t1 is None or not np.isfinite(t1):
+            t1 = lift.get("t_end", np.nan)
         t1 = res.time[-1] if t1 is None or not np.isfinite(t1) else t1
         if t0 is not None and np.isfinite(t0):
             mask |= (res.time >= t0) & (res.time <= t1)

@@ -399,6 +399,10 @@ class LiftRecord:
 
     ``outcome``: "dumped" (full dump ended it), "set_down" (put down, partly dumped or not),
     "aborted" (set down before it could be weighed), "open" (still lifted at the end).
+    ``t_release``: when the reading began to fall in the first billed dump or in the set-down:
+    the first sample of the confirmed drop less one ``short_window`` (the reach of the running
+    median the detector looks at). The readings from ``t_lift_off`` up to it are the lifted
+    load's. NaN while no dump or set-down has happened.
     """
 
     index: int
@@ -417,6 +421,7 @@ class LiftRecord:
     residual: float = math.nan
     outcome: str = "open"
     subtract: bool = False
+    t_release: float = math.nan
 
 
 @dataclass
@@ -952,8 +957,9 @@ class WeighingLogic:
             if self._pending is None:
                 self._pending, self._pend_by = t, "down"
             if t - self._pending >= c.confirm_time:
+                t_release = self._pending
                 self._pending, self._pend_by = None, ""
-                self._set_down(t, out)
+                self._set_down(t, out, t_release)
                 return
         elif self._pend_by == "down":
             self._pending, self._pend_by = None, ""
@@ -999,9 +1005,11 @@ class WeighingLogic:
         if math.isfinite(net) and abs(net) > self.config.zero_tolerance:
             out.append(CheckZero(t, "drift", net))
 
-    def _set_down(self, t, out):
+    def _set_down(self, t, out, t_release=math.nan):
         lift = self._lift
         lift.t_end = t
+        if math.isnan(lift.t_release):
+            lift.t_release = max(t_release - self.config.short_window, lift.t_lift_off)
         if not lift.quality:
             lift.outcome = "aborted"
         else:
@@ -1041,7 +1049,7 @@ class WeighingLogic:
         billed = self._dump_tipped or (not self._bucket_seen and not (emptied and boom_low))
         if not billed:
             if emptied:
-                self._set_down(t, out)
+                self._set_down(t, out, self._dump_t0)
             else:  # the reading changed without tipping: re-weigh
                 self.state = _LIFTED
                 self._begin_segment(t)
@@ -1058,6 +1066,8 @@ class WeighingLogic:
         self.job_total += amount
         lift.billed += amount
         lift.n_dumps += 1
+        if math.isnan(lift.t_release):
+            lift.t_release = max(self._dump_t0 - c.short_window, lift.t_lift_off)
         lift.residual = r_net
         cls = Dumped if emptied else PartialDump
         out.append(cls(t, lift.index, amount, r_net, tr.index, tr.total, self.job_total))

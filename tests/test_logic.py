@@ -487,3 +487,30 @@ def test_flags_exclude_readings_except_accepted_ones():
     assert w.value == 1000.0 and w.t > 3.0
     strict = WeighingLogic(accept_flags=0).run(t, m, f)
     assert not _of(strict, LiftStarted)  # nothing valid: no lift
+
+
+def test_t_release_marks_where_the_lifted_readings_end():
+    """t_release lies at the start of the builder's drop (tip or set-down), within the confirm
+    times, and the readings from lift-off + 1 s up to it are the lifted load's."""
+    s = JobSignal(seed=11)
+    s.ground(1.0)
+    s.lift(1000.0)
+    t_tip = s.now
+    s.dump(1000.0)
+    s.lower()
+    s.ground(2.0)
+    s.lift(800.0)
+    t_down = s.now + 2.0  # set_down lowers for 2 s, then the reading falls
+    s.set_down(800.0)
+    s.ground(2.0)
+    t, m, f, boom, bucket = s.arrays()
+    logic = WeighingLogic(_config())
+    logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket)
+    lifts = logic.totals().lifts
+    assert [r.outcome for r in lifts] == ["dumped", "set_down"]
+    for r, t_drop, p in zip(lifts, (t_tip, t_down), (1000.0, 800.0), strict=True):
+        assert r.t_lift_off < r.t_release <= r.t_end
+        assert t_drop - 0.3 <= r.t_release <= t_drop + 0.5
+        held = (t >= r.t_lift_off + 1.0) & (t < r.t_release) & np.isfinite(m)
+        # the builder's noise is 15 kg: a reading more than 5 σ off has begun to fall
+        assert held.sum() > 100 and np.percentile(np.abs(m[held] - p), 99) < 75.0
