@@ -8,7 +8,12 @@ References, each independent of the code under test:
 - MuJoCo's inverse dynamics (its own URDF parser and engine) against Pinocchio's RNEA;
 - the power balance TQ·q̇ = dE/dt of the closed chain (finite differences of Pinocchio's
   kinetic and potential energy), for the closed-chain model torques;
+- a direct static force balance of every body of the linkage (pin forces as unknowns, no
+  Jacobians, no virtual work) for the virtual-work torques of cylinder forces and gravity;
 - LoaderModel.reduced_model (merged CoG from static loads) for the reduced model.
+
+The model-level tests run over every machine under urdf/ (fixture ``lm``); the ones that check
+the thesis' numbers of the reference loader use ``ref``.
 """
 
 from __future__ import annotations
@@ -32,17 +37,24 @@ from dynweisys.dynamics import (
     select_base_motion,
 )
 from dynweisys.flags import SampleFlag
+from dynweisys.machine import machine_urdfs, reference_urdf
 from dynweisys.model import GRAVITY, LoaderModel, UnreachablePoseError
 from dynweisys.position import ImuCorrection, rot_y
 
 LOCAL = pin.ReferenceFrame.LOCAL
 ALL_AXES = ("ax", "ay", "az", "gx", "gy", "gz")
 Y = np.array([0.0, 1.0, 0.0])
+MACHINES = machine_urdfs()
+
+
+@pytest.fixture(scope="module", params=MACHINES, ids=[p.stem for p in MACHINES])
+def lm(request):
+    return LoaderModel(request.param)
 
 
 @pytest.fixture(scope="module")
-def lm():
-    return LoaderModel()
+def ref():
+    return LoaderModel(reference_urdf())
 
 
 def random_pose(lm, rng):
@@ -127,7 +139,8 @@ def test_hand_derived_acceleration_transfer_vs_pinocchio(lm):
     m = lm.model_ff
     d = m.createData()
     rng = np.random.default_rng(10)
-    fr = {n: m.getFrameId(n) for n in ("imu_s2", "imu_s3", "imu_s4", "payload_point", "boom", "tool_carrier")}
+    fr = {n: m.getFrameId(lm.spec.imu(n.upper()).frame) for n in ("s2", "s3", "s4")}
+    fr = {f"imu_{k}": v for k, v in fr.items()} | {"payload_point": m.getFrameId(lm.spec.payload_frame)}
     j1, j2 = m.getJointId(lm.spec.j1), m.getJointId(lm.spec.j2)
     for _ in range(25):
         phi, phi4, q = random_pose(lm, rng)
@@ -151,7 +164,7 @@ def test_hand_derived_acceleration_transfer_vs_pinocchio(lm):
         np.testing.assert_allclose(a_k2, a_k2_pin, atol=1e-9 * max(1.0, np.abs(a_k2_pin).max()))
         # eq. 2.22: boom point P = boom IMU S3; r_2K3 = 0 (J1 at the K2 origin)
         R3 = rot_y(phi)
-        r_3p = R3 @ lm.frame_in_parent("imu_s3")[1].translation
+        r_3p = R3 @ lm.frame_in_parent(lm.spec.imu("S3").frame)[1].translation
         w3, dw3 = dphi * Y, ddphi * Y                     # relative boom motion in K2 (2.6.5.1)
         a_p = eq_2_22(a_s2, w2, dw2, r_3p - r_2s2, w3, dw3, r_3p)
         np.testing.assert_allclose(a_p, frame_acc_in(m, d, fr["imu_s3"], o2.rotation), atol=1e-9 * max(1.0, np.abs(a_p).max()))
@@ -169,7 +182,7 @@ def test_hand_derived_acceleration_transfer_vs_pinocchio(lm):
         w_s3 = R_k3 @ pin.getFrameVelocity(m, d, fr["imu_s3"], LOCAL).angular
         dw_s3 = R_k3 @ pin.getFrameClassicalAcceleration(m, d, fr["imu_s3"], LOCAL).angular
         np.testing.assert_allclose(w_s3, R3.T @ w2 + dphi * Y, atol=1e-12)
-        r_3s3 = lm.frame_in_parent("imu_s3")[1].translation
+        r_3s3 = lm.frame_in_parent(lm.spec.imu("S3").frame)[1].translation
         r4p = rot_y(phi4) @ lm.payload_point_k4
         a_p3 = eq_2_24(a_s3, w_s3, dw_s3, lm.j2_position_k3 + r4p - r_3s3, w4, dw4, r4p)
         assert m.frames[fr["payload_point"]].parentJoint == j2
@@ -317,13 +330,23 @@ def test_hand_derived_torque_equilibria_vs_rnea():
 
 
 # ---------------------------------------------------------------- MuJoCo vs Pinocchio
+def urdf_root_link(path) -> str:
+    """The URDF's root link (the chassis): the link that is no joint's child."""
+    import xml.etree.ElementTree as ET
+
+    root = ET.parse(path).getroot()
+    children = {j.find("child").get("link") for j in root.iter("joint")}
+    (name,) = [lk.get("name") for lk in root.iter("link") if lk.get("name") not in children]
+    return name
+
+
 def test_rnea_matches_mujoco_inverse_dynamics(lm):
     """The open-chain URDF tree in MuJoCo (own parser, free joint on the chassis, mj_inverse)
     gives the same joint forces as Pinocchio's RNEA for random q, v, a and base motions: 1e-6."""
     mujoco = pytest.importorskip("mujoco")
     spec = mujoco.MjSpec.from_file(str(lm.spec.urdf_path))
     spec.compiler.fusestatic = False
-    spec.body(lm.model.frames[lm.model.getFrameId("chassis")].name).add_freejoint()
+    spec.body(urdf_root_link(lm.spec.urdf_path)).add_freejoint()
     mj = spec.compile()
     mj.opt.gravity[:] = 0.0
     mj.dof_damping[:] = 0.0
@@ -396,6 +419,109 @@ def test_model_torques_power_balance(lm):
         assert np.dot(tq, qd) == pytest.approx(de, rel=1e-5, abs=1e-3)
 
 
+def direct_static_balance(lm, q, cylinder_forces, gravity=0.0):
+    """Joint torques at J1 and J2 that hold the linkage still, by a free-body force balance.
+
+    Every moving body of the open tree gets its planar equilibrium (forces in x and z, moment
+    about y) with the pin forces as unknowns: a revolute joint passes a force (2 unknowns; J1
+    and J2 also a torque about their axis), a cylinder's prismatic joint the given cylinder force
+    along its axis plus an unknown normal force and moment, a loop closure a pin force (2
+    unknowns, opposite on its two frames). Gravity acts at each body's CoG. The square linear
+    system is solved directly: no Jacobians, no reduction, no virtual work.
+    """
+    m, d = lm.model, lm.data
+    pin.forwardKinematics(m, d, q)
+    pin.updateFramePlacements(m, d)
+    pin.computeJointJacobians(m, d, q)
+    cyl_joint = {m.getJointId(c.joint): (c.function, len(lm.spec.cylinders_of(c.function))) for c in lm.spec.cylinders}
+    ind = {m.getJointId(lm.spec.j1): 0, m.getJointId(lm.spec.j2): 1}
+    nb = m.njoints - 1                                  # body i ↔ joint i (1..nb); 0 = chassis (ground)
+    cols: list[tuple] = []                              # (kind, joint or closure, component)
+    for j in range(1, m.njoints):
+        cols += [("f", j, 0), ("f", j, 1)]
+        if j in ind:
+            cols.append(("tau", j, 0))
+    for k in range(len(lm.spec.closures)):
+        cols += [("lam", k, 0), ("lam", k, 1)]
+    col = {c: i for i, c in enumerate(cols)}
+    A = np.zeros((3 * nb, len(cols)))
+    b = np.zeros(3 * nb)
+
+    def add_force(body, point, fvec, column=None):
+        """Force fvec (x, z) at a world point on a body: as an unknown's column or a known term."""
+        if body == 0:
+            return
+        r = 3 * (body - 1)
+        terms = np.array([fvec[0], fvec[1], point[2] * fvec[0] - point[0] * fvec[1]])
+        if column is None:
+            b[r:r + 3] -= terms
+        else:
+            A[r:r + 3, column] += terms
+
+    def add_moment(body, my, column=None):
+        if body == 0:
+            return
+        if column is None:
+            b[3 * (body - 1) + 2] -= my
+        else:
+            A[3 * (body - 1) + 2, column] += my
+
+    for j in range(1, m.njoints):
+        parent, o = m.parents[j], d.oMi[j].translation
+        Jl = np.asarray(pin.getJointJacobian(m, d, j, LOCAL))[:, m.joints[j].idx_v]
+        lin, ang = d.oMi[j].rotation @ Jl[:3], d.oMi[j].rotation @ Jl[3:]
+        if np.linalg.norm(lin) > 0.5:                   # prismatic: axis u, normal n in the plane
+            u = np.array([lin[0], lin[2]])
+            n = np.array([-u[1], u[0]])
+            for body, sign in ((j, 1.0), (parent, -1.0)):
+                add_force(body, o, sign * n, col[("f", j, 0)])
+                add_moment(body, sign, col[("f", j, 1)])
+                if j in cyl_joint:
+                    fn, ncyl = cyl_joint[j]
+                    add_force(body, o, sign * cylinder_forces.get(fn, 0.0) / ncyl * u)
+        else:                                           # revolute about ±y
+            assert abs(abs(ang[1]) - 1.0) < 1e-9
+            for body, sign in ((j, 1.0), (parent, -1.0)):
+                add_force(body, o, sign * np.array([1.0, 0.0]), col[("f", j, 0)])
+                add_force(body, o, sign * np.array([0.0, 1.0]), col[("f", j, 1)])
+                if j in ind:
+                    add_moment(body, sign * ang[1], col[("tau", j, 0)])
+        inert = m.inertias[j]
+        c = d.oMi[j].act(inert.lever)
+        add_force(j, c, np.array([0.0, -inert.mass * gravity]))
+    for k, cl in enumerate(lm.spec.closures):
+        for frame, sign in ((cl.frame_a, 1.0), (cl.frame_b, -1.0)):
+            fid = m.getFrameId(frame)
+            body, pt = m.frames[fid].parentJoint, d.oMf[fid].translation
+            add_force(body, pt, sign * np.array([1.0, 0.0]), col[("lam", k, 0)])
+            add_force(body, pt, sign * np.array([0.0, 1.0]), col[("lam", k, 1)])
+    assert A.shape[0] == A.shape[1], "the free-body system of a mobility-2 linkage is square"
+    x = np.linalg.solve(A, b)
+    return np.array([x[col[("tau", j, 0)]] for j in sorted(ind, key=ind.get)])
+
+
+def test_virtual_work_torques_match_direct_force_balance(lm):
+    """The static model's torques by virtual work (LoaderModel.cylinder_torques: Sᵀ of the cylinder
+    forces) and the gravity torques (Sᵀ·RNEA at rest) against a direct free-body force balance of
+    every body of the closed linkage (:func:`direct_static_balance`): 1e-8 relative."""
+    rng = np.random.default_rng(42)
+    for _ in range(15):
+        _phi, _phi4, q = random_pose(lm, rng)
+        forces = {fn: rng.uniform(-2e5, 2e5) for fn in lm.functions}
+        for one in [dict(forces)] + [{fn: f} for fn, f in forces.items()]:
+            held = direct_static_balance(lm, q, one)           # the joints hold against the cylinders
+            tq = np.array(lm.cylinder_torques(q, one))
+            np.testing.assert_allclose(-held, tq, rtol=1e-8, atol=1e-8 * np.abs(tq).max())
+        need = direct_static_balance(lm, q, {}, gravity=GRAVITY)  # the joints hold the linkage up
+        tq_g = np.array(lm.reduce(q, lm.joint_torques(q)))
+        np.testing.assert_allclose(need, tq_g, rtol=1e-8, atol=1e-8 * np.abs(tq_g).max())
+        # and together: the cylinder forces of the static equilibrium leave nothing for the joints
+        phi, phi4 = q[lm.independent[0]], q[lm.independent[1]]
+        eq = lm.static_equilibrium(phi, phi4)
+        rest = direct_static_balance(lm, q, eq, gravity=GRAVITY)
+        assert np.all(np.abs(rest) < 1e-6 * np.abs(tq_g).max())
+
+
 def test_model_torques_batch_equals_per_sample_and_flags(lm):
     rng = np.random.default_rng(41)
     poses = [random_pose(lm, rng)[:2] for _ in range(6)]
@@ -446,12 +572,17 @@ def test_reduced_dynamics_record_round_trip(lm):
         ReducedDynamics.from_dict({"m_sum": 1.0})
     with pytest.raises(ValueError, match="m_sum > 0"):
         ReducedDynamics(-1.0, [1, 0, 0], 1.0, [2, 0, 0])
-    # thesis checks (A.13): m_Sum = 541.5 kg, merged CoG near [1.7508, 0, 0.3005] m
+
+
+def test_reduced_dynamics_thesis_values(ref):
+    """Thesis checks (A.13) on the reference loader: m_Sum = 541.5 kg, merged CoG near
+    [1.7508, 0, 0.3005] m."""
+    rd = ReducedDynamics.from_loader(ref)
     assert rd.m_sum == pytest.approx(541.5, abs=0.5)
     np.testing.assert_allclose(rd.r_cog_sum_k3, [1.7508, 0.0, 0.3005], atol=0.05)
 
 
-def test_inertia_effect_of_the_box_estimate(lm):
+def test_inertia_effect_of_the_box_estimate(ref):
     """4.6.6.2: Θ_Sum (box, eq. 4.47) vs the full model's effective inertia about the merged CoG.
 
     Effective Θ_full = ∂[TQ1 − TQ2]/∂φ̈_BM − m_Sum |r_cogSum|² (pure boom acceleration, chassis
@@ -459,6 +590,7 @@ def test_inertia_effect_of_the_box_estimate(lm):
     against Θ_Sum = 340 kg m², a torque error of ≈0.12 kN m at 3 rad/s². Here Θ_full includes the
     tool carrier acting at J2 (m_BU |r_N − r_cogSum|² ≈ 150 kg m²), which eq. 4.47 leaves out with
     m_BU; without it the figure is the thesis' band."""
+    lm = ref
     rd = ReducedDynamics.from_loader(lm)
     zero = BaseMotion(np.zeros(3), np.zeros(3), np.zeros(3))
     m_bu = float(lm.model.inertias[lm.model.getJointId(lm.spec.j2)].mass)
