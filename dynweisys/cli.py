@@ -156,8 +156,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .model import LoaderModel
 
     cap = LoaderModel(args.machine).spec.capacity
-    out = diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
-                        make_table=make_table, capacity=cap)
+    diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
+                  make_table=make_table, capacity=cap)
     return 0
 
 

@@ -193,6 +193,9 @@ class PayloadEstimate:
         [r_N × f_L]_y [m²/s²].
     f_l : ndarray
         Specific force at the assumed payload point, K3 [m/s²].
+    tq_model : (TQ1_model, TQ2_model) or None
+        The empty loader's model torques at J1 and J2 one by one [N m] (full model, eq. 4.42);
+        None for the reduced model, which gives only their difference (eq. 4.48).
     """
 
     mass: float | np.ndarray
@@ -200,6 +203,7 @@ class PayloadEstimate:
     numerator: float | np.ndarray
     denominator: float | np.ndarray
     f_l: np.ndarray
+    tq_model: tuple | None = None
 
 
 class PayloadSolver:
@@ -288,19 +292,21 @@ class PayloadSolver:
         t1m, t2m, pb, p4, dpb, dp4, ddpb, ddp4 = arrs
         boom = boom_motion_from_base(self.chain, base, pb, dpb, ddpb)
         f_l = self.payload_specific_force(boom, p4, dp4, ddp4)
+        tq_model = None
         if isinstance(self.model, ReducedDynamics):
             diff = self.model.torque_difference(boom)
             flags0 = np.zeros(len(pb), dtype=np.int64)
         else:
             t1, t2, flags0 = model_torques_batch(self.lm, pb, p4, dpb, dp4, ddpb, ddp4, base)
             diff = t1 - t2
+            tq_model = (np.asarray(t1, float), np.asarray(t2, float))
         bad = ~np.all(np.isfinite(np.column_stack([dpb, dp4, ddpb, ddp4])), axis=1) | ~np.atleast_1d(base.finite)
         flags0 = flags0 | np.where(bad, int(SampleFlag.IMU_FAULT), 0)
         flags0 = flags0 | np.where(np.isfinite(pb) & np.isfinite(p4), 0, int(SampleFlag.POSITION_UNKNOWN))
         m, fl, num, den = _core(t1m, t2m, diff, self.r_n, f_l, self.chain.axis, self.tare, self.min_den)
         # a sample invalid upstream keeps its reason and not a NOT_DETERMINABLE consequence of it
         fl = np.where(flags0 != 0, flags0, fl)
-        return PayloadEstimate(np.where(fl == 0, m, np.nan), fl, num, den, f_l)
+        return PayloadEstimate(np.where(fl == 0, m, np.nan), fl, num, den, f_l, tq_model)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -57,6 +57,13 @@ class StaticResult:
         compensation is off) [N].
     f_cyl : dict
         F_cyl = F_raw − F_friction, the force the structure sees [N].
+    seal_piston, seal_rod : dict
+        Seal loads of the function, F_sealPiston (fig. 4.10 rule) and F_sealRod (eq. 4.7), summed
+        over the cylinders [N].
+    lever_j1, lever_j2 : dict
+        ∂TQ1/∂F, ∂TQ2/∂F: torque at J1 / J2 per newton of the function's cylinder force [m]
+        (the levers of eqs. 4.14/4.17, generalised by virtual work); batch only, NaN where the
+        pose is unknown.
     tq1_meas, tq2_meas : float or ndarray
         Torques at J1 and J2 from the cylinder forces (virtual work; sign of eq. 4.14) [N m];
         NaN where flagged.
@@ -72,6 +79,10 @@ class StaticResult:
     f_raw: dict = field(default_factory=dict)
     f_friction: dict = field(default_factory=dict)
     f_cyl: dict = field(default_factory=dict)
+    seal_piston: dict = field(default_factory=dict)
+    seal_rod: dict = field(default_factory=dict)
+    lever_j1: dict = field(default_factory=dict)
+    lever_j2: dict = field(default_factory=dict)
     tq1_meas: float | np.ndarray = np.nan
     tq2_meas: float | np.ndarray = np.nan
     flags: int | np.ndarray = 0
@@ -268,6 +279,10 @@ class StaticModel:
             res.f_raw[fn] = np.where(bad, np.nan, f_raw)
             res.f_friction[fn] = np.where(bad, np.nan, f_fr)
             res.f_cyl[fn] = np.where(bad, np.nan, f_raw - f_fr)
+            res.seal_piston[fn] = np.where(bad, np.nan, sum(hy.seal_load_piston(p_a, p_b, c.area_seal_piston)
+                                                            for c in self._cyl[fn]))
+            res.seal_rod[fn] = np.where(bad, np.nan, sum(hy.seal_load_rod(p_b, c.area_seal_rod) for c in self._cyl[fn]))
+            res.lever_j1[fn], res.lever_j2[fn] = nan.copy(), nan.copy()
             flags |= fflags
 
         # pose: finite and inside the J1/J2 ranges of the machine description
@@ -288,6 +303,10 @@ class StaticModel:
                 # UnreachablePoseError is a ValueError: the chain does not assemble here
                 flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
                 continue
+            levers = lm.function_levers(q)
+            for k, fn in enumerate(lm.functions):
+                if fn in res.lever_j1:
+                    res.lever_j1[fn][i], res.lever_j2[fn][i] = levers[0, k], levers[1, k]
             for fn, cs in self._cyl.items():
                 s = strokes[fn]
                 if not np.isfinite(s) or any(

@@ -274,6 +274,12 @@ class Weigher:
             signals[f"stroke_velocity_{fn}"] = pos[f"stroke_velocity_{fn}"]
             signals[f"f_raw_{fn}"] = np.asarray(st.f_raw[fn])
             signals[f"f_friction_{fn}"] = np.asarray(st.f_friction[fn])
+            signals[f"seal_piston_{fn}"] = np.asarray(st.seal_piston[fn])
+            signals[f"seal_rod_{fn}"] = np.asarray(st.seal_rod[fn])
+            signals[f"lever_j1_{fn}"] = np.asarray(st.lever_j1[fn])
+            signals[f"lever_j2_{fn}"] = np.asarray(st.lever_j2[fn])
+        if est.tq_model is not None:  # the full model gives the joints' torques one by one (eq. 4.42)
+            signals["tq1_model"], signals["tq2_model"] = est.tq_model
         signals["common"] = self._common_batch(signals)
         meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
                 "use_imu": self.use_imu, "friction": self.friction is not None,

@@ -173,6 +173,29 @@ def test_torques_equal_law_of_sines_levers(lm, geo):
         assert r.tq2_meas == pytest.approx(planar.bucket_torque(phi_bm, phi_4, f_bu), rel=1e-9)
 
 
+def test_batch_levers_and_seal_loads_equal_hand_formulas(lm, geo):
+    """The levers and seal loads that the batch result exposes (for the gap diagnosis) are the
+    law-of-sines levers of eqs. 4.14/4.17 and the seal loads of eq. 4.7 / fig. 4.10."""
+    sm = StaticModel(lm, friction=None)
+    poses = random_poses(lm, 6, seed=5)
+    pb, p4 = np.array([p[0] for p in poses]), np.array([p[1] for p in poses])
+    rng = np.random.default_rng(3)
+    p = {k: rng.uniform(0, 150, len(poses)) * BAR for k in ("boom_a", "boom_b", "bucket_a", "bucket_b")}
+    r = sm.torques_batch(pb, p4, p, {"boom": np.zeros(len(poses)), "bucket": np.zeros(len(poses))})
+    for i, (phi_bm, phi_4) in enumerate(poses):
+        h1, tq1_unit, tq2_mag, tq2_unit = levers_thesis(lm, geo, phi_bm, phi_4, lm.solve(phi_bm, phi_4))
+        assert r.lever_j1["boom"][i] == pytest.approx(-h1, rel=1e-9)
+        assert r.lever_j2["bucket"][i] == pytest.approx(tq2_unit, rel=1e-9)
+        assert abs(r.lever_j2["bucket"][i]) == pytest.approx(tq2_mag, rel=1e-9)
+        assert abs(r.lever_j1["bucket"][i]) < 1e-9  # the bucket cylinder sits on the boom
+    for fn in ("boom", "bucket"):
+        cs = lm.spec.cylinders_of(fn)
+        a, b = p[f"{fn}_a"], p[f"{fn}_b"]
+        np.testing.assert_allclose(r.seal_rod[fn], b * sum(c.area_seal_rod for c in cs), rtol=1e-12)
+        np.testing.assert_allclose(r.seal_piston[fn], np.maximum(a, b) * sum(c.area_seal_piston for c in cs),
+                                   rtol=1e-12)
+
+
 # ------------------------------------------------------------------------------ round trip
 
 

@@ -188,3 +188,26 @@ def test_pressure_offsets_of_the_record_are_subtracted(weigher, plant_lift):
     np.testing.assert_allclose(out[ok], ref[ok], rtol=1e-9, atol=1e-6)
     # the offsets move the uncorrected payload by tens of kg: the entry matters
     assert np.nanmedian(np.abs(weigher.run(sub_shifted).mass[ok] - ref[ok])) > 20.0
+
+
+def test_full_model_exposes_per_joint_torques_for_the_diagnosis(plant_lift):
+    """With the full model the result carries TQ1_model and TQ2_model one by one (eq. 4.42), and
+    the diagnosis' residual table gets meaningful per-joint residuals; the reduced model gives
+    only the difference (eq. 4.48)."""
+    from dynweisys.gap.residuals import from_weigh_result
+
+    rec, _ = plant_lift
+    sl = slice(400, 460)
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    full = Weigher(model="full").run(sub)
+    s = full.signals
+    ok = np.isfinite(s["model_difference"])
+    assert ok.sum() > 40
+    np.testing.assert_allclose(s["tq1_model"][ok] - s["tq2_model"][ok], s["model_difference"][ok], rtol=1e-9)
+    # the loader's own weight loads J1 far more than J2
+    assert np.all(np.abs(s["tq1_model"][ok]) > 2 * np.abs(s["tq2_model"][ok]))
+    tab = from_weigh_result(full, 1024.0, sub)
+    assert np.isfinite(tab.tq2_model[ok]).all() and np.any(tab.tq2_model[ok] != 0)
+    for fn in ("boom", "bucket"):
+        assert np.isfinite(tab.lever_j1[fn]).all() and np.isfinite(tab.seal_load_rod[fn]).all()
+    assert "tq1_model" not in Weigher().run(sub).signals

@@ -431,13 +431,16 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
     Returns
     -------
     ResidualTable
-        The Weigher reports only the model's *difference* TQ1_model − TQ2_model: it is stored
-        as ``tq1_model`` with ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are
-        right, while the per-joint ``r_j1``/``r_j2`` are not meaningful. Seal loads come from
-        the recording's pressures with :data:`NOMINAL_SEAL_AREA` (eq. 4.7/4.8: |p_a − p_b|·A,
-        p_b·A; the fitted coefficients absorb the true areas), zero without a recording.
-        Levers are not in the result: force-level columns enter with a constant lever. Rates
-        and accelerations are derived by finite differences.
+        With the full model (``Weigher(model="full")``) the Weigher reports TQ1_model and
+        TQ2_model one by one and ``r_j1``/``r_j2`` are meaningful. The reduced model (eq. 4.48)
+        gives only the *difference* TQ1_model − TQ2_model: it is stored as ``tq1_model`` with
+        ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are right, while the
+        per-joint residuals are not. Seal loads and levers are the static model's
+        (``seal_piston_<fn>``, ``seal_rod_<fn>``, ``lever_j1_<fn>``, ``lever_j2_<fn>``); for an
+        older result without them the seal loads come from the recording's pressures with
+        :data:`NOMINAL_SEAL_AREA` (|p_a − p_b|·A, p_b·A; the fitted coefficients absorb the
+        true areas) and force-level columns enter with a constant lever. Rates and
+        accelerations are derived by finite differences.
     """
     s = result.signals
     n = len(result.time)
@@ -445,7 +448,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
          "payload_true": np.broadcast_to(np.asarray(payload, float), (n,)).copy(),
          "payload_est": np.asarray(result.mass, float),
          "tq1_meas": s["tq1_meas"], "tq2_meas": s["tq2_meas"],
-         "tq1_model": s["model_difference"], "tq2_model": np.zeros(n),
+         "tq1_model": s.get("tq1_model", s["model_difference"]),
+         "tq2_model": s.get("tq2_model", np.zeros(n)),
          "denominator": s["denominator"], "phi_bm": s["phi_bm"], "phi_4": s["phi_4"],
          "tilt": np.nan_to_num(np.asarray(s.get("tilt", np.zeros(n)), float))}
     for k, v in s.items():
@@ -453,13 +457,17 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d["v_" + k[len("stroke_velocity_"):]] = v
         elif k.startswith("stroke_"):
             d[k] = v
+        elif k.startswith(("lever_j1_", "lever_j2_")):
+            d[k] = _filled_nan(np.asarray(v, float))  # levers are smooth in the pose
+        elif k.startswith(("seal_piston_", "seal_rod_")):
+            d[k] = np.nan_to_num(np.asarray(v, float))
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
                 d[k] = np.asarray(v, float)
         for fn in [k[2:] for k in d if k.startswith("v_")]:
             pa, pb = d.get(f"p_{fn}_a"), d.get(f"p_{fn}_b")
-            if pa is not None and pb is not None:
+            if pa is not None and pb is not None and f"seal_piston_{fn}" not in d:
                 # eq. 4.7/4.8 with a nominal seal area: the coefficients absorb the true area
                 d[f"seal_piston_{fn}"] = np.nan_to_num(np.abs(pa - pb)) * NOMINAL_SEAL_AREA
                 d[f"seal_rod_{fn}"] = np.nan_to_num(pb) * NOMINAL_SEAL_AREA
