@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ._vec import cross as _cross
 from .flags import SampleFlag
 from .model import GRAVITY, LoaderModel, UnreachablePoseError
 from .position import ImuCorrection, transfer_acceleration
@@ -251,8 +252,13 @@ class ChainGeometry:
 
     @classmethod
     def from_loader(cls, lm: LoaderModel) -> ChainGeometry:
-        """From a :class:`~dynweisys.model.LoaderModel` (its fixed-base model)."""
-        return cls.from_model(lm.model, lm.spec.j1, lm.spec.j2)
+        """From a :class:`~dynweisys.model.LoaderModel` (its fixed-base model); computed once per
+        model and kept on it (the geometry is that of the nominal description)."""
+        cached = lm.__dict__.get("_chain_geometry")
+        if cached is None or not isinstance(cached, cls):
+            cached = cls.from_model(lm.model, lm.spec.j1, lm.spec.j2)
+            lm.__dict__["_chain_geometry"] = cached
+        return cached
 
     def rotation_1(self, phi_1) -> np.ndarray:
         """Body-1 axes → base axes at J1 angle φ (R_y(φ_BM) for the loader)."""
@@ -294,10 +300,10 @@ def boom_motion_from_base(chain: ChainGeometry, base: BaseMotion, phi_1, dphi_1,
     dphi_1, ddphi_1 = _v(dphi_1)[..., None], _v(ddphi_1)[..., None]
     f, w, dw = base.specific_force, base.omega, base.domega
     p = chain.p1
-    f1 = _rot_t(R, f + np.cross(dw, p) + np.cross(w, np.cross(w, p)))
+    f1 = _rot_t(R, f + _cross(dw, p) + _cross(w, _cross(w, p)))
     w2 = _rot_t(R, w)
     rel = dphi_1 * chain.a1
-    return BoomMotion(f1, w2 + rel, _rot_t(R, dw) + ddphi_1 * chain.a1 + np.cross(w2, rel))
+    return BoomMotion(f1, w2 + rel, _rot_t(R, dw) + ddphi_1 * chain.a1 + _cross(w2, rel))
 
 
 def base_motion_from_boom(chain: ChainGeometry, boom: BoomMotion, phi_1, dphi_1, ddphi_1) -> BaseMotion:
@@ -312,9 +318,9 @@ def base_motion_from_boom(chain: ChainGeometry, boom: BoomMotion, phi_1, dphi_1,
     dphi_1, ddphi_1 = _v(dphi_1)[..., None], _v(ddphi_1)[..., None]
     rel = dphi_1 * chain.a1
     w = _rot(R, boom.omega - rel)
-    dw = _rot(R, boom.domega - ddphi_1 * chain.a1 - np.cross(boom.omega, rel))
+    dw = _rot(R, boom.domega - ddphi_1 * chain.a1 - _cross(boom.omega, rel))
     p = chain.p1
-    f = _rot(R, boom.specific_force) - np.cross(dw, p) - np.cross(w, np.cross(w, p))
+    f = _rot(R, boom.specific_force) - _cross(dw, p) - _cross(w, _cross(w, p))
     return BaseMotion(f, w, dw)
 
 

@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._vec import cross as _cross
 from .dynamics import (
     BaseMotion,
     BoomMotion,
@@ -109,14 +110,14 @@ def tool_point_specific_force(boom: BoomMotion, r_n, R_4, dphi_4, ddphi_4, r_poi
     w, dw = _v(boom.omega), _v(boom.domega)
     wr = _v(dphi_4)[..., None] * a
     dwr = _v(ddphi_4)[..., None] * a
-    return (_v(boom.specific_force) + np.cross(w, np.cross(w, d)) + np.cross(dw, d)
-            + 2.0 * np.cross(w, np.cross(wr, c)) + np.cross(wr, np.cross(wr, c)) + np.cross(dwr, c))
+    return (_v(boom.specific_force) + _cross(w, _cross(w, d)) + _cross(dw, d)
+            + 2.0 * _cross(w, _cross(wr, c)) + _cross(wr, _cross(wr, c)) + _cross(dwr, c))
 
 
 def _core(tq1_meas, tq2_meas, model_difference, r_n, f_l, axis, tare, min_den):
     r_n, f_l, axis = _v(r_n), _v(f_l), _v(axis)
     num = (_v(tq1_meas) - _v(tq2_meas)) - _v(model_difference)
-    den = np.cross(r_n, f_l) @ axis
+    den = _cross(r_n, f_l) @ axis
     thr = min_denominator(r_n) if min_den is None else float(min_den)
     with np.errstate(divide="ignore", invalid="ignore"):
         m = num / den - tare

@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dynweisys._vec import cross as _cross
 from dynweisys.flags import SampleFlag
 
 __all__ = [
@@ -167,7 +168,7 @@ def transfer_acceleration(a_s, omega, domega, r_from, r_to) -> np.ndarray:
     """
     a_s, w, dw = (np.asarray(x, dtype=float) for x in (a_s, omega, domega))
     d = np.asarray(r_to, dtype=float) - np.asarray(r_from, dtype=float)
-    return a_s + np.cross(w, np.cross(w, d)) + np.cross(dw, d)
+    return a_s + _cross(w, _cross(w, d)) + _cross(dw, d)
 
 
 def transfer_across_joint(a_s, omega_s, domega_s, r_s, r_joint, phi, dphi, ddphi, r_t) -> np.ndarray:
