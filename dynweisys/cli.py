@@ -189,6 +189,19 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
+    if args.gap == "fake":
+        from .gap.harness import benchmark_main
+
+        benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10)
+        return 0
+    if args.gap == "plant":
+        from .gap.harness import plant_benchmark_main
+
+        effects = ["seal_friction", "imu_misalignment", "extra_boom_mass", "sensor_time_lag"] if args.quick else None
+        plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3,
+                             pairs=() if args.quick else (("seal_friction", "imu_scale"),
+                                                          ("extra_boom_mass", "sensor_time_lag")))
+        return 0
     from .benchmark import run_benchmark
 
     run_benchmark(out_dir=args.output, quick=args.quick, seed=args.seed)
@@ -263,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", default="benchmark_out", type=Path)
     s.add_argument("--quick", action="store_true", help="a small version (minutes)")
     s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--gap", choices=("fake", "plant"), default=None,
+                   help="instead: the withheld-effect benchmark of the gap diagnosis (issue #9) on the fake "
+                        "plant (a minute) or on the real plant (about a minute per run)")
     s.set_defaults(func=_cmd_benchmark)
     return p
 

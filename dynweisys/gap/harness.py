@@ -51,6 +51,7 @@ __all__ = [
     "BenchmarkResult",
     "run_benchmark",
     "benchmark_main",
+    "plant_benchmark_main",
 ]
 
 #: Benchmark targets (fractions).
@@ -245,7 +246,8 @@ def fake_plant(duration: float = 60.0, n_recordings: int = 3, rate: float = 100.
     return simulate, weigh
 
 
-def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) -> Callable:
+def plant_simulator(scenario_factory: Callable | None = None, background: Sequence[str] = (),
+                    **plant_kwargs) -> Callable:
     """``simulate(effects, magnitude, seed)`` running the plant (:mod:`dynweisys.sim`).
 
     ``magnitude`` in [0, 1] places every parameter of the switched-on effects in the
@@ -260,6 +262,9 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
         loaded cycle: with one payload only, payload-proportional and pose-only signatures
         cannot be told apart); default :func:`dynweisys.sim.scenarios.working_cycle`. A list
         gives a list of ``(Recording, GroundTruth)``.
+    background : sequence of str
+        Effects always on at their default magnitudes (e.g. ``("imu_noise",)``: realistic
+        sensor noise under every run); they are not candidates the run is scored on.
     **plant_kwargs
         Passed to :class:`dynweisys.sim.plant.Plant`.
     """
@@ -270,7 +275,7 @@ def plant_simulator(scenario_factory: Callable | None = None, **plant_kwargs) ->
         from dynweisys.sim.plant import Plant
 
         u = float(np.clip(magnitude, 0.0, 1.0))
-        pe = PlantEffects()
+        pe = PlantEffects().enable(*background) if background else PlantEffects()
         for name in effects:
             vals = {}
             for p in get_effect(name).parameters:
@@ -488,9 +493,12 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
     """
     if simulate is None or weigh is None:
         simulate, weigh = fake_plant()
+    t0 = _time.perf_counter()
     res = run_benchmark(simulate, weigh, effects=effects, runs_per_effect=runs_per_effect,
                         pairs=pairs, n_null=n_null, seed=seed, **kwargs)
     s = res.summary()
+    print_fn(f"{len(res.runs)} runs in {_time.perf_counter() - t0:.0f} s"
+             + (f"; baseline correction: {', '.join(res.baseline)}" if res.baseline else ""))
     print_fn(f"{'metric':<12} {'value':>7} {'target':>7}  ok")
     for k, target in TARGETS.items():
         v = s[k]
@@ -503,6 +511,28 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
         if cells:
             print_fn(f"  {a:<22} {cells}")
     return s
+
+
+def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
+                         pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
+                         baseline_runs: int = 2, print_fn: Callable = print) -> dict[str, float]:
+    """The withheld-effect benchmark on the real plant (long: about a minute per run).
+
+    Each run simulates an empty and a 1024-kg working cycle of the reference loader with IMU noise
+    always on and the withheld effect(s) at a magnitude drawn in the registry's range (0.3…1 of
+    the way from its low to its high end), weighs them with the nominal Weigher, and diagnoses
+    them after the baseline correction of ``baseline_runs`` no-effect runs.
+    """
+    from dynweisys.sim.scenarios import working_cycle
+
+    def scenarios(seed):
+        return [working_cycle(payload_mass=0.0, cycles=1, travel_time=3.0, seed=seed),
+                working_cycle(payload_mass=1024.0, cycles=1, travel_time=3.0, seed=seed + 1)]
+
+    simulate = plant_simulator(scenarios, background=("imu_noise",))
+    return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
+                          pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
+                          baseline_runs=baseline_runs, print_fn=print_fn)
 
 
 if __name__ == "__main__":  # pragma: no cover
