@@ -1,4 +1,10 @@
-"""Make the reference calibration record ``calibration/jd683_nsl.toml`` from simulated manoeuvres.
+"""Make a machine's calibration record ``calibration/<machine>.toml`` from simulated manoeuvres.
+
+Default machine: the reference loader (``calibration/jd683_nsl.toml``); ``--machine URDF`` runs the
+same chain on any machine description (e.g. ``urdf/wheel_loader_zbar.urdf``). Every
+machine-specific number comes from the description: the test weight is a fixed fraction of the
+rated capacity (the thesis' 1024 kg on the JD 683's 2000 kg), the poses and the common-system
+stroke point are fractions of the stroke ranges.
 
 The plant (:mod:`dynweisys.sim`) plays "the real machine" with every realistic effect and the
 as-built perturbation on and sensor noise on; this script is the operator: it drives the
@@ -13,12 +19,14 @@ Order (each step uses the previous ones): pressure-sensor zero (depressurised li
 friction with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with
 a 1024-kg test weight, the second seal-load level that separates k1..k3) → line drop with that
 friction → friction again → reduced model with friction and line drop compensated (4.6.2–4.6.4)
-→ common system (A.7).
+→ common system (A.7) → time lag (2.5: the pressure delay that aligns the pressures with the CAN
+IMUs, weighed with the record of the previous steps on the empty speed runs).
 
 Usage::
 
-    python scripts/make_reference_calibration.py [--out calibration/jd683_nsl.toml]
-        [--work /tmp/jd683_calibration] [--seed 1] [--jobs 2] [--reuse]
+    python scripts/make_reference_calibration.py [--machine urdf/jd683_nsl.urdf]
+        [--out calibration/<machine>.toml] [--work /tmp/<machine>_calibration] [--seed 1]
+        [--jobs 2] [--reuse] [--no-compare]
 """
 
 from __future__ import annotations
@@ -39,31 +47,65 @@ from dynweisys.calibration.procedures import (
     LineDropCalibration,
     PressureOffsetCalibration,
     ReducedModelCalibration,
+    TimeLagCalibration,
     build_record,
 )
-from dynweisys.machine import read_machine_spec, reference_urdf
+from dynweisys.machine import MachineSpec, read_machine_spec, reference_urdf
 from dynweisys.model import LoaderModel
 from dynweisys.recording import load_ground_truth, load_recording, save_ground_truth, save_recording
 
-#: Known test weights of the common-system calibration [kg] (thesis A.7: 0 and 1024 kg).
-COMMON_PAYLOADS = (0.0, 1024.0)
-#: Test weight of the loaded friction movements [kg].
-FRICTION_PAYLOAD = 1024.0
+#: The known test weight as a fraction of the rated capacity (thesis A.7 and 4.1.2.2: 1024 kg on the
+#: JD 683's 2000 kg); used for the common-system lifts (with the empty loader) and the loaded
+#: friction movements.
+TEST_WEIGHT_FRACTION = 0.512
+#: Stroke point of the common-system calibration as fractions of the boom's and the bucket's stroke
+#: ranges (thesis A.7: 1.167 m and 1.202 m on the JD 683).
+COMMON_STROKE_FRACTIONS = (0.4345, 0.1264)
 #: Static poses (boom, bucket) as fractions of the stroke range; 0/1 are the end stops (margin 0).
 POSES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.3, 0.3), (0.5, 0.7), (0.7, 0.4),
          (0.4, 0.9), (0.6, 0.1))
+#: Known pressure in the relieved lines of the second zero recording [Pa] (5 bar, reference gauge).
+REFERENCE_PRESSURE = 5.0e5
 DWELL = 4.0  # [s] per static pose
 SETTLE = 1.5  # [s] left out after arriving at a pose
 
 
+# ------------------------------------------------------------------------------------ machine
+def _urdf(machine) -> Path:
+    return Path(machine) if machine is not None else reference_urdf()
+
+
+def known_test_weight(spec: MachineSpec) -> float:
+    """The known test weight [kg]: TEST_WEIGHT_FRACTION of the rated capacity, to 1 kg."""
+    if not math.isfinite(spec.capacity):
+        raise ValueError(f"{spec.urdf_path}: the machine declares no capacity (<machine capacity=...>)")
+    return float(round(TEST_WEIGHT_FRACTION * spec.capacity))
+
+
+def common_payloads(spec: MachineSpec) -> tuple[float, float]:
+    """Known payloads of the common-system lifts [kg]: the empty loader and the test weight."""
+    return (0.0, known_test_weight(spec))
+
+
+def common_strokes(spec: MachineSpec) -> tuple[float, float]:
+    """Boom and bucket strokes [m] of the common-system point (COMMON_STROKE_FRACTIONS)."""
+    out = []
+    for fn, frac in zip(spec.functions[:2], COMMON_STROKE_FRACTIONS, strict=True):
+        c = spec.cylinders_of(fn)[0]
+        out.append(round(c.stroke_min + frac * (c.stroke_max - c.stroke_min), 4))
+    return out[0], out[1]
+
+
 # ------------------------------------------------------------------------------------ manoeuvres
-def _scenarios(seed: int) -> dict:
+def _scenarios(seed: int, machine=None) -> dict:
     """The calibration manoeuvres: name → (Scenario, extra operator notes)."""
     from dynweisys.sim import scenarios as S
     from dynweisys.sim.mechanics import known_weight, no_payload
 
-    m = read_machine_spec(reference_urdf())
+    urdf = _urdf(machine)
+    m = read_machine_spec(urdf)
     fb, fk = m.functions[0], m.functions[1]
+    test_mass = known_test_weight(m)
     out = {}
     # static poses for the IMUs; the cylinders go onto their end stops (margin 0)
     b = S.ScenarioBuilder(m, {fb: POSES[0][0], fk: POSES[0][1]}, margin=0.0)
@@ -75,8 +117,8 @@ def _scenarios(seed: int) -> dict:
         windows.append((b.t - DWELL + SETTLE, b.t))
     out["imu_poses"] = (b.build("imu_poses", payload=no_payload(), seed=seed,
                                 description="calibration: static poses incl. end stops"), {"windows": windows})
-    out["boom_slow"] = (S.calibration_slow_boom(seed=seed), {})
-    out["boom_speeds"] = (S.calibration_speeds(seed=seed), {})
+    out["boom_slow"] = (S.calibration_slow_boom(seed=seed, urdf_path=urdf), {})
+    out["boom_speeds"] = (S.calibration_speeds(seed=seed, urdf_path=urdf), {})
     b = S.ScenarioBuilder(m, {fb: 0.45, fk: 0.15})
     b.hold(2.0)
     for v in (0.015, 0.03, 0.06, 0.10):
@@ -88,10 +130,10 @@ def _scenarios(seed: int) -> dict:
     b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.15})
     b.hold(2.0).move(0.015, **{fb: 0.7}).hold(1.5).move(0.015, **{fb: 0.1}).hold(1.5)
     b.move(0.05, **{fk: 0.45}).hold(1.5).move(0.015, **{fk: 0.85}).hold(1.5).move(0.015, **{fk: 0.45}).hold(1.0)
-    out["loaded_slow"] = (b.build("loaded_slow", payload=known_weight(FRICTION_PAYLOAD), seed=seed,
-                                  description=f"calibration: slow boom and bucket up/down with {FRICTION_PAYLOAD:.0f} kg"),
-                          {"load_case": f"{FRICTION_PAYLOAD:.0f}kg"})
-    for mass in COMMON_PAYLOADS:
+    out["loaded_slow"] = (b.build("loaded_slow", payload=known_weight(test_mass), seed=seed,
+                                  description=f"calibration: slow boom and bucket up/down with {test_mass:.0f} kg"),
+                          {"load_case": f"{test_mass:.0f}kg"})
+    for mass in common_payloads(m):
         b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.13})
         b.hold(2.0).move(0.05, **{fb: 0.7}).hold(1.0)
         pay = known_weight(mass) if mass > 0 else no_payload()
@@ -102,13 +144,13 @@ def _scenarios(seed: int) -> dict:
 
 
 def _simulate_one(args) -> tuple[str, float]:
-    name, seed, work = args
+    name, seed, work, machine = args
     from dynweisys.sim import scenarios as S
     from dynweisys.sim.plant import Plant
 
-    sc, notes = _scenarios(seed)[name]
+    sc, notes = _scenarios(seed, machine)[name]
     eff = S.resolve_effects("realistic")
-    plant = Plant(None, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=seed)
+    plant = Plant(machine, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=seed)
     t0 = time.perf_counter()
     rec, truth = plant.run(sc, progress=False)
     rec.meta.update({"name": name, **{k: v for k, v in notes.items() if k != "windows"}})
@@ -118,7 +160,7 @@ def _simulate_one(args) -> tuple[str, float]:
     return name, time.perf_counter() - t0
 
 
-def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0) -> None:
+def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0, machine=None) -> None:
     """The sensors' zero reading: engine off, lines relieved (every chamber at 0 bar gauge).
 
     The plant has no depressurised state, so the operator's zero recording is the plant's own
@@ -128,21 +170,27 @@ def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0) -> None:
     from dynweisys.sim import scenarios as S
     from dynweisys.sim.plant import Plant
 
-    plant = Plant(None, effects=S.resolve_effects("realistic"), seed=seed)
+    plant = Plant(machine, effects=S.resolve_effects("realistic"), seed=seed)
     t = np.arange(0.0, duration, 0.001)
     t_out = np.arange(0.0, duration - 0.05, 0.01)
     ch = {k: s.measure(t, np.zeros_like(t), t_out=t_out) for k, s in plant.pressure_sensors.items()}
     save_recording(Recording(t_out, ch, meta={"name": "pressure_zero", "sample_rate": 100.0}), work / "pressure_zero")
+    # the same relieved lines at a known pressure (hand pump + reference gauge): a negative zero
+    # offset is clipped at 0 bar by the sensors' range, not at REFERENCE_PRESSURE
+    ch = {k: s.measure(t, np.full_like(t, REFERENCE_PRESSURE), t_out=t_out) for k, s in plant.pressure_sensors.items()}
+    save_recording(Recording(t_out, ch, meta={"name": "pressure_ref", "sample_rate": 100.0,
+                                              "reference_pressure": REFERENCE_PRESSURE}), work / "pressure_ref")
 
 
-def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False) -> None:
+def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False, machine=None) -> None:
     """Run the calibration manoeuvres on the plant (realistic effects) into ``work``."""
     work.mkdir(parents=True, exist_ok=True)
-    if not (reuse and (work / "pressure_zero.csv").is_file()):
-        simulate_zero(work, seed)
-    todo = [n for n in _scenarios(seed) if not (reuse and (work / f"{n}.csv").is_file())]
+    machine = str(_urdf(machine))
+    if not (reuse and (work / "pressure_zero.csv").is_file() and (work / "pressure_ref.csv").is_file()):
+        simulate_zero(work, seed, machine=machine)
+    todo = [n for n in _scenarios(seed, machine) if not (reuse and (work / f"{n}.csv").is_file())]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
-        for name, wall in ex.map(_simulate_one, [(n, seed, str(work)) for n in todo]):
+        for name, wall in ex.map(_simulate_one, [(n, seed, str(work), machine) for n in todo]):
             print(f"simulated {name} in {wall:.0f} s", flush=True)
 
 
@@ -169,9 +217,9 @@ def static_pose_recordings(work: Path, lm: LoaderModel) -> list:
     return out
 
 
-def calibrate(work: Path, plots: Path | None = None) -> dict:
+def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     """Run the procedures on the recordings in ``work``; returns the fitted procedures."""
-    lm = LoaderModel()
+    lm = LoaderModel(_urdf(machine))
     rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow")}
     for n in rec:
         rec[n].meta["name"] = n
@@ -180,7 +228,7 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     # vibration they trade off against offsets and mounting angles and made φ_BM worse)
     imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=False).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
-    po = PressureOffsetCalibration(machine=lm).fit(load_recording(work / "pressure_zero"))
+    po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n) for n in ("pressure_zero", "pressure_ref")])
     off = po.offsets_
     ld = LineDropCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off).fit(rec["boom_speeds"])
     moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"]]
@@ -193,11 +241,16 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
     # (compare_with_truth reports both variants)
     red = ReducedModelCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
                                   line_drop=ld.line_drop_, pressure_offsets=off).fit(rec["boom_slow"])
-    commons = [load_recording(work / f"common_{m:.0f}kg") for m in COMMON_PAYLOADS]
-    com = CommonSystemCalibration(machine=lm, stroke_boom=1.167, stroke_bucket=1.202,  # thesis A.7
+    payloads = common_payloads(lm.spec)
+    commons = [load_recording(work / f"common_{m:.0f}kg") for m in payloads]
+    s_bm, s_bu = common_strokes(lm.spec)
+    com = CommonSystemCalibration(machine=lm, stroke_boom=s_bm, stroke_bucket=s_bu,  # thesis A.7
                                  imu_corrections=corr, pressure_offsets=off).fit(
-        commons, payloads=list(COMMON_PAYLOADS))
+        commons, payloads=list(payloads))
     procs = {"pressure_offsets": po, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
+    # time alignment (2.5) last: it weighs the empty speed runs with the record of the steps above
+    partial = build_record(lm.spec.name, procs.values())
+    procs["time_lag"] = TimeLagCalibration(machine=lm, payload=0.0, calibration=partial).fit([rec["boom_speeds"]])
     if plots is not None:
         for k, p in procs.items():
             p.plot(plots / f"{k}.png")
@@ -205,11 +258,14 @@ def calibrate(work: Path, plots: Path | None = None) -> dict:
 
 
 # ------------------------------------------------------------------------------------ evaluation
-def _as_built_urdf(meta: dict, path: Path) -> Path:
+def _as_built_urdf(meta: dict, path: Path, machine=None) -> Path:
     """The plant's as-built machine description (link masses, CoGs, valve) from the truth meta."""
     import xml.etree.ElementTree as ET
 
-    tree = ET.parse(reference_urdf())
+    urdf = _urdf(machine)
+    spec = read_machine_spec(urdf)
+    tree = ET.parse(urdf)
+    boom_link = next(j.find("child").get("link") for j in tree.getroot().iter("joint") if j.get("name") == spec.j1)
     draw = meta["as_built_draw"]
     for link in tree.getroot().iter("link"):
         d = draw["links"].get(link.get("name"))
@@ -219,7 +275,7 @@ def _as_built_urdf(meta: dict, path: Path) -> Path:
         m_el, o_el = inert.find("mass"), inert.find("origin")
         m = float(m_el.get("value")) * d["mass_factor"]
         xyz = np.array([float(v) for v in o_el.get("xyz").split()]) + np.array(d["cog_offset"])
-        if link.get("name") == "boom" and "valve" in draw:
+        if link.get("name") == boom_link and "valve" in draw:
             mv, pv = draw["valve"]["mass"], np.array(draw["valve"]["position_k3"])
             xyz = (m * xyz + mv * pv) / (m + mv)
             m += mv
@@ -229,11 +285,12 @@ def _as_built_urdf(meta: dict, path: Path) -> Path:
     return path
 
 
-def compare_with_truth(work: Path, procs: dict) -> dict:
+def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
     """Fitted values against the plant's truth (for the report; not part of the calibration)."""
     out = {}
+    urdf = _urdf(machine)
     tr = load_ground_truth(work / "boom_slow")
-    lm_true = LoaderModel(_as_built_urdf(tr.meta, work / "as_built.urdf"))
+    lm_true = LoaderModel(_as_built_urdf(tr.meta, work / "as_built.urdf", urdf))
     idx = np.arange(0, len(tr), 200)
     r_true = np.mean([lm_true.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0)
     red = procs["reduced_model"]
@@ -241,7 +298,7 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     out["r_cog_sum_true"] = r_true.tolist()
     out["r_cog_sum_fit"] = red.r_cog_sum_.tolist()
     out["m_r_error_mm"] = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_true.m_sum * r_true) / lm_true.m_sum)
-    lm = LoaderModel()
+    lm = LoaderModel(urdf)
     slow = load_recording(work / "boom_slow")
     corr = procs["imu"].corrections_
     fc = procs["friction"].coefficients_
@@ -254,7 +311,7 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
                                     **kw).fit(slow)
         out[f"r_error_mm_{label}"] = float(1e3 * np.linalg.norm(e.r_cog_sum_ - r_true))
     imu_true = tr.meta["imu_params"]
-    spec = read_machine_spec(reference_urdf())
+    spec = lm.spec
     out["imu"] = {}
     for s in spec.imus:
         c = procs["imu"].corrections_[s.name]
@@ -266,8 +323,9 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
                               "scale_true": [1 / (1 + p["accel_scale"][0]), 1 / (1 + p["accel_scale"][2])]}
     tr2 = load_ground_truth(work / "boom_speeds")
     ld = procs["line_drop"]
-    v = tr2["stroke_rate_boom_cyl_l"]
-    dpb = tr2["p_boom_b_chamber"] - tr2["p_boom_b_sensor_true"]
+    fb = spec.functions[0]
+    v = tr2[f"stroke_rate_{spec.cylinders_of(fb)[0].name}"]
+    dpb = tr2[f"p_{fb}_b_chamber"] - tr2[f"p_{fb}_b_sensor_true"]
     rows = []
     for vf, dpf in zip(ld.speeds_, ld.dp_b_, strict=True):
         sel = np.abs(v - vf) < 0.2 * vf
@@ -277,30 +335,41 @@ def compare_with_truth(work: Path, procs: dict) -> dict:
     out["common_system"] = {"a": procs["common_system"].a_, "b": procs["common_system"].b_}
     out["pressure_offsets"] = {"fit": procs["pressure_offsets"].offsets_,
                                "true": {k: v["offset"] for k, v in tr.meta["pressure_sensor_params"].items()}}
+    if "time_lag" in procs:
+        tl = procs["time_lag"]
+        out["time_lag"] = {"delay_fit": tl.delay_, "spread_at_best_kg": tl.report_["spread_at_best_kg"],
+                           "spread_at_zero_kg": tl.report_["spread_at_zero_kg"]}
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default="calibration/jd683_nsl.toml")
-    ap.add_argument("--work", default="/tmp/jd683_calibration")
+    ap.add_argument("--machine", default=None, help="machine description (URDF); default the reference loader")
+    ap.add_argument("--out", default=None, help="calibration record; default calibration/<machine name>.toml")
+    ap.add_argument("--work", default=None, help="recordings; default /tmp/<machine name>_calibration")
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--reuse", action="store_true", help="reuse recordings already in --work")
     ap.add_argument("--no-compare", action="store_true")
     a = ap.parse_args(argv)
-    work = Path(a.work)
-    simulate(work, a.seed, a.jobs, a.reuse)
-    procs = calibrate(work, plots=work)
-    notes = (f"Reference calibration of the simulated JD 683 NSL (dynweisys.sim, realistic effects, "
-             f"as-built perturbation, seed {a.seed}); made by scripts/make_reference_calibration.py")
-    record = build_record("jd683_nsl", procs.values(), notes=notes)
-    record.to_toml(a.out)
-    print(f"wrote {a.out}")
+    urdf = _urdf(a.machine)
+    spec = read_machine_spec(urdf)
+    out = Path(a.out) if a.out is not None else Path("calibration") / f"{spec.name}.toml"
+    work = Path(a.work) if a.work is not None else Path("/tmp") / f"{spec.name}_calibration"
+    simulate(work, a.seed, a.jobs, a.reuse, machine=urdf)
+    procs = calibrate(work, plots=work, machine=urdf)
+    what = "Reference calibration of the simulated JD 683 NSL" if urdf.resolve() == reference_urdf().resolve() \
+        else f"Calibration of the simulated {spec.name} ({urdf.name})"
+    notes = (f"{what} (dynweisys.sim, realistic effects, as-built perturbation, seed {a.seed}; test weight "
+             f"{known_test_weight(spec):.0f} kg); made by scripts/make_reference_calibration.py")
+    record = build_record(spec.name, procs.values(), notes=notes)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    record.to_toml(out)
+    print(f"wrote {out}")
     for k, p in procs.items():
         print(k, {n: v for n, v in p.to_entry().values.items()}, "warnings:", p.report_["warnings"])
     if not a.no_compare:
-        print(json.dumps(compare_with_truth(work, procs), indent=1))
+        print(json.dumps(compare_with_truth(work, procs, urdf), indent=1))
     return 0
 
 
