@@ -182,7 +182,15 @@ class SealFrictionParams:
     bristle_stiffness : float
         σ0 [N/m]: pre-sliding displacement F_C/σ0 of tens of micrometres.
     bristle_damping : float
-        σ1 [N s/m].
+        σ1 [N s/m]. The plant applies the friction force explicitly (computed from the
+        previous step's velocity), so σ1 acts like an explicit damper on the stroke and is
+        stable only while σ1 dt < 2 m_eff. At σ1 = 1e5 and dt = 1 ms the bucket stroke of the
+        empty loader, or of any loader with ``elastic_deflection`` (light compliant-hinge
+        bodies), chattered with a period of two steps (±0.017 m/s stroke rate, ±600 N friction,
+        ±6 m/s² at the tool-carrier IMU S4, aliased by the 2-step true-signal buffer into a
+        slowly varying S4 offset and up to 16° of φ_4 error in the position detection). 1e3
+        removes it (checked down to the empty loader); the thesis gives no value (it fits only
+        the steady-state level, 4.1.2.2), and σ1 does not act in steady sliding.
     damping_velocity : float
         ẋ_d for fading σ1 [m/s].
     rod_asymmetry : float
@@ -211,7 +219,7 @@ class SealFrictionParams:
     stribeck_exponent: float = 2.0
     viscous: float = 2000.0
     bristle_stiffness: float = 4.0e7
-    bristle_damping: float = 1.0e5
+    bristle_damping: float = 1.0e3
     damping_velocity: float = 0.005
     rod_asymmetry: float = 0.0
     direction_velocity: float = 1.0e-3
