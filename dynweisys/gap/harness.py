@@ -515,19 +515,21 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
 
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
                          pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
-                         baseline_runs: int = 2, print_fn: Callable = print) -> dict[str, float]:
+                         baseline_runs: int = 2, cycles: int = 2, print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
-    Each run simulates an empty and a 1024-kg working cycle of the reference loader with IMU noise
-    always on and the withheld effect(s) at a magnitude drawn in the registry's range (0.3…1 of
-    the way from its low to its high end), weighs them with the nominal Weigher, and diagnoses
-    them after the baseline correction of ``baseline_runs`` no-effect runs.
+    Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
+    loader with IMU noise always on and the withheld effect(s) at a magnitude drawn in the
+    registry's range (0.3…1 of the way from its low to its high end), weighs them with the
+    nominal Weigher, and diagnoses them after the baseline correction of ``baseline_runs``
+    no-effect runs. Two cycles each give ≈ 12 blocks of 10 s: the sign-flip test over B blocks
+    cannot go below p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
     """
     from dynweisys.sim.scenarios import working_cycle
 
     def scenarios(seed):
-        return [working_cycle(payload_mass=0.0, cycles=1, travel_time=3.0, seed=seed),
-                working_cycle(payload_mass=1024.0, cycles=1, travel_time=3.0, seed=seed + 1)]
+        return [working_cycle(payload_mass=0.0, cycles=cycles, travel_time=3.0, seed=seed),
+                working_cycle(payload_mass=1024.0, cycles=cycles, travel_time=3.0, seed=seed + 1)]
 
     simulate = plant_simulator(scenarios, background=("imu_noise",))
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
