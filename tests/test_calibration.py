@@ -591,32 +591,7 @@ def test_plant_friction_held_out(plant_calibration):
     assert est.score(held) >= 0.80
 
 
-@pytest.mark.slow
-@_SLOW
-def test_plant_reduced_model(plant_calibration):
-    """m_Sum·r_cogSum against the as-built machine (the plant's load-sensing pump, seed 1).
-    Measured: 43 mm (friction-compensated) / 42 mm (thesis' uncompensated mean) with the sensor
-    zero of PressureOffsetCalibration, 66 mm without it. The rest is mostly the rod-side sensor's
-    negative zero offset (−0.69 bar), which its 0-bar range clip hides from the zero recording
-    (32 mm with no sensor errors at all); with the true seal friction removed from the chamber
-    pressures the fit is within 19 mm."""
-    *_, cmp = plant_calibration
-    assert cmp["m_r_error_mm"] < 80.0
-    if cmp["m_r_error_mm"] >= 30.0:
-        pytest.xfail(f"merged CoG {cmp['m_r_error_mm']:.0f} mm off (bar 30 mm): a negative pressure-sensor "
-                     "zero offset is clipped in the zero recording")
-
-
-@pytest.mark.slow
-@_SLOW
-def test_plant_line_drop(plant_calibration):
-    """Δp_B per speed against the plant's chamber−sensor difference: measured 16-22 % high, the
-    viscous seal friction (∝ v, like the laminar drop) is not separable from pressures alone."""
-    *_, cmp = plant_calibration
-    for row in cmp["line_drop"]:
-        assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=0.30)
-    if any(abs(r["dp_b_fit"] / r["dp_b_true"] - 1) > 0.10 for r in cmp["line_drop"]):
-        pytest.xfail("line drop > 10 % off: viscous friction absorbed (A.24 assumes equal friction)")
+# the plant-level bars of issue #7 (merged CoG, IMU, line drop, sensor zero): tests/test_calibration_plant.py
 
 
 # ---------------------------------------------------------------- time lag (2.5), on the plant

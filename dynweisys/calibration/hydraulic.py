@@ -65,7 +65,7 @@ def _group_key(kin, fn: str, box: np.ndarray, tol: float) -> tuple:
 
 # =============================================================================================
 class PressureOffsetCalibration(CalibrationProcedure):
-    """Zero offsets of the pressure sensors from a recording of the depressurised hydraulics.
+    """Zero offsets of the pressure sensors from recordings of the depressurised hydraulics.
 
     Not a procedure of the thesis, but the first one of any pressure-based scale: with the
     engine off and the lines relieved (valve floated, the loader resting on the ground or on its
@@ -73,12 +73,20 @@ class PressureOffsetCalibration(CalibrationProcedure):
     raw force by ΔpA·A_A (eq. 4.3), i.e. ≈ 0.35 bar ≈ 350 N on the reference boom — several
     per cent of the empty loader's torque and so of r_cogSum (4.6.2).
 
+    A sensor whose range starts at 0 bar clips a *negative* offset: at 0 bar it reads 0, and the
+    offset cannot be seen. The operator then adds a recording with a small known pressure in the
+    relieved lines (a hand pump and a reference gauge, ``meta['reference_pressure']`` [Pa] or
+    ``fit(..., reference_pressures=...)``); a channel's offset is its reading minus the reference
+    pressure, from the recordings in which it is not clipped (with two or more reference levels,
+    reading = (1 + gain) p_ref + offset is fitted by least squares and the gain reported).
+
     Parameters
     ----------
     machine : str, Path, LoaderModel or None
         Nominal machine description (the functions, hence the channel names).
     max_offset : float
-        A mean reading above this is taken as "not depressurised" (warning) [Pa].
+        A mean reading further than this from its reference pressure is taken as "not
+        depressurised" (warning) [Pa].
     max_std : float
         A reading fluctuating more than this is not at rest (warning) [Pa].
 
@@ -86,8 +94,11 @@ class PressureOffsetCalibration(CalibrationProcedure):
     ----------
     offsets_ : dict of str to float
         Offset per channel ``p_<function>_<a|b>`` [Pa].
+    gains_ : dict of str to float
+        Relative gain error per channel [-] (0 unless two reference levels were recorded).
     report_ : dict
-        ``n_samples``, ``std`` per channel [Pa], ``warnings``.
+        ``n_samples``, ``std`` per channel [Pa], ``clipped`` (channels clipped in every
+        recording: their offset is only known to be ≤ the clip), ``warnings``.
     """
 
     key = "pressure_offsets"
@@ -98,8 +109,15 @@ class PressureOffsetCalibration(CalibrationProcedure):
         self.max_offset = max_offset
         self.max_std = max_std
 
-    def fit(self, recordings) -> PressureOffsetCalibration:
-        """Mean sensor readings of depressurised recordings = their zero offsets.
+    def fit(self, recordings, reference_pressures: Sequence[float] | None = None) -> PressureOffsetCalibration:
+        """Mean sensor readings of depressurised recordings minus their reference pressures.
+
+        Parameters
+        ----------
+        recordings : Recording, path, or list of them
+            The relieved lines, each at a known (gauge) pressure, default 0 Pa.
+        reference_pressures : sequence of float, optional
+            Known pressure per recording [Pa]; default ``meta['reference_pressure']`` or 0.
 
         Raises
         ------
@@ -108,25 +126,56 @@ class PressureOffsetCalibration(CalibrationProcedure):
         """
         lm = self._loader_model()
         recs = as_recordings(recordings)
+        if reference_pressures is None:
+            reference_pressures = [float(r.meta.get("reference_pressure", 0.0)) for _, r in recs]
+        if len(reference_pressures) != len(recs):
+            raise ValueError(f"{len(recs)} recordings but {len(reference_pressures)} reference pressures")
         chans = [f"p_{fn}_{s}" for fn in lm.functions for s in ("a", "b")]
-        warnings, offsets, stds, n = [], {}, {}, 0
+        warnings, offsets, gains, stds, clipped, n = [], {}, {}, {}, [], 0
         for ch in chans:
-            x = np.concatenate([r.channels[ch] for _, r in recs if ch in r.channels] or [np.array([])])
-            x = x[np.isfinite(x)]
-            if x.size == 0:
+            levels = []  # (p_ref, mean, std, size) of the recordings where ch is not clipped
+            seen = False
+            for (name, r), pref in zip(recs, reference_pressures, strict=True):
+                if ch not in r.channels:
+                    continue
+                x = r.channels[ch][np.isfinite(r.channels[ch])]
+                if x.size == 0:
+                    continue
+                seen = True
+                n = max(n, int(x.size))
+                if np.mean(x == x.min()) > 0.5:
+                    warnings.append(f"{name}: {ch} sits at {x.min() / 1e5:.2f} bar most of the time (clipped at its "
+                                    f"range minimum?): a negative zero offset cannot be seen at "
+                                    f"{pref / 1e5:.2f} bar")
+                    continue
+                levels.append((float(pref), float(np.mean(x)), float(np.std(x)), int(x.size)))
+                if float(np.std(x)) > self.max_std:
+                    warnings.append(f"{name}: {ch} fluctuates by {np.std(x) / 1e5:.2f} bar: not at rest")
+                if abs(float(np.mean(x)) - pref) > self.max_offset:
+                    warnings.append(f"{name}: {ch} reads {np.mean(x) / 1e5:.2f} bar at {pref / 1e5:.2f} bar: the "
+                                    "line is not depressurised")
+            if not seen:
                 raise ValueError(f"no recording has the pressure channel {ch!r}")
-            offsets[ch], stds[ch] = float(np.mean(x)), float(np.std(x))
-            n = max(n, int(x.size))
-            if abs(offsets[ch]) > self.max_offset:
-                warnings.append(f"{ch} reads {offsets[ch] / 1e5:.2f} bar: the line is not depressurised")
-            if np.mean(x == x.min()) > 0.5:
-                warnings.append(f"{ch} sits at {x.min() / 1e5:.2f} bar most of the time (clipped at its range "
-                                "minimum?): a negative zero offset cannot be seen")
-            if stds[ch] > self.max_std:
-                warnings.append(f"{ch} fluctuates by {stds[ch] / 1e5:.2f} bar: not at rest")
+            if not levels:
+                clipped.append(ch)
+                warnings.append(f"{ch}: clipped in every recording; offset set to 0 (it is ≤ 0): record the "
+                                "relieved line at a known reference pressure")
+                offsets[ch], gains[ch], stds[ch] = 0.0, 0.0, float("nan")
+                continue
+            pr = np.array([v[0] for v in levels])
+            mu = np.array([v[1] for v in levels])
+            w = np.array([v[3] for v in levels], dtype=float)
+            stds[ch] = float(np.max([v[2] for v in levels]))
+            if np.ptp(pr) > 0.5e5:  # two or more reference levels: reading = (1 + gain) p + offset
+                A = np.column_stack([pr, np.ones_like(pr)]) * np.sqrt(w)[:, None]
+                (k, b), *_ = np.linalg.lstsq(A, mu * np.sqrt(w), rcond=None)
+                offsets[ch], gains[ch] = float(b), float(k - 1.0)
+            else:
+                offsets[ch], gains[ch] = float(np.sum(w * (mu - pr)) / np.sum(w)), 0.0
         self.offsets_ = offsets
+        self.gains_ = gains
         self.recordings_ = [nm for nm, _ in recs]
-        self.report_ = {"n_samples": n, "std": stds, "warnings": warnings}
+        self.report_ = {"n_samples": n, "std": stds, "gain": gains, "clipped": clipped, "warnings": warnings}
         return self
 
     def _values(self):
@@ -136,7 +185,7 @@ class PressureOffsetCalibration(CalibrationProcedure):
         fig, ax = plt.subplots(figsize=(6, 3.5))
         names = list(self.offsets_)
         ax.bar(names, [self.offsets_[k] / 1e5 for k in names],
-               yerr=[self.report_["std"][k] / 1e5 for k in names])
+               yerr=np.nan_to_num([self.report_["std"][k] / 1e5 for k in names]))
         ax.set_ylabel("zero offset [bar]")
         ax.set_title("Pressure sensor zero offsets")
         ax.grid(True, axis="y", alpha=0.3)

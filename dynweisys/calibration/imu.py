@@ -135,6 +135,9 @@ class ImuCalibration(CalibrationProcedure):
     robust_scale : float or None
         Residual (in standard deviations) above which a pose reading is down-weighted by a
         soft-L1 loss (a part vibrating at "standstill", a knock); None = plain least squares.
+    reject_moving : bool
+        Leave out an IMU's accelerations in a pose where one of its gyro rates fluctuates by more
+        than ``max_rate`` (the part is not at rest, so its mean reading is not gravity alone).
 
     Attributes
     ----------
@@ -157,7 +160,7 @@ class ImuCalibration(CalibrationProcedure):
     def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.2,
                  prior_scale: float = 0.05, noise_floor: float = 0.002, max_rate: float = 0.01,
                  min_duration: float = 1.0, fit_scale: bool = True, robust_scale: float | None = 5.0,
-                 imus: Sequence[str] | None = None):
+                 imus: Sequence[str] | None = None, reject_moving: bool = True):
         self.machine = machine
         self.prior_mount = prior_mount
         self.prior_offset = prior_offset
@@ -168,6 +171,7 @@ class ImuCalibration(CalibrationProcedure):
         self.fit_scale = fit_scale
         self.robust_scale = robust_scale
         self.imus = imus
+        self.reject_moving = reject_moving
 
     def fit(self, recordings, poses: Sequence[Mapping] | None = None) -> ImuCalibration:
         """Fit the IMU corrections from static pose recordings.
@@ -215,13 +219,20 @@ class ImuCalibration(CalibrationProcedure):
                         if x.size:
                             m[k, j] = float(np.mean(x))
                             s[k, j] = max(float(np.std(x)) / math.sqrt(x.size), self.noise_floor)
+                moving = False
                 for axn in ("gx", "gy", "gz"):
                     ch = f"{imu.prefix}_{axn}"
                     if ch in rec.channels and np.isfinite(rec.channels[ch]).any():
                         w = rec.channels[ch]
                         if np.nanstd(w) > self.max_rate:
+                            moving = True
                             warnings.append(f"{name}: {imu.name} {axn} has a standard deviation above "
-                                            f"{self.max_rate:.3f} rad/s: the part is not at rest")
+                                            f"{self.max_rate:.3f} rad/s: the part is not at rest"
+                                            + (" (its accelerations are not used)" if self.reject_moving else ""))
+                if moving and self.reject_moving:
+                    # a vibrating part's mean specific force is not gravity (its mean centripetal and
+                    # tangential accelerations do not vanish, and they alias into the sampled mean)
+                    m[k, :] = np.nan
                 gyro[imu.name].append([float(np.nanmean(rec.channels[f"{imu.prefix}_{a}"]))
                                        if f"{imu.prefix}_{a}" in rec.channels else np.nan
                                        for a in ("gx", "gy", "gz")])
