@@ -17,7 +17,7 @@ evaluation, printed at the end) does.
 Order (each step uses the previous ones): pressure-sensor zero (depressurised lines) → IMU (3.5,
 3.6) → line drop without friction (A.8) →
 friction with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with
-a 1024-kg test weight, the second seal-load level that separates k1..k3) → line drop with that
+the test weight (1024 kg on the reference loader), the second seal-load level that separates k1..k3) → line drop with that
 friction → friction again → reduced model with friction and line drop compensated (4.6.2–4.6.4)
 → common system (A.7) → time lag (2.5: the pressure delay that aligns the pressures with the CAN
 IMUs, weighed with the record of the previous steps on the empty speed runs).
@@ -337,7 +337,10 @@ def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
                                "true": {k: v["offset"] for k, v in tr.meta["pressure_sensor_params"].items()}}
     if "time_lag" in procs:
         tl = procs["time_lag"]
-        out["time_lag"] = {"delay_fit": tl.delay_, "spread_at_best_kg": tl.report_["spread_at_best_kg"],
+        imu_delay = np.mean([p.get("delay", 0.0) for p in tr2.meta["imu_params"].values()])
+        p_delay = np.mean([p.get("delay", 0.0) for p in tr2.meta["pressure_sensor_params"].values()])
+        out["time_lag"] = {"delay_fit": tl.delay_, "imu_minus_pressure_delay_true": float(imu_delay - p_delay),
+                           "spread_at_best_kg": tl.report_["spread_at_best_kg"],
                            "spread_at_zero_kg": tl.report_["spread_at_zero_kg"]}
     return out
 
