@@ -115,8 +115,9 @@ def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
 @_SLOW
 def test_plant_r_cog_sum_level(plant_reference):
     """m_Sum·r_cogSum of the reference chain against the as-built machine (extra valve, CoG
-    tolerances). Measured: 26 mm; 43 mm with the 0-bar zero recording alone (two clipped
-    negative offsets), 66 mm without any sensor zero."""
+    tolerances). Measured on the plant of 2026-12-13 16:00: 20 mm; 71 mm without any sensor zero
+    (on the earlier plant recordings: 26 mm, and 43 mm with the 0-bar zero recording alone, whose
+    two negative offsets are clipped)."""
     *_, cmp = plant_reference
     assert cmp["m_r_error_mm"] < 1e3 * R_COG_BAR
 
@@ -149,7 +150,7 @@ def tilted_boom_slow(plant_reference):
 @_SLOW
 def test_plant_r_cog_sum_tilted(plant_reference, tilted_boom_slow):
     """The same bar on a machine standing on ±5° ground: the tilt from the chassis IMU (eq. A.14)
-    enters ψ = φ_BM + φ_tilt (eq. 4.55)."""
+    enters ψ = φ_BM + φ_tilt (eq. 4.55). Measured: 21.9 mm (nose up 4.9°), 15.4 mm (nose down 5.5°)."""
     M, work, procs, _ = plant_reference
     for deg, name in tilted_boom_slow.items():
         r_true, lm_true = _true_r_cog(M, work, name)
@@ -165,12 +166,19 @@ def test_plant_r_cog_sum_tilted(plant_reference, tilted_boom_slow):
 @pytest.mark.slow
 @_SLOW
 def test_plant_warnings_for_unsuitable_movements(plant_reference):
-    """The reference chain's boom_speeds reference movements at 100 mm/s and the bucket's short
-    strokes are reported (4.1.1, 4.1.2.2)."""
-    *_, procs, _ = plant_reference
-    w = procs["friction"].report_["warnings"]
-    assert any("too fast" in x for x in w)
-    assert any("too short" in x for x in w)
+    """Plant recordings that do not suit a procedure are reported (4.1.1, 4.6.4): the boom_speeds
+    runs (up to 100 mm/s) are too fast for the merged CoG, the bucket's short strokes in the
+    friction set too short, and the static-pose manoeuvre drives the cylinders onto their end stops."""
+    _, work, procs, _ = plant_reference
+    lm = LoaderModel()
+    off = procs["pressure_offsets"].offsets_
+    fast = ReducedModelCalibration(machine=lm, pressure_offsets=off).fit(load_recording(work / "boom_speeds"))
+    assert any("too fast" in x for x in fast.report_["warnings"])
+    assert any("too short" in x for x in procs["friction"].report_["warnings"])
+    from dynweisys.calibration._base import analyse_recording, movement_segments
+
+    kin = analyse_recording("imu_poses", load_recording(work / "imu_poses"), lm)
+    assert any("end stroke" in w for seg in movement_segments(kin, "boom", lm) for w in seg.warnings)
 
 
 @pytest.mark.slow
@@ -184,13 +192,13 @@ def test_plant_pressure_offsets(plant_reference):
 
 @pytest.mark.slow
 @_SLOW
-@pytest.mark.xfail(reason="not met on the plant: its 500-Hz chatter of the elastic tool-carrier hinge is "
-                          "aliased into the 100-Hz IMU samples as pose-dependent biases (S3 ≈ 0.1–0.2, "
-                          "S4 ≈ 1.3 m/s²); S2's x offset and mounting angle are not separable on a chassis "
-                          "that only tilts by ±0.1°", strict=False)
+@pytest.mark.xfail(reason="not met by the reference chain: scales not fitted, no boom inclinometer (see the "
+                          "S3 test below), S4 kept nominal; S2's offsets are not separable from its "
+                          "mounting angle and z scale on a chassis that only tilts by ±0.2°", strict=False)
 def test_plant_imu_mounting_and_offsets(plant_reference):
-    """The bar on the reference chain (measured: S2 −1.05°, S3 +1.45°, S4 −0.39° — S4 is left at
-    its nominal mounting there, every one of its poses vibrates or carries an aliased bias)."""
+    """The bar on the reference chain (measured: S2 +0.05°, S3 +2.00°, S4 −0.39° — the chain fits
+    no scale factors and knows no boom angle between the end stops; S4 is left at its nominal
+    mounting, its poses vibrate)."""
     *_, cmp = plant_reference
     for name in ("S2", "S3", "S4"):
         c = cmp["imu"][name]
@@ -268,60 +276,29 @@ def test_plant_line_drop(plant_reference):
         assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=LINE_DROP_BAR)
 
 
-@pytest.fixture(scope="module")
-def poses_without_chatter(plant_reference):
-    """The reference pose manoeuvre on the plant with its two Nyquist-rate limit cycles switched off
-    (the elastic tool-carrier hinge and the bearing-friction bristles chatter at 500 Hz with the
-    1-ms step; the IMU model samples that at 100 Hz without an anti-alias filter, so it arrives as
-    a constant bias of up to 1.3 m/s² on S4 and 0.2 m/s² on S3 in a pose that looks at rest)."""
-    import json
-
-    from dynweisys.sim.effects import PlantEffects
-    from dynweisys.sim.plant import Plant
-
-    M, work, *_ = plant_reference
-    name = "imu_poses_nochatter"
-    if not (work / f"{name}.csv").is_file():
-        sc, notes = M._scenarios(1, str(M._urdf(None)))["imu_poses"]
-        eff = PlantEffects.realistic().disable("elastic_deflection", "bearing_friction")
-        plant = Plant(None, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=1)
-        rec, tr = plant.run(sc, progress=False)
-        save_recording(rec, work / name)
-        save_ground_truth(tr, work / name)
-        (work / f"{name}.operator.json").write_text(json.dumps(notes))
-    return work / name
-
-
 @pytest.mark.slow
 @_SLOW
-def test_imu_bars_met_without_the_plants_chatter(poses_without_chatter, plant_reference):
-    """Isolation: with the chatter off, and the boom pitch read with an inclinometer in every pose
-    (thesis 3.5: "the boom has to be adjusted horizontally"), S3's mounting angle is within 0.2°
-    and its offsets within 10 % of the injected error (measured −0.01°, 9.7 %) — the estimator is
-    not what limits the IMU bars on the realistic plant."""
+def test_imu_bars_met_for_s3_with_scales_and_a_boom_inclinometer(plant_reference):
+    """The same pose recording, calibrated with the scale factors fitted and the boom pitch read
+    with an inclinometer in every pose (thesis 3.5: "the boom has to be adjusted horizontally";
+    the reference chain knows only the end stops and the first pose's tilt): S3's mounting angle
+    within 0.2° and its offsets within 10 % of the injected error (measured −0.001°, 9.5 %).
+    S2 is not included: its x offset / mounting angle and z offset / z scale are not separable on
+    a chassis that only ever sees gravity within ±0.2° of one direction."""
     import json
 
     from dynweisys.calibration.imu import ImuCalibration
     from dynweisys.machine import read_machine_spec, reference_urdf
 
-    M, *_ = plant_reference
-    path = poses_without_chatter
-    rec, tr = load_recording(path), load_ground_truth(path)
-    notes = json.loads(path.with_name(path.name + ".operator.json").read_text())
-    recs = []
-    for k, ((t0, t1), (fb, fk)) in enumerate(zip(notes["windows"], M.POSES, strict=True)):
-        r = rec.slice(t0, t1)
-        sel = (tr.time >= t0) & (tr.time <= t1)
-        pose = {"boom_pitch": round(float(np.mean(tr["chassis_pitch"][sel] + tr["phi_bm"][sel])), 4)}  # inclinometer
-        if k == 0:
-            pose["tilt"] = round(float(np.mean(tr["chassis_pitch"][sel])), 4)
-        if fb in (0.0, 1.0):
-            pose["boom_stroke"] = "min" if fb == 0.0 else "max"
-            if fk in (0.0, 1.0):
-                pose["bucket_stroke"] = "min" if fk == 0.0 else "max"
-        r.meta.update({"name": f"pose{k}", "pose": pose})
-        recs.append(r)
-    cal = ImuCalibration(fit_scale=True).fit(recs)
+    M, work, *_ = plant_reference
+    lm = LoaderModel()
+    recs = M.static_pose_recordings(work, lm)
+    tr = load_ground_truth(work / "imu_poses")
+    notes = json.loads((work / "imu_poses.operator.json").read_text())
+    for r, (t0, t1) in zip(recs, notes["windows"], strict=True):
+        sel = (tr.time >= t0) & (tr.time <= t1)  # the inclinometer on the boom (an instrument)
+        r.meta["pose"]["boom_pitch"] = round(float(np.mean(tr["chassis_pitch"][sel] + tr["phi_bm"][sel])), 4)
+    cal = ImuCalibration(machine=lm, fit_scale=True).fit(recs)
     s3 = next(s for s in read_machine_spec(reference_urdf()).imus if s.name == "S3")
     p = tr.meta["imu_params"]["S3"]
     c = cal.corrections_["S3"]
