@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .calibration import CalibrationRecord
-from .demo import default_calibration, lifted_mask
+from .demo import CALIBRATED_UNIT, default_calibration, lifted_mask
 from .machine import reference_urdf
 
 __all__ = ["OIML_E", "THESIS_TABLE_5_2", "oiml_mpe", "run_benchmark"]
@@ -59,13 +59,14 @@ def oiml_mpe(load: float, e: float = OIML_E) -> float:
     return (0.5 if n <= 50 else 1.0 if n <= 200 else 1.5) * e
 
 
-def _run(urdf, sc, effects, weigher):
-    """Simulate a scenario on the plant and weigh it: (recording, truth, WeighResult, lifted mask)."""
+def _run(urdf, sc, effects, weigher, unit=CALIBRATED_UNIT):
+    """Simulate a scenario on the plant (machine unit ``unit``, noise seeded by the scenario's seed)
+    and weigh it: (recording, truth, WeighResult, lifted mask)."""
     from .sim.plant import Plant
     from .sim.scenarios import resolve_effects
 
     plant = Plant(urdf, effects=resolve_effects(effects), as_built=sc.as_built, payload=sc.payload,
-                  terrain=sc.terrain, seed=sc.seed)
+                  terrain=sc.terrain, seed=sc.seed, unit=unit)
     rec, truth = plant.run(sc, progress=False)
     return rec, truth, weigher.run(rec), lifted_mask(truth, rec.time)
 
@@ -230,13 +231,13 @@ def memory_figures(urdf, record, rec, seconds: float = 3600.0, n_stream: int = 1
              "of which weighing MB": s2 - s1, "time s": float("nan")}]
 
 
-def _cycle(urdf, payload, seed, travel_time, effects):
+def _cycle(urdf, payload, seed, travel_time, effects, unit=CALIBRATED_UNIT):
     from .sim.plant import Plant
     from .sim.scenarios import resolve_effects, working_cycle
 
     sc = working_cycle(payload_mass=payload, cycles=1, travel_time=travel_time, seed=seed, urdf_path=urdf)
     plant = Plant(urdf, effects=resolve_effects(effects), as_built=sc.as_built, payload=sc.payload,
-                  terrain=sc.terrain, seed=seed)
+                  terrain=sc.terrain, seed=seed, unit=unit)
     return plant.run(sc, progress=False)
 
 

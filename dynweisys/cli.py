@@ -58,8 +58,8 @@ def _cmd_show(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from .demo import run_demo
 
-    r = run_demo(args.machine, args.calibration, payload=args.payload, seed=args.seed, out_dir=args.output,
-                 effects=args.effects, progress=not args.quiet)
+    r = run_demo(args.machine, args.calibration, payload=args.payload, seed=args.seed, unit=args.unit,
+                 out_dir=args.output, effects=args.effects, progress=not args.quiet)
     print(f"{r['machine']}: working cycle with a known payload of {r['payload']:.0f} kg "
           f"(calibration: {r['calibration'] or 'none, nominal parameters'})")
     print(f"  DynWeiSys cycle median   {r['cycle_median']:8.1f} kg  error {r['error_kg']:+7.1f} kg = "
@@ -209,6 +209,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .demo import CALIBRATED_UNIT
     p = argparse.ArgumentParser(prog="dynweisys", description="Dynamic, CoG-independent loader weighing.")
     sub = p.add_subparsers(dest="command", required=True)
     s = sub.add_parser("show", help="draw the loader at a pose (side view PNG)")
@@ -222,7 +223,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--machine", default=None, help="machine URDF (default: the reference loader)")
     s.add_argument("--calibration", default=None, help="calibration record (default: calibration/<machine>.toml)")
     s.add_argument("--payload", type=float, default=1024.0, help="known payload [kg] (thesis test weights 306/1024/1524/1724)")
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--seed", type=int, default=0, help="seed of the scenario and the sensor noise")
+    s.add_argument("--unit", type=int, default=CALIBRATED_UNIT,
+                   help=f"simulated machine unit (as-built draw, sensor errors); default {CALIBRATED_UNIT}, the unit "
+                        "the committed calibration records were made on")
     s.add_argument("--effects", default="realistic", help="plant effects: realistic, none, or a comma list")
     s.add_argument("-o", "--output", default="demo_out", type=Path, help="output folder")
     s.add_argument("-q", "--quiet", action="store_true", help="no progress bar")

@@ -14,7 +14,13 @@ import numpy as np
 from .calibration import CalibrationRecord
 from .machine import read_machine_spec, reference_urdf
 
-__all__ = ["default_calibration", "lifted_mask", "run_demo"]
+__all__ = ["CALIBRATED_UNIT", "default_calibration", "lifted_mask", "run_demo"]
+
+#: The simulated machine unit the committed calibration records were made on
+#: (``scripts/make_reference_calibration.py --seed 1``: its as-built draw and sensor errors). A
+#: record belongs to one machine, so the demo and the benchmark weigh that unit, recorded again
+#: with other noise and other manoeuvres.
+CALIBRATED_UNIT = 1
 
 
 def default_calibration(urdf_path: str | Path | None = None) -> Path | None:
@@ -40,7 +46,7 @@ def lifted_mask(truth, recording_time) -> np.ndarray:
 
 def run_demo(machine: str | Path | None = None, calibration: str | Path | None = None, payload: float = 1024.0,
              seed: int = 0, out_dir: str | Path = ".", effects: str = "realistic", travel_time: float = 4.0,
-             progress: bool = False) -> dict:
+             progress: bool = False, unit: int | None = CALIBRATED_UNIT) -> dict:
     """Simulate one working cycle (thesis 5.6.1) with a known payload, weigh it, plot it.
 
     Parameters
@@ -53,7 +59,11 @@ def run_demo(machine: str | Path | None = None, calibration: str | Path | None =
     payload : float
         Known payload [kg].
     seed : int
-        Seed of the simulated machine's sensor errors and as-built draw.
+        Seed of the scenario and of the sensor noise.
+    unit : int or None
+        The simulated machine unit (as-built draw, sensors' realised errors): by default the one
+        the committed records were calibrated on (:data:`CALIBRATED_UNIT`); None = ``seed``, a
+        machine the record was not made for.
     out_dir : path
         Where ``demo.png``, ``demo.csv`` (the weigher's output) and the recording go.
     effects : str
@@ -77,7 +87,7 @@ def run_demo(machine: str | Path | None = None, calibration: str | Path | None =
     record = CalibrationRecord.from_toml(cal) if cal is not None else None
     sc = working_cycle(payload_mass=payload, cycles=1, travel_time=travel_time, seed=seed, urdf_path=urdf)
     plant = Plant(urdf, effects=resolve_effects(effects), as_built=sc.as_built, payload=sc.payload,
-                  terrain=sc.terrain, seed=seed)
+                  terrain=sc.terrain, seed=seed, unit=unit)
     rec, truth = plant.run(sc, progress=progress)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

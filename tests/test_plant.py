@@ -442,3 +442,24 @@ def test_benchmark_working_cycle():
 if __name__ == "__main__":
     benchmark_working_cycle(effects="none")
     benchmark_working_cycle(effects="realistic")
+
+
+def test_unit_fixes_the_machine_and_seed_the_noise():
+    """Plant(unit=u, seed=s): the as-built draw and the sensors' realised errors follow the unit
+    (what a calibration finds stays with the machine), the noise follows the seed."""
+    from dynweisys.sim.effects import PlantEffects
+    from dynweisys.sim.plant import Plant
+
+    eff = PlantEffects.realistic()
+    a = Plant(effects=eff, seed=5, unit=1)
+    b = Plant(effects=eff, seed=6, unit=1)
+    c = Plant(effects=eff, seed=1)  # unit = seed
+    d = Plant(effects=eff, seed=5)
+    for p in (b, c):
+        assert p.imus["S3"].params == a.imus["S3"].params
+        assert p.pressure_sensors["p_boom_a"].params == a.pressure_sensors["p_boom_a"].params
+        np.testing.assert_allclose(p.mech.model.body_mass, a.mech.model.body_mass)
+    assert d.imus["S3"].params != a.imus["S3"].params
+    assert not np.allclose(d.mech.model.body_mass, a.mech.model.body_mass)
+    # the noise differs between seeds of the same unit
+    assert not np.allclose(a.imus["S3"].rng.standard_normal(4), b.imus["S3"].rng.standard_normal(4))

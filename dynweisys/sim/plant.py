@@ -138,7 +138,13 @@ class Plant:
     tyres : Tyres, optional
         Tyre parameters.
     seed : int
-        Seeds the as-built draw, the sensor errors and the noise.
+        Seeds the sensor noise (and, unless ``unit`` is given, the unit below).
+    unit : int or None
+        The installed machine unit: seeds the as-built draw and the sensors' realised errors
+        (bias, scale, misalignment, zero offsets, gains), which a calibration finds and which stay
+        with the machine from one recording to the next. None = ``seed``. A calibration record
+        belongs to one unit: weigh that unit with it (``Plant(unit=1, seed=k)`` is the machine
+        the committed records were made on, recorded again with other noise).
     timestep : float
         Mechanics step [s].
     output_rate : float
@@ -182,7 +188,7 @@ class Plant:
     def __init__(self, urdf_path: str | Path | None = None, effects: PlantEffects | None = None,
                  as_built: AsBuilt | None = None, payload: Payload | None = None,
                  terrain: Terrain | None = None, tyres: Tyres | None = None, seed: int = 0,
-                 timestep: float = 1e-3, output_rate: float = 100.0, true_rate: float = 500.0,
+                 unit: int | None = None, timestep: float = 1e-3, output_rate: float = 100.0, true_rate: float = 500.0,
                  rest_pressure: float = 5.0e5, hydraulics: dict | None = None, fixed_base: bool = False,
                  bearing_damping_limit: float = 200.0, supply: str = "load_sensing",
                  load_sensing_margin: float = 20.0e5, load_sensing_interval: int = 10):
@@ -198,6 +204,7 @@ class Plant:
             as_built = AsBuilt(**kw)
         self.as_built = as_built
         self.seed = int(seed)
+        self.unit = self.seed if unit is None else int(unit)
         self.timestep = float(timestep)
         self.output_rate = float(output_rate)
         self.true_rate = float(true_rate)
@@ -241,7 +248,7 @@ class Plant:
                   for f in self.functions}
         self.controller = StrokeController(v_full)
         # ---- sensors: realised errors drawn once per plant (the installed units)
-        rng_s = np.random.default_rng([self.seed, 11])
+        rng_s = np.random.default_rng([self.unit, 11])
         self.imus = {s.name: ImuSensor(s, self.effects.imu_params(rng_s), np.random.default_rng([self.seed, 12, i]))
                      for i, s in enumerate(self.machine.imus)}
         self.pressure_sensors = {}
@@ -270,7 +277,7 @@ class Plant:
                               swing_damping=float(sw["swing_damping"]))
         self.elastic = st.get("elastic_deflection")
         self.mech: Mechanics = build_mechanics(self.machine, self.as_built, payload, terrain, self._tyres,
-                                               timestep=self.timestep, seed=self.seed,
+                                               timestep=self.timestep, seed=self.unit,
                                                fixed_base=self._fixed_base, elastic=self.elastic)
         m = self.mech.model
         # bearings: every hinge of the loader (not the compliant hinges of elastic deflection)
@@ -699,6 +706,7 @@ class Plant:
             "machine": mach.name,
             "scenario": sc.name,
             "seed": self.seed,
+            "unit": self.unit,
             "effects": effects_summary(self.effects),
             "effects_on": list(self.effects.enabled_effects()),
             "effects_used": {"bearing_friction": _jsonable(self.bearing.params) if self.bearing else None,
