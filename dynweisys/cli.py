@@ -147,10 +147,11 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
     def make_table(path, machine, calibration, payload):
         rec = load_recording(path)
-        res = Weigher(machine, calibration).run(rec)
+        w = Weigher(machine, calibration)
+        res = w.run(rec)
         table = from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
         if payload > 0:  # a test weight: only its lifted phases (the weighing logic's lifts) count
-            table.valid &= _lifted(res)
+            table.valid &= _lifted(res, w.lm)
         return table
 
     from .model import LoaderModel
@@ -161,22 +162,21 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
-def _lifted(res) -> np.ndarray:
-    """Samples inside the lifts that the weighing logic detects (lift-off to dump / set-down)."""
-    from .logic import WeighingLogic
+def _lifted(res, lm) -> np.ndarray:
+    """Samples at which the weighing logic holds a lifted load: its state is "lifted" (not on the
+    ground, not dumping, no drop pending), less one short-median window before each drop (the
+    detector sees a drop that late)."""
+    from .logic import LogicConfig, WeighingLogic
 
-    logic = WeighingLogic()
+    config = LogicConfig.for_machine(lm)
+    logic = WeighingLogic(config)
     logic.run(res.time, res.mass, res.flags, boom_stroke=res.signals.get("stroke_boom"),
               boom_velocity=res.signals.get("stroke_velocity_boom"), bucket_stroke=res.signals.get("stroke_bucket"))
-    mask = np.zeros(len(res.time), dtype=bool)
-    for lift in logic.totals().to_dict()["lifts"]:
-        t0 = lift.get("t_lift_off", np.nan)
-        t1 = lift.get("t_release", np.nan)  # up to the start of the dump or set-down
-        if t1 is None or not np.isfinite(t1):
-            t1 = lift.get("t_end", np.nan)
-        t1 = res.time[-1] if t1 is None or not np.isfinite(t1) else t1
-        if t0 is not None and np.isfinite(t0):
-            mask |= (res.time >= t0) & (res.time <= t1)
+    mask = logic.trace == "lifted"
+    t = np.asarray(res.time, dtype=float)
+    ends = np.flatnonzero(mask[:-1] & ~mask[1:])  # last lifted sample before a drop or dump
+    for e in ends:
+        mask[(t > t[e] - config.short_window) & (t <= t[e])] = False
     return mask
 
 

@@ -234,6 +234,35 @@ class LogicConfig:
         vals.update(overrides)
         return cls(capacity=float(capacity), **vals)
 
+    @classmethod
+    def for_machine(cls, lm, **overrides) -> LogicConfig:
+        """Defaults for a machine description: :meth:`for_capacity` with its capacity, and the
+        ``dump_direction`` of its tool cylinder from the kinematics.
+
+        Dumping turns the tool nose-down, i.e. φ_4 grows (the frames' +y axis, DESIGN §4); the
+        tool function's stroke then grows where ∂stroke/∂φ_4 > 0 (a front loader's bucket
+        cylinder extends) and shrinks where it is negative (a Z-bar's tilt cylinder retracts).
+
+        Parameters
+        ----------
+        lm : dynweisys.model.LoaderModel
+        **overrides
+            Fields to set explicitly.
+        """
+        spec = lm.spec
+        tool = spec.functions[1] if len(spec.functions) > 1 else None
+        extra = {}
+        if tool is not None and "dump_direction" not in overrides:
+            (lo1, hi1), (lo2, hi2) = lm.limits[spec.j1], lm.limits[spec.j2]
+            q = lm.solve(0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2), check_limits=False)
+            d = float(lm.function_levers(q)[1, list(lm.functions).index(tool)])
+            if d != 0.0 and math.isfinite(d):
+                extra["dump_direction"] = 1 if d > 0 else -1
+        cap = float(spec.capacity)
+        if math.isfinite(cap) and cap > 0:
+            return cls.for_capacity(cap, **extra, **overrides)
+        return cls(**extra, **overrides)
+
 
 # ------------------------------------------------------------------------------------ events
 @dataclass
@@ -814,7 +843,9 @@ class WeighingLogic:
         Returns
         -------
         list of Event
-            The events of this run, in order.
+            The events of this run, in order. The state after each sample is kept in
+            ``self.trace`` (n,): "ground", "lifted", "dropping" (a dump or set-down not yet
+            confirmed) or "dumping".
         """
         t = np.asarray(t, dtype=float).reshape(-1)
         n = t.size
@@ -839,6 +870,7 @@ class WeighingLogic:
                                  "or 'subtract_next'")
         start = len(self.events)
         k = 0
+        trace = np.empty(n, dtype="<U8")
         for i in range(n):
             while k < len(acts) and acts[k][0] <= t[i]:
                 at, name, kw = acts[k][0], acts[k][1], dict(acts[k][2] if len(acts[k]) > 2 else {})
@@ -848,6 +880,9 @@ class WeighingLogic:
                     getattr(self, name)(t=at, **kw)
                 k += 1
             self.update(t[i], m[i], int(fl[i]), bs[i], bv[i], ks[i])
+            trace[i] = ("dropping" if self.state == _LIFTED and self._pend_by in ("dump", "down")
+                        else self.state)
+        self.trace = trace
         if finish:
             self.finish()
         return self.events[start:]

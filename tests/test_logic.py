@@ -36,6 +36,7 @@ from dynweisys.logic import (
     events_to_json,
     save_job,
 )
+from dynweisys.machine import machine_urdfs
 
 DT = 0.01
 LOW, HIGH = 0.95, 1.40  # boom stroke at the low pose / raised [m]; low_stroke threshold 1.0 m
@@ -514,3 +515,37 @@ def test_t_release_marks_where_the_lifted_readings_end():
         held = (t >= r.t_lift_off + 1.0) & (t < r.t_release) & np.isfinite(m)
         # the builder's noise is 15 kg: a reading more than 5 σ off has begun to fall
         assert held.sum() > 100 and np.percentile(np.abs(m[held] - p), 99) < 75.0
+
+
+@pytest.mark.parametrize("urdf", machine_urdfs(), ids=lambda p: p.stem)
+def test_config_for_machine_takes_dump_direction_from_the_kinematics(urdf):
+    """Tipping the tool (φ_4 up, nose down) moves the tool cylinder the way ``dump_direction``
+    says: checked with the strokes of two poses, not with the levers the config uses."""
+    from dynweisys.model import LoaderModel
+
+    lm = LoaderModel(urdf)
+    c = LogicConfig.for_machine(lm)
+    (lo1, hi1), (lo2, hi2) = lm.limits[lm.spec.j1], lm.limits[lm.spec.j2]
+    a, b = 0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2)
+    tool = lm.spec.functions[1]
+    ds = lm.strokes(a, b + 0.02)[tool] - lm.strokes(a, b - 0.02)[tool]
+    assert c.dump_direction == (1 if ds > 0 else -1)
+    assert c.capacity == lm.spec.capacity and c.lift_on == pytest.approx(100.0 * lm.spec.capacity / 2000.0)
+
+
+def test_trace_gives_the_state_of_every_sample():
+    s = JobSignal(seed=12)
+    s.ground(1.0)
+    s.lift(1000.0)
+    s.dump(1000.0)
+    s.lower()
+    s.ground(2.0)
+    t, m, f, boom, bucket = s.arrays()
+    logic = WeighingLogic(_config())
+    logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket)
+    assert logic.trace.shape == t.shape
+    assert set(logic.trace) <= {"ground", "lifted", "dropping", "dumping"}
+    lift = logic.totals().lifts[0]
+    held = (t > lift.t_lift_off + 0.5) & (t < lift.t_release)
+    assert np.all(logic.trace[held] == "lifted")
+    assert np.all(logic.trace[t < 0.9] == "ground") and np.any(logic.trace == "dumping")
