@@ -10,6 +10,8 @@ candidates cannot be told apart.
 from __future__ import annotations
 
 import ast
+import os
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +27,7 @@ from dynweisys.gap.harness import (
     synthetic_table,
 )
 from dynweisys.gap.report import FIGURES, diagnose_main, write_report
-from dynweisys.gap.residuals import ResidualTable, stage_residuals
+from dynweisys.gap.residuals import ResidualTable, stage_residuals, time_derivative
 from dynweisys.gap.signatures import (
     SIGNATURES,
     Correction,
@@ -267,7 +269,8 @@ def test_correction_subtracts_the_fitted_signature(base):
 def test_torque_lag_of_a_late_imu():
     tb = synthetic_table(seed=3, n_recordings=2, duration=60.0, payloads=(0.0,))
     # measured torque = model(t − τ) to first order: r = −τ · d/dt TQ_model
-    late = inject(tb, "sensor_time_lag", [-0.04, 0.0])
+    c = -0.04 * time_derivative(tb, tb.tq1_model - tb.tq2_model)
+    late = replace(tb, tq1_meas=tb.tq1_meas + c, payload_est=tb.payload_est + c / tb.denominator)
     assert torque_lag(late, late.valid) == pytest.approx(0.04, abs=0.008)
     assert abs(torque_lag(tb, tb.valid)) < 0.005
 
@@ -324,7 +327,7 @@ def test_harness_with_fake_plant():
     # a chain with a gap of its own: the baseline run's correction removes it first
     def sim_biased(effects, magnitude, seed):
         tb = sim(effects, magnitude, seed)
-        return inject(tb, "sensor_time_lag", [-0.03, 0.0])
+        return inject(tb, "sensor_time_lag", [1.0], magnitude_kg=10.0)
     few = {"candidates": ["inertia_error", "sensor_time_lag", "extra_boom_mass", "stribeck"]}
     biased = run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4,
                            diagnose_kwargs=few)
@@ -383,3 +386,63 @@ def test_registry_slots_filled_when_the_diagnosis_is_loaded():
     both = [n for n in SIGNATURES if n in EFFECTS]
     assert len(both) >= 15
     assert all(EFFECTS[n].signature is not None and EFFECTS[n].correction is not None for n in both)
+
+
+# ------------------------------------------------------------------------------ real plant
+SLOW = pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"),
+                          reason="real-plant simulations (≈ 1 min each); set DYNWEISYS_SLOW=1")
+
+
+@pytest.fixture(scope="module")
+def plant_run():
+    """``run(effect) -> Diagnosis`` on the MuJoCo plant with IMU noise: two empty and two
+    1024-kg working cycles with ``effect`` alone at the top of the registry's range, weighed
+    by the nominal Weigher, after the baseline correction of two no-effect runs (own seeds),
+    diagnosed at 2 Hz (as :func:`plant_benchmark_main`)."""
+    from dynweisys.gap.harness import plant_simulator, plant_weigher
+    from dynweisys.sim.scenarios import working_cycle
+
+    def scenarios(seed):
+        return [working_cycle(payload_mass=0.0, cycles=2, travel_time=3.0, seed=seed),
+                working_cycle(payload_mass=1024.0, cycles=2, travel_time=3.0, seed=seed + 1)]
+    sim, weigh = plant_simulator(scenarios, background=("imu_noise",)), plant_weigher()
+    kw = {"lowpass_hz": 2.0}
+    base = diagnose([weigh(sim((), 0.0, s)) for s in (501, 502)], 2000.0, **kw).correction
+
+    def run(effect):
+        tb = weigh(sim((effect,), 1.0, 7))
+        return diagnose(base.apply(tb) if base.terms else tb, 2000.0, **kw)
+    return run
+
+
+def _top_of_range(effect):
+    from dynweisys.effects import get_effect
+    return {q.field: q.high for q in get_effect(effect).parameters}   # magnitude 1
+
+
+@pytest.mark.slow
+@SLOW
+def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
+    """The IMU bus delay alone is named first and the fitted lag (the coefficient of
+    Σ L·dF/dt) is the plant's delay to 20 % (measured: 0.055 s for 0.060 s)."""
+    d = plant_run("sensor_time_lag")
+    assert d.selected and d.selected[0] == "sensor_time_lag", (d.selected, d.top[:3])
+    lag = d.magnitudes[0]["coefficients"]["sum L*dF/dt"]
+    assert lag == pytest.approx(_top_of_range("sensor_time_lag")["imu_delay"], rel=0.2)
+
+
+@pytest.mark.slow
+@SLOW
+@pytest.mark.xfail(strict=False, reason="issue #9 open: an 80-kg boom mass at 2.6 m is not "
+                   "named first on the plant; imu_scale (TQ_model, m·D) wins with oil_mass, "
+                   "hose_forces, extra_boom_mass, pressure_sensor_errors, imu_bias in one "
+                   "collinear group (held-out gains 0.92, 0.89, 0.89, 0.88, 0.87)")
+def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
+    """An extra boom mass alone is named first, and the fitted gravity-lever coefficients
+    give its static moment m·|r| about J1 (K3's origin) to 20 %."""
+    d = plant_run("extra_boom_mass")
+    assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
+    p = _top_of_range("extra_boom_mass")
+    c = d.magnitudes[0]["coefficients"]
+    fitted = float(np.hypot(c["g*cos(phi_g)"], c["g*sin(phi_g)"]))
+    assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)

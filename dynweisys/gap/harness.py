@@ -163,6 +163,7 @@ def synthetic_table(seed: int = 0, n_recordings: int = 3, duration: float = 60.0
             "seal_piston_bucket": 2.0e-4 * np.abs(pr["p_bucket_a"] - pr["p_bucket_b"]) * 10,
             "seal_rod_bucket": 1.0e-3 * pr["p_bucket_b"],
             "lever_j1_boom": np.full(n, 0.4), "lever_j2_bucket": np.full(n, 0.25),
+            "force_boom": F_b, "force_bucket": F_u,
             "s3_ax": GRAVITY * np.sin(pg), "s3_az": GRAVITY * np.cos(pg), "s3_gy": dpbm,
             **pr,
         }
@@ -262,6 +263,10 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
         loaded cycle: with one payload only, payload-proportional and pose-only signatures
         cannot be told apart); default :func:`dynweisys.sim.scenarios.working_cycle`. A list
         gives a list of ``(Recording, GroundTruth)``.
+        A list is *one machine* recorded several times: every recording of a call uses the
+        plant seed ``seed``, so that the installed sensors' drawn errors (IMU misalignment,
+        bias, scale) are the same in all of them (with ``seed + i`` per recording the
+        "withheld" misalignment differed between the empty and the loaded recording).
     background : sequence of str
         Effects always on at their default magnitudes (e.g. ``("imu_noise",)``: realistic
         sensor noise under every run); they are not candidates the run is scored on.
@@ -288,10 +293,13 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
         scs = (scenario_factory(seed) if scenario_factory is not None
                else scenarios.working_cycle(seed=seed))
         outs = []
-        for i, sc in enumerate(scs if isinstance(scs, list | tuple) else [scs]):
+        for sc in scs if isinstance(scs, list | tuple) else [scs]:
             kw = {"payload": getattr(sc, "payload", None), "terrain": getattr(sc, "terrain", None)}
             kw.update(plant_kwargs)
-            outs.append(Plant(effects=pe, seed=seed + i, **kw).run(sc))
+            # one machine per run: the plant seed draws the installed sensors' errors (IMU
+            # misalignment, bias, scale), so every recording of a run gets the same seed
+            # (the scenarios differ by their own seeds)
+            outs.append(Plant(effects=pe, seed=seed, **kw).run(sc))
         return outs if isinstance(scs, list | tuple) else outs[0]
 
     return simulate
@@ -515,7 +523,8 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
 
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
                          pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
-                         baseline_runs: int = 2, cycles: int = 2, print_fn: Callable = print) -> dict[str, float]:
+                         baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
+                         print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
     Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
@@ -524,6 +533,11 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     nominal Weigher, and diagnoses them after the baseline correction of ``baseline_runs``
     no-effect runs. Two cycles each give ≈ 12 blocks of 10 s: the sign-flip test over B blocks
     cannot go below p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
+
+    ``lowpass_hz`` (default 2 Hz) is passed to :func:`~dynweisys.gap.diagnose.diagnose`: the
+    plant's IMU noise, differentiated into angular accelerations, puts a broadband floor of
+    ≈ 60 kg RMS on the instantaneous payload error, of which ≈ 17 kg remain below 1–2 Hz,
+    where the effects live (measured on no-effect runs after the baseline correction).
     """
     from dynweisys.sim.scenarios import working_cycle
 
@@ -534,7 +548,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     simulate = plant_simulator(scenarios, background=("imu_noise",))
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
                           pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
-                          baseline_runs=baseline_runs, print_fn=print_fn)
+                          baseline_runs=baseline_runs, print_fn=print_fn,
+                          diagnose_kwargs={"lowpass_hz": lowpass_hz})
 
 
 if __name__ == "__main__":  # pragma: no cover

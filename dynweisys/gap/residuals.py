@@ -74,6 +74,7 @@ _DICTS = {
     "seal_rod_": "seal_load_rod",
     "lever_j1_": "lever_j1",
     "lever_j2_": "lever_j2",
+    "force_": "force",
 }
 
 
@@ -121,6 +122,10 @@ class ResidualTable:
         ∂TQ1/∂F and ∂TQ2/∂F: torque at J1/J2 per newton of cylinder force of a function [m].
         Without them, force-level signature columns enter with a constant lever (absorbed into
         the fitted coefficient).
+    force : dict of str to ndarray (n,)
+        Cylinder force from the pressures per function (the static model's raw force, before
+        friction compensation) [N]; empty if not given (:meth:`cylinder_forces` then derives
+        it from the torques and levers).
     imu : dict of str to ndarray (n,)
         IMU channels in recording names (``s3_ax``, ``s3_az``, ``s3_gy`` …) [m/s², rad/s].
     valid : ndarray of bool (n,)
@@ -155,6 +160,7 @@ class ResidualTable:
     seal_load_rod: dict = field(default_factory=dict)
     lever_j1: dict = field(default_factory=dict)
     lever_j2: dict = field(default_factory=dict)
+    force: dict = field(default_factory=dict)
     imu: dict = field(default_factory=dict)
     valid: np.ndarray | None = None
     recording_id: np.ndarray | None = None
@@ -170,7 +176,7 @@ class ResidualTable:
             if getattr(self, name) is not None:
                 setattr(self, name, _arr(getattr(self, name), n, name))
         for attr in ("stroke", "stroke_velocity", "pressure", "seal_load_piston", "seal_load_rod",
-                     "lever_j1", "lever_j2", "imu"):
+                     "lever_j1", "lever_j2", "force", "imu"):
             d = getattr(self, attr)
             setattr(self, attr, {k: _arr(v, n, f"{attr}[{k}]") for k, v in d.items()})
         self.valid = (np.ones(n, bool) if self.valid is None
@@ -196,7 +202,8 @@ class ResidualTable:
             [rad/s], ``ddphi_bm``, ``ddphi_4`` [rad/s²] (derived from the angles by finite
             differences when missing), ``tilt`` [rad]. Per hydraulic function ``fn``:
             ``stroke_fn`` [m], ``v_fn`` [m/s], ``seal_piston_fn``, ``seal_rod_fn`` [N],
-            ``lever_j1_fn``, ``lever_j2_fn`` [m], ``p_fn_a``, ``p_fn_b`` [Pa]. IMU channels
+            ``lever_j1_fn``, ``lever_j2_fn`` [m], ``force_fn`` [N], ``p_fn_a``, ``p_fn_b``
+            [Pa]. IMU channels
             ``s2_ax`` … ``s4_gy`` [m/s², rad/s]. ``valid`` (bool), ``payload_torque_j1``,
             ``payload_torque_j2`` [N m/kg].
         recording_id : int or array_like, optional
@@ -311,6 +318,26 @@ class ResidualTable:
         bad = ~np.isfinite(m)
         m[bad] = self.payload_est[bad]
         return m
+
+    def cylinder_forces(self) -> dict[str, np.ndarray]:
+        """Cylinder force per function [N]: :attr:`force` where given, else solved from
+        TQ1_meas, TQ2_meas and the levers (TQk = Σ_fn lever_jk[fn]·F_fn; needs as many
+        functions as joints, i.e. two); empty when neither is possible."""
+        fns = self.functions
+        if fns and all(fn in self.force for fn in fns):
+            return {fn: self.force[fn] for fn in fns}
+        if len(fns) != 2 or not all(fn in self.lever_j1 and fn in self.lever_j2 for fn in fns):
+            return {}
+        a, b = fns
+        l1a, l2a, l1b, l2b = (self.lever_j1[a], self.lever_j2[a], self.lever_j1[b],
+                              self.lever_j2[b])
+        det = l1a * l2b - l1b * l2a
+        with np.errstate(divide="ignore", invalid="ignore"):
+            fa = np.where(np.abs(det) > 1e-9, (self.tq1_meas * l2b - self.tq2_meas * l1b) / det,
+                          np.nan)
+            fb = np.where(np.abs(det) > 1e-9, (l1a * self.tq2_meas - l2a * self.tq1_meas) / det,
+                          np.nan)
+        return {a: fa, b: fb}
 
     def subset(self, mask) -> ResidualTable:
         """The rows selected by a boolean mask or an index array."""
@@ -435,8 +462,9 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
         TQ2_model one by one and ``r_j1``/``r_j2`` are meaningful. The reduced model (eq. 4.48)
         gives only the *difference* TQ1_model − TQ2_model: it is stored as ``tq1_model`` with
         ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are right, while the
-        per-joint residuals are not. Seal loads and levers are the static model's
-        (``seal_piston_<fn>``, ``seal_rod_<fn>``, ``lever_j1_<fn>``, ``lever_j2_<fn>``); for an
+        per-joint residuals are not. Seal loads, levers and raw cylinder forces are the static
+        model's (``seal_piston_<fn>``, ``seal_rod_<fn>``, ``lever_j1_<fn>``, ``lever_j2_<fn>``,
+        ``f_raw_<fn>`` → :attr:`ResidualTable.force`); for an
         older result without them the seal loads come from the recording's pressures with
         :data:`NOMINAL_SEAL_AREA` (|p_a − p_b|·A, p_b·A; the fitted coefficients absorb the
         true areas) and force-level columns enter with a constant lever. Rates and
@@ -461,6 +489,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d[k] = _filled_nan(np.asarray(v, float))  # levers are smooth in the pose
         elif k.startswith(("seal_piston_", "seal_rod_")):
             d[k] = np.nan_to_num(np.asarray(v, float))
+        elif k.startswith("f_raw_"):   # force from the pressures (before friction compensation)
+            d["force_" + k[len("f_raw_"):]] = np.asarray(v, float)
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:

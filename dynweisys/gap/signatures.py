@@ -29,7 +29,7 @@ line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A
 imu_bias                  1 (boom-frame offset torque), m (offset of the denominator)
 imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error)
 imu_misalignment          quadrature of the model torque, m·(quadrature of D)
-sensor_time_lag           d/dt(TQ1_model − TQ2_model), d/dt(TQ_model diff + m·D)
+sensor_time_lag           Σ_fn L·dF_fn/dt (F the cylinder force, smoothed; coefficient = lag)
 extra_boom_mass           g·cos φ_g, g·sin φ_g (gravity lever, J1 only)
 inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
@@ -202,8 +202,40 @@ def _imu_misalignment(table):
     return np.column_stack([tq, table.load * dq]), ["quad(TQ_model)", "m*quad(D)"]
 
 
+#: Cut-off of the zero-phase smoothing of cylinder forces before they are differentiated [Hz].
+FORCE_SMOOTH_HZ = 5.0
+
+
+def _smooth(table: ResidualTable, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass within each recording (NaN gaps filled
+    linearly first)."""
+    def f(t, a):
+        ok = np.isfinite(a)
+        if t.size < 16 or not ok.any():
+            return np.nan_to_num(a)
+        if not ok.all():
+            i = np.arange(a.size)
+            a = np.interp(i, i[ok], a[ok])
+        fs = 1.0 / float(np.median(np.diff(t)))
+        if cutoff_hz >= 0.5 * fs:
+            return a
+        return signal.sosfiltfilt(signal.butter(2, cutoff_hz, fs=fs, output="sos"), a)
+    return per_recording(table, f, np.asarray(x, float))
+
+
 def _sensor_time_lag(table):
-    tqm = table.tq1_model - table.tq2_model
+    # The IMUs (pose, rates, accelerations) lag the pressures by d. With the pose late by d,
+    # the measured torque F(t)·L(φ(t−d)) and the model T~(φ(t−d)) miss the truth
+    # F(t)·L(φ(t)) = T~(φ(t)) by −d·(F·dL/dt − dT~/dt) = d·L·dF/dt, since dT~/dt = L·dF/dt +
+    # F·dL/dt: the pressures lead the pose. One column, coefficient = d [s]. The force is
+    # smoothed (zero phase) before the derivative, else pressure noise swamps it.
+    forces = table.cylinder_forces()
+    if forces:
+        c = np.zeros(len(table))
+        for fn, F in forces.items():
+            c += _lever(table, fn) * time_derivative(table, _smooth(table, F, FORCE_SMOOTH_HZ))
+        return c[:, None], ["sum L*dF/dt"]
+    tqm = table.tq1_model - table.tq2_model     # no forces: the torques' rates
     d1 = time_derivative(table, tqm)
     d2 = time_derivative(table, tqm + table.load * table.denominator)
     return np.column_stack([d1, d2]), ["d/dt TQ_model", "d/dt TQ_meas~"]
