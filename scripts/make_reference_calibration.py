@@ -67,6 +67,7 @@ POSES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.3, 0.3), (0.5, 0.7),
 #: Known pressure in the relieved lines of the second zero recording [Pa] (5 bar, reference gauge).
 REFERENCE_PRESSURE = 5.0e5
 DWELL = 4.0  # [s] per static pose
+INCLINOMETER_SIGMA_DEG = 0.05  # [°] error of a digital inclinometer reading (1 σ)
 SETTLE = 1.5  # [s] left out after arriving at a pose
 
 
@@ -195,19 +196,29 @@ def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False, mach
 
 
 # ------------------------------------------------------------------------------------ calibration
-def static_pose_recordings(work: Path, lm: LoaderModel) -> list:
+def static_pose_recordings(work: Path, lm: LoaderModel, seed: int = 1) -> list:
     """Cut the pose recording into one static recording per pose, with what the operator knows:
-    the end stops, and the inclinometer reading of the chassis pitch in the first pose."""
+    the end stops, the inclinometer reading of the chassis pitch in the first pose, and in every
+    pose a digital inclinometer laid on the boom (thesis 3.5: the boom is set against a level).
+    The inclinometers are instruments: their readings are the true angles with a 0.05° (1 σ)
+    error, drawn per reading, to the instrument's 0.01° resolution."""
     rec = load_recording(work / "imu_poses")
     notes = json.loads((work / "imu_poses.operator.json").read_text())
-    truth = load_ground_truth(work / "imu_poses")  # the inclinometer on the chassis (an instrument)
+    truth = load_ground_truth(work / "imu_poses")  # the inclinometers (instruments)
+    rng = np.random.default_rng([seed, 99])
+
+    def inclinometer(x: float) -> float:
+        return round(math.radians(round(math.degrees(x) + rng.normal(0.0, INCLINOMETER_SIGMA_DEG), 2)), 6)
+
     out = []
     for k, ((t0, t1), (fb, fk)) in enumerate(zip(notes["windows"], POSES, strict=True)):
         r = rec.slice(t0, t1)
         pose = {}
+        sel = (truth.time >= t0) & (truth.time <= t1)
+        pitch = float(np.mean(truth["chassis_pitch"][sel]))
+        pose["boom_pitch"] = inclinometer(pitch + float(np.mean(truth["phi_bm"][sel])))
         if k == 0:
-            sel = (truth.time >= t0) & (truth.time <= t1)
-            pose["tilt"] = round(float(np.mean(truth["chassis_pitch"][sel])), 4)  # 0.006° resolution
+            pose["tilt"] = inclinometer(pitch)
         if fb in (0.0, 1.0):
             pose["boom_stroke"] = "min" if fb == 0.0 else "max"
             if fk in (0.0, 1.0):
@@ -223,10 +234,10 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow")}
     for n in rec:
         rec[n].meta["name"] = n
-    # S4's static poses are not at rest on this plant (the tool carrier vibrates by 1.5-3° on its
-    # linkage): S4 keeps its nominal mounting; the scale factors are not fitted (with the poses'
-    # vibration they trade off against offsets and mounting angles and made φ_BM worse)
-    imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=False).fit(static_pose_recordings(work, lm))
+    # S4's static poses with the bucket at an end stop vibrate on this plant: S4 keeps its nominal
+    # mounting. With a boom inclinometer in every pose the x/z scale factors are determined, so
+    # they are fitted (fixed at 1 they went into the offsets and the mounting angles).
+    imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=True).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n) for n in ("pressure_zero", "pressure_ref")])
     off = po.offsets_
