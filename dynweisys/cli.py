@@ -158,7 +158,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
     cap = LoaderModel(args.machine).spec.capacity
     diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
-                  make_table=make_table, capacity=cap)
+                  make_table=make_table, capacity=cap, lowpass_hz=args.lowpass)
     return 0
 
 
@@ -268,6 +268,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--calibration", default=None)
     s.add_argument("--payload", type=float, required=True, help="known payload of the recordings [kg] (0 = empty)")
     s.add_argument("-o", "--output", default="diagnosis", type=Path)
+    s.add_argument("--lowpass", type=float, default=None, metavar="HZ",
+                   help="low-pass the payload error and the signatures before fitting (slow effects judged as a "
+                        "cycle median sees them; the plant benchmark uses 2 Hz)")
     s.set_defaults(func=_cmd_diagnose)
 
     s = sub.add_parser("import", help="convert a CSV/MDF4 logger file to the project's recording format")

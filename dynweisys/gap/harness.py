@@ -293,13 +293,13 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
         scs = (scenario_factory(seed) if scenario_factory is not None
                else scenarios.working_cycle(seed=seed))
         outs = []
-        for sc in scs if isinstance(scs, list | tuple) else [scs]:
+        for i, sc in enumerate(scs if isinstance(scs, list | tuple) else [scs]):
             kw = {"payload": getattr(sc, "payload", None), "terrain": getattr(sc, "terrain", None)}
             kw.update(plant_kwargs)
-            # one machine per run: the plant seed draws the installed sensors' errors (IMU
-            # misalignment, bias, scale), so every recording of a run gets the same seed
-            # (the scenarios differ by their own seeds)
-            outs.append(Plant(effects=pe, seed=seed, **kw).run(sc))
+            # one machine per run: the unit draws the as-built machine and the installed
+            # sensors' errors (IMU misalignment, bias, scale), the same for every recording of a
+            # run; each recording gets noise of its own
+            outs.append(Plant(effects=pe, seed=seed + i, unit=seed, **kw).run(sc))
         return outs if isinstance(scs, list | tuple) else outs[0]
 
     return simulate
