@@ -118,6 +118,9 @@ __all__ = [
 
 #: Maximum lifting capacity of the thesis loader [kg] (5.6: all errors relative to 2000 kg).
 THESIS_CAPACITY = 2000.0
+#: Boom poses below this fraction of the boom cylinder's stroke range count as the low (digging)
+#: pose in :meth:`LogicConfig.for_machine`.
+LOW_POSE_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -236,8 +239,10 @@ class LogicConfig:
 
     @classmethod
     def for_machine(cls, lm, **overrides) -> LogicConfig:
-        """Defaults for a machine description: :meth:`for_capacity` with its capacity, and the
-        ``dump_direction`` of its tool cylinder from the kinematics.
+        """Defaults for a machine description: :meth:`for_capacity` with its capacity, the
+        ``dump_direction`` of its tool cylinder from the kinematics, and ``low_stroke`` (the
+        digging / pile pose) at :data:`LOW_POSE_FRACTION` of the boom cylinder's stroke range when
+        the boom cylinder extends to raise the boom.
 
         Dumping turns the tool nose-down, i.e. φ_4 grows (the frames' +y axis, DESIGN §4); the
         tool function's stroke then grows where ∂stroke/∂φ_4 > 0 (a front loader's bucket
@@ -252,10 +257,15 @@ class LogicConfig:
         spec = lm.spec
         tool = spec.functions[1] if len(spec.functions) > 1 else None
         extra = {}
+        boom = spec.functions[0]
+        (lo1, hi1), (lo2, hi2) = lm.limits[spec.j1], lm.limits[spec.j2]
+        q_mid = lm.solve(0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2), check_limits=False)
+        d_boom = float(lm.function_levers(q_mid)[0, list(lm.functions).index(boom)])
+        if d_boom < 0 and "low_stroke" not in overrides:  # the boom cylinder extends to raise (φ_BM < 0)
+            cyl = spec.cylinders_of(boom)[0]
+            extra["low_stroke"] = cyl.stroke_min + LOW_POSE_FRACTION * (cyl.stroke_max - cyl.stroke_min)
         if tool is not None and "dump_direction" not in overrides:
-            (lo1, hi1), (lo2, hi2) = lm.limits[spec.j1], lm.limits[spec.j2]
-            q = lm.solve(0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2), check_limits=False)
-            d = float(lm.function_levers(q)[1, list(lm.functions).index(tool)])
+            d = float(lm.function_levers(q_mid)[1, list(lm.functions).index(tool)])
             if d != 0.0 and math.isfinite(d):
                 extra["dump_direction"] = 1 if d > 0 else -1
         cap = float(spec.capacity)
