@@ -383,7 +383,7 @@ def run_benchmark(out_dir: str | Path = "benchmark_out", quick: bool = False, se
 
         plt.close(plot_payload(res.time, np.where(lifted, res.mass, np.nan), m, cap, png, common=res.signals["common"],
                                filtered=filt, title=f"working cycle, {m} kg"))
-        rep.image(png.name, "payload over time (fig. 5.3 layout)")
+        rep.image(png, "payload over time (fig. 5.3 layout)")
     path = rep.save(out / "report.md")
     print(rep.render(out))
     print(f"simulation took {t_sim:.0f} s; wrote {path}")
