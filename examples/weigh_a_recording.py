@@ -11,7 +11,7 @@ import numpy as np
 
 from dynweisys.filters import continuous_median
 from dynweisys.importers import load_mapping, read_any
-from dynweisys.logic import WeighingLogic
+from dynweisys.logic import LogicConfig, WeighingLogic
 from dynweisys.weigher import Weigher
 
 
@@ -21,9 +21,10 @@ def main(recording: str, mapping: str | None = None, machine: str | None = None,
         rec = read_any(recording, mapping=channels, **options)
     else:
         rec = read_any(recording)
-    result = Weigher(machine, calibration).run(rec)
+    weigher = Weigher(machine, calibration)
+    result = weigher.run(rec)
     stroke = result.signals.get("stroke_boom")
-    logic = WeighingLogic()
+    logic = WeighingLogic(LogicConfig.for_machine(weigher.lm))  # thresholds, dump direction, pile pose
     events = logic.run(result.time, result.mass, result.flags, boom_stroke=stroke,
                        boom_velocity=result.signals.get("stroke_velocity_boom"),
                        bucket_stroke=result.signals.get("stroke_bucket"))
