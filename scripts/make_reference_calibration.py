@@ -68,7 +68,7 @@ POSES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.3, 0.3), (0.5, 0.7),
 REFERENCE_PRESSURE = 5.0e5
 DWELL = 4.0  # [s] per static pose
 INCLINOMETER_SIGMA_DEG = 0.05  # [°] error of a digital inclinometer reading (1 σ)
-IMU_FIT_SCALE = False  # fit the IMUs' x/z scale factors (see calibrate())
+IMU_FIT_SCALE = False  # fit the IMUs' scale factors (see calibrate())
 SETTLE = 1.5  # [s] left out after arriving at a pose
 
 
@@ -237,9 +237,14 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
         rec[n].meta["name"] = n
     # S4's static poses with the bucket at an end stop vibrate on this plant: S4 keeps its nominal
     # mounting. The boom inclinometer in every pose fixes S3's mounting angle. The scale factors
-    # stay at 1: fitted, S3's z scale and z offset split their sum wrongly (the z axis sees
-    # 0.8-1 g in every pose) and the reading along gravity came out 1 % low, which cost 1 % of
-    # the payload on the wheel loader (measured: -23 kg instead of -0.2 kg on its demo cycle).
+    # stay at 1, which puts S3's ≈4 % x scale error into its mounting angle (1.1° on the reference
+    # loader). Measured on the same demo recordings (reference loader / wheel loader):
+    #   scales fixed:         -1.4 / -4.0 kg, S3 mount error +1.07° / -0.73°
+    #   x scale fitted:       -5.8 / -23.2 kg, S3 mount error +0.44° / -0.33°
+    #   x and z fitted:       -4.6 / -23.3 kg, S3 mount error +0.06° / +0.05°
+    # The fitted scales match the plant's truth, yet weigh worse: something downstream (the
+    # reduced-model and friction fits are made with these corrections) does not yet use them
+    # consistently. Until that is found, the record is made with the scales fixed.
     imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=IMU_FIT_SCALE).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n) for n in ("pressure_zero", "pressure_ref")])

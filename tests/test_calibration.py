@@ -482,6 +482,18 @@ def test_imu_needs_absolute_reference(imu_fit, nominal):
         ImuCalibration(machine=nominal).fit(recs[:4], poses=[{"boom_stroke": "min"}] * 4)
 
 
+def test_imu_fit_only_the_x_scale(imu_fit, nominal):
+    """fit_scale="x": the z scale stays at 1, the x scale is fitted; a bad value is refused."""
+    _, recs, full = imu_fit
+    est = ImuCalibration(machine=nominal, fit_scale="x").fit(recs)
+    for name in ("S3", "S4"):
+        assert est.corrections_[name].scale[2] == pytest.approx(1.0, abs=1e-9)
+        assert est.corrections_[name].scale[0] == pytest.approx(full.corrections_[name].scale[0], abs=0.01)
+        assert not est.determined_[name]["scale_z"]
+    with pytest.raises(ValueError, match="fit_scale"):
+        ImuCalibration(machine=nominal, fit_scale="y")
+
+
 def test_imu_correction_improves_position_detection(imu_fit, urdf, nominal):
     """The calibrated corrections feed the position detection; φ_BM gets better than nominal."""
     from dynweisys.calibration._base import analyse_recording

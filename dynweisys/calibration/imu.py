@@ -127,8 +127,10 @@ class ImuCalibration(CalibrationProcedure):
         recording gets a warning (vibration, a part still moving).
     min_duration : float
         Shortest static recording [s] (warning below).
-    fit_scale : bool
-        Fit the x/z scale factors (else fixed at 1).
+    fit_scale : bool or {"x", "z"}
+        Fit the x/z scale factors (False: both fixed at 1; "x" or "z": only that one). With poses
+        that all see 0.8–1 g along z, the z scale and z offset are nearly one parameter (their sum
+        at g); fitting only x keeps that sum in the offset.
     imus : sequence of str or None
         IMUs to calibrate (default all); the others keep their nominal mounting angle and an
         ideal output, and their readings are not used.
@@ -168,6 +170,8 @@ class ImuCalibration(CalibrationProcedure):
         self.noise_floor = noise_floor
         self.max_rate = max_rate
         self.min_duration = min_duration
+        if fit_scale not in (True, False, "x", "z"):
+            raise ValueError(f"fit_scale must be True, False, 'x' or 'z', got {fit_scale!r}")
         self.fit_scale = fit_scale
         self.robust_scale = robust_scale
         self.imus = imus
@@ -259,9 +263,10 @@ class ImuCalibration(CalibrationProcedure):
             th, pb, p4 = x[3 * n_imu: 3 * n_imu + K], x[3 * n_imu + K: 3 * n_imu + 2 * K], x[3 * n_imu + 2 * K:]
             return P, th, pb, p4
 
+        fit_x, fit_z = self.fit_scale in (True, "x"), self.fit_scale in (True, "z")
         prior_sd = np.array([self.prior_mount, self.prior_offset, self.prior_offset,
-                             self.prior_scale if self.fit_scale else 1e-9,
-                             self.prior_scale if self.fit_scale else 1e-9])
+                             self.prior_scale if fit_x else 1e-9,
+                             self.prior_scale if fit_z else 1e-9])
         prior_mu = np.array([[nom[k], 0.0, 0.0, 1.0, 1.0] for k in range(3)])
         ok = np.isfinite(means)
         use = [self.imus is None or i.name in self.imus for i in imus]
@@ -333,10 +338,12 @@ class ImuCalibration(CalibrationProcedure):
                                                         (float(P[k, 3]), 1.0, float(P[k, 4])), goff)
             self.std_[imu.name] = {n: float(v) for n, v in zip(names, sd[k], strict=True)}
             det = {n: bool(use[k] and sd[k, j] < 0.5 * prior_sd[j]) for j, n in enumerate(names)}
-            if not self.fit_scale:
-                det["scale_x"] = det["scale_z"] = False
+            fitted = {"scale_x": fit_x, "scale_z": fit_z}
+            for n, f in fitted.items():
+                if not f:
+                    det[n] = False
             self.determined_[imu.name] = det
-            und = [n for n, d in det.items() if not d and (self.fit_scale or not n.startswith("scale"))]
+            und = [n for n, d in det.items() if not d and fitted.get(n, True)]
             if not use[k]:
                 und = []
             if und:
