@@ -554,42 +554,19 @@ def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal)
 
 
 # ------------------------------------------------------------------------------------------------
-# on the plant (slow: ≈ 8 min of simulation with 2 processes; DYNWEISYS_SLOW=1 to run; set
-# DYNWEISYS_CALIBRATION_WORK to a directory to keep and reuse the recordings)
+# on the plant (slow; DYNWEISYS_SLOW=1 to run): the chain's recordings and fit are the session
+# fixture ``plant_reference`` of conftest.py, shared with tests/test_calibration_plant.py
 # ------------------------------------------------------------------------------------------------
-def _reference_script():
-    import importlib.util
-    from pathlib import Path
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "make_reference_calibration.py"
-    spec = importlib.util.spec_from_file_location("make_reference_calibration", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
-@pytest.fixture(scope="module")
-def plant_calibration(tmp_path_factory):
-    import os
-    from pathlib import Path
-
-    M = _reference_script()
-    work = Path(os.environ.get("DYNWEISYS_CALIBRATION_WORK") or tmp_path_factory.mktemp("plant_cal"))
-    M.simulate(work, seed=1, jobs=2, reuse=True)
-    procs = M.calibrate(work)
-    return M, work, procs, M.compare_with_truth(work, procs)
-
-
 _SLOW = pytest.mark.skipif(not __import__("os").environ.get("DYNWEISYS_SLOW"), reason="slow: set DYNWEISYS_SLOW=1")
 
 
 @pytest.mark.slow
 @_SLOW
-def test_plant_friction_held_out(plant_calibration):
+def test_plant_friction_held_out(plant_reference):
     """Fit on the 15 and 60 mm/s movements, ≥ 80 % of the friction variance explained at 30 and
     100 mm/s (measured on the current plant: R² = 0.96 with the compensated reference, −0.03 with
     the thesis' plain mean)."""
-    M, work, procs, _ = plant_calibration
+    M, work, procs, _ = plant_reference
     bs, bk = load_recording(work / "boom_speeds"), load_recording(work / "bucket_speeds")
 
     def sl(r, a, b, n):

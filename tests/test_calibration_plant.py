@@ -41,16 +41,6 @@ OFFSET_BAR = 0.10  # of the injected offset
 LINE_DROP_BAR = 0.10
 
 
-def _reference_script():
-    import importlib.util
-
-    path = Path(__file__).resolve().parents[1] / "scripts" / "make_reference_calibration.py"
-    spec = importlib.util.spec_from_file_location("make_reference_calibration_plant", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 # ------------------------------------------------------------------------------------------------
 # pressure-sensor zero (default run)
 # ------------------------------------------------------------------------------------------------
@@ -95,13 +85,7 @@ def test_clipped_negative_zero_offsets_need_a_reference_pressure(plant_pressure_
 # ------------------------------------------------------------------------------------------------
 # the reference calibration chain on the plant (slow)
 # ------------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def plant_reference(tmp_path_factory):
-    M = _reference_script()
-    work = Path(os.environ.get("DYNWEISYS_CALIBRATION_WORK") or tmp_path_factory.mktemp("plant_cal7"))
-    M.simulate(work, seed=1, jobs=2, reuse=True)
-    procs = M.calibrate(work)
-    return M, work, procs, M.compare_with_truth(work, procs)
+# ``plant_reference`` (script module, work dir, procedures, comparison): conftest.py
 
 
 def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
