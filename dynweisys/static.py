@@ -314,8 +314,9 @@ class StaticModel:
                     flags[i] |= int(SampleFlag.END_STROKE)
             if flags[i]:
                 continue
-            t1, t2 = lm.cylinder_torques(q, {fn: float(res.f_cyl[fn][i]) for fn in self.functions})
-            tq1[i], tq2[i] = t1, t2
+            # = lm.cylinder_torques(q, forces): virtual work is linear in the forces, and the
+            # levers are its per-newton columns
+            tq1[i], tq2[i] = levers @ np.array([float(res.f_cyl[fn][i]) for fn in lm.functions])
 
         res.tq1_meas, res.tq2_meas, res.flags = tq1, tq2, flags
         return res
