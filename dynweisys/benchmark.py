@@ -59,15 +59,20 @@ def oiml_mpe(load: float, e: float = OIML_E) -> float:
     return (0.5 if n <= 50 else 1.0 if n <= 200 else 1.5) * e
 
 
-def _run(urdf, sc, effects, weigher, unit=CALIBRATED_UNIT):
-    """Simulate a scenario on the plant (machine unit ``unit``, noise seeded by the scenario's seed)
-    and weigh it: (recording, truth, WeighResult, lifted mask)."""
+def _simulate(urdf, sc, effects, unit=CALIBRATED_UNIT):
+    """Run a scenario on the plant (machine unit ``unit``, noise seeded by the scenario's seed):
+    (recording, truth)."""
     from .sim.plant import Plant
     from .sim.scenarios import resolve_effects
 
     plant = Plant(urdf, effects=resolve_effects(effects), as_built=sc.as_built, payload=sc.payload,
                   terrain=sc.terrain, seed=sc.seed, unit=unit)
-    rec, truth = plant.run(sc, progress=False)
+    return plant.run(sc, progress=False)
+
+
+def _run(urdf, sc, effects, weigher, unit=CALIBRATED_UNIT):
+    """Simulate a scenario and weigh it: (recording, truth, WeighResult, lifted mask)."""
+    rec, truth = _simulate(urdf, sc, effects, unit)
     return rec, truth, weigher.run(rec), lifted_mask(truth, rec.time)
 
 
@@ -232,13 +237,10 @@ def memory_figures(urdf, record, rec, seconds: float = 3600.0, n_stream: int = 1
 
 
 def _cycle(urdf, payload, seed, travel_time, effects, unit=CALIBRATED_UNIT):
-    from .sim.plant import Plant
-    from .sim.scenarios import resolve_effects, working_cycle
+    from .sim.scenarios import working_cycle
 
     sc = working_cycle(payload_mass=payload, cycles=1, travel_time=travel_time, seed=seed, urdf_path=urdf)
-    plant = Plant(urdf, effects=resolve_effects(effects), as_built=sc.as_built, payload=sc.payload,
-                  terrain=sc.terrain, seed=seed, unit=unit)
-    return plant.run(sc, progress=False)
+    return _simulate(urdf, sc, effects, unit)
 
 
 def _liftoff_times(t, lifted):
