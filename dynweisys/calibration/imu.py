@@ -128,9 +128,12 @@ class ImuCalibration(CalibrationProcedure):
     min_duration : float
         Shortest static recording [s] (warning below).
     fit_scale : bool or {"x", "z"}
-        Fit the x/z scale factors (False: both fixed at 1; "x" or "z": only that one). With poses
-        that all see 0.8–1 g along z, the z scale and z offset are nearly one parameter (their sum
-        at g); fitting only x keeps that sum in the offset.
+        Fit the x/z scale factors (False: both fixed at 1; "x" or "z": only that one). A scale
+        the poses do not determine (posterior sd above half the prior's in a first fit) is then
+        held at exactly 1 and the fit repeated, with a warning: a chassis IMU on level ground sees
+        ≈ 0 g along x, and its x scale drifted to 1.10 within the prior on the reference plant.
+        With poses that all see 0.8–1 g along z, the z scale and z offset are nearly one
+        parameter (their sum at g); fitting only x keeps that sum in the offset.
     imus : sequence of str or None
         IMUs to calibrate (default all); the others keep their nominal mounting angle and an
         ideal output, and their readings are not used.
@@ -146,7 +149,8 @@ class ImuCalibration(CalibrationProcedure):
     corrections_ : dict of str to ImuCorrection
         Per IMU name (``S2``, ``S3``, ``S4``) — pass to ``PositionDetector(corrections=...)``.
     std_ : dict of str to dict
-        Posterior standard deviations of mount_angle [rad], offset_x/z [m/s²], scale_x/z [-].
+        Posterior standard deviations of mount_angle [rad], offset_x/z [m/s²], scale_x/z [-]
+        (0 for a parameter held fixed).
     determined_ : dict of str to dict of bool
         Whether the poses determined each parameter (posterior std < half the prior's).
     pose_angles_ : list of dict
@@ -313,21 +317,61 @@ class ImuCalibration(CalibrationProcedure):
         for k in range(3):
             lo[k * n_imu], hi[k * n_imu] = nom[k] - 0.5, nom[k] + 0.5
             lo[k * n_imu + 3: k * n_imu + 5], hi[k * n_imu + 3: k * n_imu + 5] = 0.5, 2.0
-        sol = least_squares(robust, x0, method="trf", bounds=(lo, hi), x_scale="jac", xtol=1e-15,
-                            ftol=1e-15, gtol=1e-15, max_nfev=4000)
+        def solve(x_start):
+            # plain least squares first, then the robust loss from there: started cold, the
+            # soft-L1 loss (linear beyond 5 σ ≈ 0.01 m/s²) could settle in a basin where a few
+            # poses fit and the rest count as outliers (S4 at its scale bound of 2 with a
+            # −3.4 m/s² offset once the ramp poses were added)
+            kw = dict(method="trf", bounds=(lo, hi), x_scale="jac", xtol=1e-15, ftol=1e-15, gtol=1e-15,
+                      max_nfev=4000)
+            x1 = least_squares(residuals, x_start, **kw).x
+            return least_squares(robust, x1, **kw)
+
+        def posterior_sd(x):
+            """Posterior standard deviations of the IMU parameters (Gauss–Newton, plain residuals).
+
+            Parameters held fixed (prior sd ≤ 1e-6) are constants, not unknowns, and pose angles
+            that no reading or known value touches carry no information; both are left out of
+            the inversion (they made the normal matrix singular, so every sd came out NaN).
+            """
+            r0 = residuals(x)
+            J = np.empty((r0.size, x.size))
+            for j in range(x.size):
+                dx = np.zeros_like(x)
+                dx[j] = 1e-7 * max(1.0, abs(x[j]))
+                J[:, j] = (residuals(x + dx) - r0) / dx[j]
+            fixed = np.zeros(x.size, dtype=bool)
+            fixed[: 3 * n_imu] = (prior_sd_imu <= 1e-6).ravel()
+            free = ~fixed & np.any(J != 0.0, axis=0)
+            sd = np.zeros(x.size)
+            sd[~free & ~fixed] = np.nan
+            try:
+                cov = np.linalg.inv(J[:, free].T @ J[:, free])
+                sd[free] = np.sqrt(np.clip(np.diag(cov), 0, None))
+            except np.linalg.LinAlgError:
+                sd[free] = np.nan
+            return sd[: 3 * n_imu].reshape(3, n_imu)
+
+        sol = solve(x0)
+        sd = posterior_sd(sol.x)
+        # a scale factor the poses do not determine is held at 1 rather than left to drift within
+        # its prior: an all-but-level chassis IMU sees ≈ 0 g along x, and a drifted x scale
+        # (1.10 against the true 0.99 on the reference plant) multiplies the chassis' driving
+        # accelerations in the dynamic model
+        refit = False
+        for k in range(3):
+            for j in (3, 4):
+                if use[k] and prior_sd_imu[k, j] > 1e-6 and not sd[k, j] < 0.5 * prior_sd[j]:
+                    prior_sd_imu[k, j] = 1e-9
+                    refit = True
+        if refit:
+            xs = sol.x.copy()
+            xs[: 3 * n_imu] = np.where(prior_sd_imu.ravel() <= 1e-9, prior_mu.ravel(), xs[: 3 * n_imu])
+            sol = solve(xs)
+            sd = posterior_sd(sol.x)
+        held = [(imus[k].name, ("scale_x", "scale_z")[j - 3]) for k in range(3) for j in (3, 4)
+                if use[k] and prior_sd_imu[k, j] <= 1e-9 and (fit_x, fit_z)[j - 3]]
         P, th, pb, p4 = unpack(sol.x)
-        # information of the plain (non-robust) residuals: what the pose geometry determines
-        r0 = residuals(sol.x)
-        J = np.empty((r0.size, sol.x.size))
-        for j in range(sol.x.size):
-            dx = np.zeros_like(sol.x)
-            dx[j] = 1e-7 * max(1.0, abs(sol.x[j]))
-            J[:, j] = (residuals(sol.x + dx) - r0) / dx[j]
-        try:
-            cov = np.linalg.inv(J.T @ J)
-            sd = np.sqrt(np.clip(np.diag(cov), 0, None))[: 3 * n_imu].reshape(3, n_imu)
-        except np.linalg.LinAlgError:
-            sd = np.full((3, n_imu), np.nan)
         names = ("mount_angle", "offset_x", "offset_z", "scale_x", "scale_z")
         self.corrections_, self.std_, self.determined_ = {}, {}, {}
         for k, imu in enumerate(imus):
@@ -337,18 +381,17 @@ class ImuCalibration(CalibrationProcedure):
                                                         (float(P[k, 1]), 0.0, float(P[k, 2])),
                                                         (float(P[k, 3]), 1.0, float(P[k, 4])), goff)
             self.std_[imu.name] = {n: float(v) for n, v in zip(names, sd[k], strict=True)}
-            det = {n: bool(use[k] and sd[k, j] < 0.5 * prior_sd[j]) for j, n in enumerate(names)}
-            fitted = {"scale_x": fit_x, "scale_z": fit_z}
-            for n, f in fitted.items():
-                if not f:
-                    det[n] = False
+            det = {n: bool(use[k] and prior_sd_imu[k, j] > 1e-6 and sd[k, j] < 0.5 * prior_sd[j])
+                   for j, n in enumerate(names)}
             self.determined_[imu.name] = det
-            und = [n for n, d in det.items() if not d and fitted.get(n, True)]
-            if not use[k]:
-                und = []
+            held_k = [n for name, n in held if name == imu.name]
+            und = [n for n in names[:3] if not det[n]] if use[k] else []
             if und:
                 warnings.append(f"{imu.name}: {', '.join(und)} not determined by the poses (kept near the "
                                 "prior); add poses with other orientations of this part")
+            if held_k:
+                warnings.append(f"{imu.name}: {', '.join(held_k)} not determined by the poses (held at 1); "
+                                "add poses that turn this part through a wider range of angles")
         self.pose_angles_ = [{"tilt": float(th[k]), "phi_bm": float(pb[k]), "phi_4": float(p4[k])} for k in range(K)]
         r = residuals(sol.x)[: int(np.count_nonzero(ok))] * sigmas[ok]
         gerr = []
