@@ -41,6 +41,7 @@ from dynweisys.flags import SampleFlag
 from dynweisys.machine import CylinderSpec
 
 __all__ = [
+    "correct_pressures",
     "FrictionCoefficients",
     "THESIS_FRICTION",
     "K_TANH_DEFAULT",
@@ -237,6 +238,25 @@ class LineDrop:
 # ---------------------------------------------------------------------------------------------
 # forces
 # ---------------------------------------------------------------------------------------------
+
+
+def correct_pressures(channels: Mapping, corrections: Mapping | None) -> dict:
+    """Pressure channels with the sensors' zero and span corrected: ``(reading − offset) / (1 + gain)``.
+
+    ``corrections`` maps a channel name (``p_boom_a``) to its zero offset [Pa] and
+    ``<channel>_gain`` to its relative span error [-] (the ``pressure_offsets`` entry of a
+    calibration record; see :class:`~dynweisys.calibration.hydraulic.PressureOffsetCalibration`).
+    Channels without an entry pass unchanged; values may be scalars or arrays.
+    """
+    if not corrections:
+        return dict(channels)
+    out = dict(channels)
+    for key, off in corrections.items():
+        if key.endswith("_gain") or key not in out:
+            continue
+        gain = float(corrections.get(f"{key}_gain", 0.0))
+        out[key] = (np.asarray(out[key], dtype=float) - float(off)) / (1.0 + gain)
+    return out
 
 
 def raw_force(p_a, p_b, area_a: float, area_b: float):

@@ -40,7 +40,12 @@ from .calibration.procedures import (
 )
 from .dynamics import BaseMotion, ImuReading, ReducedDynamics, rest_base_motion, select_base_motion
 from .flags import SampleFlag
-from .hydraulics import DEFAULT_END_STROKE_MARGIN, THESIS_FRICTION, FrictionCoefficients
+from .hydraulics import (
+    DEFAULT_END_STROKE_MARGIN,
+    THESIS_FRICTION,
+    FrictionCoefficients,
+    correct_pressures,
+)
 from .model import GRAVITY, LoaderModel
 from .payload import CommonSystem, PayloadSolver
 from .position import PositionDetector
@@ -292,14 +297,8 @@ class Weigher:
                        < self.standstill_speed for fn in self.functions], axis=0)
 
     def _zero_pressures(self, ch: dict) -> dict:
-        """Subtract the record's pressure-sensor zero offsets (``pressure_offsets`` entry) [Pa]."""
-        if not self.pressure_offsets:
-            return ch
-        out = dict(ch)
-        for key, off in self.pressure_offsets.items():
-            if key in out:
-                out[key] = np.asarray(out[key], dtype=float) - off
-        return out
+        """Correct the pressure sensors' zero and span with the record's ``pressure_offsets`` entry."""
+        return correct_pressures(ch, self.pressure_offsets)
 
     def _delay_split(self, dt: float) -> tuple[int, float]:
         """Pressure delay as k whole samples plus a fraction α of one: p(t − d) ≈ (1 − α) p[i−k] + α p[i−k−1]."""
@@ -368,9 +367,9 @@ class WeighStream:
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
         for key, off in w.pressure_offsets.items():
-            if key in s:
+            if key in s and not key.endswith("_gain"):
                 try:
-                    s[key] = float(s[key]) - off
+                    s[key] = (float(s[key]) - off) / (1.0 + float(w.pressure_offsets.get(f"{key}_gain", 0.0)))
                 except (TypeError, ValueError):  # a malformed value is flagged downstream, not raised here
                     s[key] = math.nan
         if w.pressure_delay > 0.0:

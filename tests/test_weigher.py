@@ -190,6 +190,35 @@ def test_pressure_offsets_of_the_record_are_subtracted(weigher, plant_lift):
     assert np.nanmedian(np.abs(weigher.run(sub_shifted).mass[ok] - ref[ok])) > 20.0
 
 
+def test_pressure_span_errors_of_the_record_are_corrected(weigher, plant_lift):
+    """A span (gain) error and offset in the recording and the same in the record's
+    ``pressure_offsets`` entry (``p_<fn>_<a|b>_gain``) cancel, batch and stream: the reading is
+    corrected as (reading − offset) / (1 + gain); without the gain the payload moves."""
+    from dynweisys.calibration import CalibrationEntry, CalibrationRecord
+
+    rec, _ = plant_lift
+    sl = slice(400, 520)
+    gains = {"p_boom_a": -0.006, "p_bucket_b": 0.004}
+    offsets = {"p_boom_a": 0.4e5, "p_bucket_b": -0.2e5}
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    bad = {k: (v * (1.0 + gains.get(k, 0.0)) + offsets.get(k, 0.0)) for k, v in sub.channels.items()}
+    sub_bad = Recording(sub.time, bad, {})
+    vals = {**{k: (v, "Pa") for k, v in offsets.items()}, **{f"{k}_gain": (g, "1") for k, g in gains.items()}}
+    cal = CalibrationRecord(weigher.lm.spec.name)
+    cal.add("pressure_offsets", CalibrationEntry("test", vals))
+    ref = weigher.run(sub).mass
+    ok = np.isfinite(ref)
+    assert ok.sum() > 50
+    w_cal = Weigher(calibration=cal)
+    np.testing.assert_allclose(w_cal.run(sub_bad).mass[ok], ref[ok], rtol=1e-9, atol=1e-6)
+    s = w_cal.stream()
+    out = np.array([s.update({"t": t, **{k: sub_bad.channels[k][i] for k in bad}}).mass for i, t in enumerate(sub.time)])
+    np.testing.assert_allclose(out[ok], ref[ok], rtol=1e-9, atol=1e-6)
+    only_offsets = CalibrationRecord(weigher.lm.spec.name)
+    only_offsets.add("pressure_offsets", CalibrationEntry("test", {k: (v, "Pa") for k, v in offsets.items()}))
+    assert np.nanmedian(np.abs(Weigher(calibration=only_offsets).run(sub_bad).mass[ok] - ref[ok])) > 10.0
+
+
 def test_full_model_exposes_per_joint_torques_for_the_diagnosis(plant_lift):
     """With the full model the result carries TQ1_model and TQ2_model one by one (eq. 4.42), and
     the diagnosis' residual table gets meaningful per-joint residuals; the reduced model gives

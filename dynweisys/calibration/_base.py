@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from dynweisys.hydraulics import correct_pressures
 from dynweisys.model import LoaderModel
 from dynweisys.recording import Recording, load_recording
 
@@ -198,7 +199,8 @@ def analyse_recording(name: str, recording: Recording, loader_model: LoaderModel
 def _with_offsets(kin: RecordingKinematics, pressure_offsets) -> RecordingKinematics:
     if not pressure_offsets:
         return kin
-    p = {k: v - float(pressure_offsets.get(f"p_{k}", 0.0)) for k, v in kin.pressures.items()}
+    p = correct_pressures({f"p_{k}": v for k, v in kin.pressures.items()}, pressure_offsets)
+    p = {k[2:]: v for k, v in p.items()}
     return RecordingKinematics(**{**kin.__dict__, "pressures": p})
 
 

@@ -89,6 +89,12 @@ class PressureOffsetCalibration(CalibrationProcedure):
         depressurised" (warning) [Pa].
     max_std : float
         A reading fluctuating more than this is not at rest (warning) [Pa].
+    min_gain_span : float
+        Smallest spread of a channel's reference levels for its gain to enter the record [Pa]
+        (50 bar): a span error of 0.25 % is 0.5 bar at 200 bar, but only 0.0125 bar between 0 and
+        5 bar, below the sensors' quantisation; the gain fitted over a short span is reported, not
+        applied. Record one relieved-line level near working pressure (a hand pump with a
+        reference gauge or a dead-weight tester) to calibrate the span.
 
     Attributes
     ----------
@@ -96,6 +102,10 @@ class PressureOffsetCalibration(CalibrationProcedure):
         Offset per channel ``p_<function>_<a|b>`` [Pa].
     gains_ : dict of str to float
         Relative gain error per channel [-] (0 unless two reference levels were recorded).
+    corrections_ : dict of str to float
+        What the weigher and the other procedures apply (``pressure_offsets=``): the offsets, and
+        ``p_<function>_<a|b>_gain`` for the channels whose reference levels span at least
+        ``min_gain_span``; the corrected pressure is ``(reading − offset) / (1 + gain)``.
     report_ : dict
         ``n_samples``, ``std`` per channel [Pa], ``clipped`` (channels clipped in every
         recording: their offset is only known to be ≤ the clip), ``warnings``.
@@ -104,10 +114,11 @@ class PressureOffsetCalibration(CalibrationProcedure):
     key = "pressure_offsets"
     title = "PressureOffsetCalibration (sensor zero, depressurised lines)"
 
-    def __init__(self, machine=None, max_offset: float = 2.0e5, max_std: float = 0.3e5):
+    def __init__(self, machine=None, max_offset: float = 2.0e5, max_std: float = 0.3e5, min_gain_span: float = 50.0e5):
         self.machine = machine
         self.max_offset = max_offset
         self.max_std = max_std
+        self.min_gain_span = min_gain_span
 
     def fit(self, recordings, reference_pressures: Sequence[float] | None = None) -> PressureOffsetCalibration:
         """Mean sensor readings of depressurised recordings minus their reference pressures.
@@ -132,6 +143,7 @@ class PressureOffsetCalibration(CalibrationProcedure):
             raise ValueError(f"{len(recs)} recordings but {len(reference_pressures)} reference pressures")
         chans = [f"p_{fn}_{s}" for fn in lm.functions for s in ("a", "b")]
         warnings, offsets, gains, stds, clipped, n = [], {}, {}, {}, [], 0
+        spans = {}  # channels whose reference levels span min_gain_span: their gain is applied
         for ch in chans:
             levels = []  # (p_ref, mean, std, size) of the recordings where ch is not clipped
             seen = False
@@ -170,16 +182,19 @@ class PressureOffsetCalibration(CalibrationProcedure):
                 A = np.column_stack([pr, np.ones_like(pr)]) * np.sqrt(w)[:, None]
                 (k, b), *_ = np.linalg.lstsq(A, mu * np.sqrt(w), rcond=None)
                 offsets[ch], gains[ch] = float(b), float(k - 1.0)
+                if np.ptp(pr) >= self.min_gain_span:
+                    spans[ch] = float(np.ptp(pr))
             else:
                 offsets[ch], gains[ch] = float(np.sum(w * (mu - pr)) / np.sum(w)), 0.0
         self.offsets_ = offsets
         self.gains_ = gains
+        self.corrections_ = {**offsets, **{f"{ch}_gain": gains[ch] for ch in spans}}
         self.recordings_ = [nm for nm, _ in recs]
         self.report_ = {"n_samples": n, "std": stds, "gain": gains, "clipped": clipped, "warnings": warnings}
         return self
 
     def _values(self):
-        return {ch: (v, "Pa") for ch, v in self.offsets_.items()}
+        return {ch: (v, "1" if ch.endswith("_gain") else "Pa") for ch, v in self.corrections_.items()}
 
     def _plot(self, plt):
         fig, ax = plt.subplots(figsize=(6, 3.5))
@@ -542,8 +557,12 @@ class LineDropCalibration(CalibrationProcedure):
         Nominal machine description.
     imu_corrections : mapping, optional
         IMU corrections for the position detection.
-    function : str
-        Hydraulic function whose lines are identified (the thesis: the boom).
+    function : str or sequence of str
+        Hydraulic function(s) whose lines are identified (the thesis: the boom). With several,
+        each is identified on its own up movements in the recordings (e.g. the bucket's on its
+        speed runs) and the record entry holds all of them: a tilt cylinder with a long line
+        (the wheel loader's Z-bar) has a line drop of several kN at 70 mm/s that the friction
+        fit otherwise takes for friction.
     friction : FrictionCoefficients or None
         If given, the difference of the (pressure-dependent) friction between the two lifts is
         removed before eq. A.26, which otherwise assumes equal friction (A.24).
@@ -607,6 +626,9 @@ class LineDropCalibration(CalibrationProcedure):
         ValueError
             Without a slow and a fast lift over a common stroke range.
         """
+        if not isinstance(self.function, str):
+            return self._fit_several(recordings, list(self.function))
+        self.per_function_ = {self.function: self}
         lm = self._loader_model()
         recs = as_recordings(recordings)
         fn = self.function
@@ -699,27 +721,50 @@ class LineDropCalibration(CalibrationProcedure):
         }
         return self
 
+    def _fit_several(self, recordings, functions: list[str]) -> LineDropCalibration:
+        """One identification per function on the same recordings; merged line drop and report."""
+        if not functions:
+            raise ValueError("LineDropCalibration needs at least one function")
+        params = self.get_params()
+        self.per_function_ = {}
+        for fn in functions:
+            self.per_function_[fn] = type(self)(**{**params, "function": fn}).fit(recordings)
+        first = self.per_function_[functions[0]]
+        self.line_drop_ = LineDrop(laminar={fn: e.line_drop_.laminar[fn] for fn, e in self.per_function_.items()},
+                                   quadratic={fn: e.line_drop_.quadratic[fn] for fn, e in self.per_function_.items()
+                                              if fn in e.line_drop_.quadratic})
+        self.speeds_, self.dp_b_, self.slow_speed_ = first.speeds_, first.dp_b_, first.slow_speed_
+        self.recordings_ = first.recordings_
+        self.report_ = {"n_samples": sum(e.report_["n_samples"] for e in self.per_function_.values()),
+                        "per_function": {fn: {k: v for k, v in e.report_.items() if k != "warnings"}
+                                         for fn, e in self.per_function_.items()},
+                        "residual_rms": {fn: e.report_["residual_rms"] for fn, e in self.per_function_.items()},
+                        "warnings": [w for e in self.per_function_.values() for w in e.report_["warnings"]]}
+        return self
+
     def _values(self):
-        fn = self.function
-        return {f"{fn}_laminar": (self.line_drop_.laminar.get(fn, 0.0), "Pa s/m^3"),
-                f"{fn}_quadratic": (self.line_drop_.quadratic.get(fn, 0.0), "Pa s^2/m^6"),
-                f"{fn}_speeds": (self.speeds_.tolist(), "m/s"),
-                f"{fn}_dp_b": (self.dp_b_.tolist(), "Pa")}
+        out = {}
+        for fn, e in self.per_function_.items():
+            out.update({f"{fn}_laminar": (self.line_drop_.laminar.get(fn, 0.0), "Pa s/m^3"),
+                        f"{fn}_quadratic": (self.line_drop_.quadratic.get(fn, 0.0), "Pa s^2/m^6"),
+                        f"{fn}_speeds": (e.speeds_.tolist(), "m/s"),
+                        f"{fn}_dp_b": (e.dp_b_.tolist(), "Pa")})
+        return out
 
     def _plot(self, plt):
-        fig, ax = plt.subplots(figsize=(6, 4))
-        ax.plot(self.speeds_ * 1e3, self.dp_b_ / 1e5, "o", label="Δp_B by eq. A.26")
-        v = np.linspace(0, max(self.speeds_) * 1.1, 50)
-        cyl = self._loader_model().spec.cylinders_of(self.function)
-        q = sum(c.area_b for c in cyl) * v
-        fn = self.function
-        ax.plot(v * 1e3, hy.line_pressure_drop(q, self.line_drop_.laminar.get(fn, 0.0),
-                                               self.line_drop_.quadratic.get(fn, 0.0)) / 1e5, "-", label="fit")
-        ax.set_xlabel("stroke velocity [mm/s]")
-        ax.set_ylabel("Δp_B [bar]")
-        ax.set_title(f"Line pressure drop, {fn} (A.8)")
-        ax.grid(True, alpha=0.3)
-        ax.legend()
+        fig, axes = plt.subplots(1, len(self.per_function_), figsize=(6 * len(self.per_function_), 4), squeeze=False)
+        lm = self._loader_model()
+        for ax, (fn, e) in zip(axes[0], self.per_function_.items(), strict=True):
+            ax.plot(e.speeds_ * 1e3, e.dp_b_ / 1e5, "o", label="Δp_B by eq. A.26")
+            v = np.linspace(0, max(e.speeds_) * 1.1, 50)
+            q = sum(c.area_b for c in lm.spec.cylinders_of(fn)) * v
+            ax.plot(v * 1e3, hy.line_pressure_drop(q, self.line_drop_.laminar.get(fn, 0.0),
+                                                   self.line_drop_.quadratic.get(fn, 0.0)) / 1e5, "-", label="fit")
+            ax.set_xlabel("stroke velocity [mm/s]")
+            ax.set_ylabel("Δp_B [bar]")
+            ax.set_title(f"Line pressure drop, {fn} (A.8)")
+            ax.grid(True, alpha=0.3)
+            ax.legend()
         fig.tight_layout()
         return fig
 

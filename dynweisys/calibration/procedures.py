@@ -121,7 +121,9 @@ def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorre
 
 
 def pressure_offsets_from_record(record: CalibrationRecord) -> dict[str, float]:
-    """Pressure-sensor zero offsets {channel: Pa} from the ``pressure_offsets`` entry ({} if absent)."""
+    """Pressure-sensor corrections from the ``pressure_offsets`` entry ({} if absent): zero offsets
+    {channel: Pa} and, where the span was calibrated, ``{channel}_gain`` [-] (see
+    :func:`dynweisys.hydraulics.correct_pressures`)."""
     if "pressure_offsets" not in record:
         return {}
     return {k: float(v) for k, (v, _) in record.get("pressure_offsets").values.items()}
