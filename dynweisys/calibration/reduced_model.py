@@ -206,6 +206,10 @@ class ReducedModelCalibration(CalibrationProcedure):
                              f"{len(up_x)} up and {len(dn_x)} down movements. " + "; ".join(warnings))
         ux, uy, ut = (np.concatenate(v) for v in (up_x, up_y, up_t))
         dx, dy, dt = (np.concatenate(v) for v in (dn_x, dn_y, dn_t))
+        if ux.size == 0 or dx.size == 0:
+            raise ValueError("ReducedModelCalibration: no finite torque sample in the boom "
+                             f"{'up' if ux.size == 0 else 'down'} movements (invalid angles or pressures "
+                             "there; check the IMU corrections and the pressure channels). " + "; ".join(warnings))
         lo = max(np.min(ux), np.min(dx))
         hi = min(np.max(ux), np.max(dx))
         if not hi > lo:
