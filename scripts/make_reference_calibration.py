@@ -14,13 +14,15 @@ the calibration procedures of :mod:`dynweisys.calibration.procedures` on the *re
 The procedures never see the plant or its ground truth; :func:`compare_with_truth` (an
 evaluation, printed at the end) does.
 
-Order (each step uses the previous ones): pressure-sensor zero (depressurised lines) → IMU (3.5,
-3.6) → line drop without friction (A.8) →
-friction with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with
-the test weight (1024 kg on the reference loader), the second seal-load level that separates k1..k3) → line drop with that
-friction → friction again → reduced model with friction and line drop compensated (4.6.2–4.6.4)
-→ common system (A.7) → time lag (2.5: the pressure delay that aligns the pressures with the CAN
-IMUs, weighed with the record of the previous steps on the empty speed runs).
+Order (each step uses the previous ones): pressure-sensor zero and span (depressurised lines at 0,
+5 and 150 bar) → IMU (3.5, 3.6; static poses on level ground and on ±5° ramps, a boom
+inclinometer in each) → line drop of the boom and the bucket without friction (A.8) → friction
+with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with the test
+weight (1024 kg on the reference loader) and a heavy one (0.9 of the capacity), the further
+seal-load levels that separate k1..k3) → line drop with that friction → friction again → reduced
+model with friction and line drop compensated (4.6.2–4.6.4) → common system (A.7) → time lag
+(2.5: the pressure delay that aligns the pressures with the CAN IMUs, weighed with the record of
+the previous steps on the empty speed runs).
 
 Usage::
 
@@ -58,18 +60,37 @@ from dynweisys.recording import load_ground_truth, load_recording, save_ground_t
 #: JD 683's 2000 kg); used for the common-system lifts (with the empty loader) and the loaded
 #: friction movements.
 TEST_WEIGHT_FRACTION = 0.512
+#: A second, heavy test weight for the friction plane, as a fraction of the rated capacity.
+HEAVY_TEST_WEIGHT_FRACTION = 0.9
 #: Stroke point of the common-system calibration as fractions of the boom's and the bucket's stroke
 #: ranges (thesis A.7: 1.167 m and 1.202 m on the JD 683).
 COMMON_STROKE_FRACTIONS = (0.4345, 0.1264)
 #: Static poses (boom, bucket) as fractions of the stroke range; 0/1 are the end stops (margin 0).
 POSES = ((0.0, 0.0), (0.0, 1.0), (1.0, 0.0), (1.0, 1.0), (0.3, 0.3), (0.5, 0.7), (0.7, 0.4),
          (0.4, 0.9), (0.6, 0.1))
+#: The machine parked on a ramp of each slope [°] (driven up forwards, then turned round), with a
+#: few static poses there: the chassis IMU sees gravity ±5° off its level direction, which
+#: separates its mounting angle from its x offset and determines its x scale (on level ground the
+#: three are one number, the tilt). The reversal method of inclinometer calibration.
+RAMP_SLOPES_DEG = (5.0, -5.0)
+RAMP_POSES = ((0.3, 0.3), (0.7, 0.4), (0.5, 0.8))
 #: Known pressure in the relieved lines of the second zero recording [Pa] (5 bar, reference gauge).
 REFERENCE_PRESSURE = 5.0e5
+#: Known pressure of the third one [Pa]: a hand pump and a reference gauge near working pressure
+#: (150 bar) calibrate the sensors' span (a 0.25 %-class sensor is up to ≈ 0.5 % off in gain, which
+#: the 0–5 bar pair cannot see: −20 kg of a 1500-kg payload on the wheel loader).
+REFERENCE_PRESSURE_HIGH = 150.0e5
+#: Error of the reference gauge (1 σ, relative to its reading): a 0.1-class test gauge.
+REFERENCE_GAUGE_SIGMA = 0.0005
 DWELL = 4.0  # [s] per static pose
 INCLINOMETER_SIGMA_DEG = 0.05  # [°] error of a digital inclinometer reading (1 σ)
-IMU_FIT_SCALE = False  # fit the IMUs' scale factors (see calibrate())
+IMU_FIT_SCALE = True  # fit the IMUs' scale factors where the poses determine them
 SETTLE = 1.5  # [s] left out after arriving at a pose
+#: [s] left out before the next move of a static pose: the scenario's stroke reference is smoothed
+#: around its waypoints, so the next move starts ≈ 0.2 s before the hold's nominal end. Those
+#: samples (parts accelerating, mean specific force ≠ gravity) made every S4 pose look
+#: "vibrating" (gyro std up to 0.1 rad/s) and biased the pose means
+POSE_END_MARGIN = 0.5
 
 
 # ------------------------------------------------------------------------------------ machine
@@ -82,6 +103,11 @@ def known_test_weight(spec: MachineSpec) -> float:
     if not math.isfinite(spec.capacity):
         raise ValueError(f"{spec.urdf_path}: the machine declares no capacity (<machine capacity=...>)")
     return float(round(TEST_WEIGHT_FRACTION * spec.capacity))
+
+
+def heavy_test_weight(spec: MachineSpec) -> float:
+    """The heavy test weight of the friction manoeuvres [kg]: HEAVY_TEST_WEIGHT_FRACTION of the capacity."""
+    return float(round(HEAVY_TEST_WEIGHT_FRACTION * spec.capacity))
 
 
 def common_payloads(spec: MachineSpec) -> tuple[float, float]:
@@ -119,6 +145,17 @@ def _scenarios(seed: int, machine=None) -> dict:
         windows.append((b.t - DWELL + SETTLE, b.t))
     out["imu_poses"] = (b.build("imu_poses", payload=no_payload(), seed=seed,
                                 description="calibration: static poses incl. end stops"), {"windows": windows})
+    for deg in RAMP_SLOPES_DEG:
+        b = S.ScenarioBuilder(m, {fb: RAMP_POSES[0][0], fk: RAMP_POSES[0][1]})
+        windows = []
+        b.hold(DWELL)
+        windows.append((b.t - DWELL + SETTLE, b.t))
+        for pb, pk in RAMP_POSES[1:]:
+            b.move(0.06, **{fb: pb, fk: pk}).hold(DWELL)
+            windows.append((b.t - DWELL + SETTLE, b.t))
+        name = _ramp_name(deg)
+        out[name] = (b.build(name, payload=no_payload(), seed=seed, terrain=S.Terrain(slope_x=math.radians(deg)),
+                             description=f"calibration: static poses on a {deg:+.0f}° ramp"), {"windows": windows})
     out["boom_slow"] = (S.calibration_slow_boom(seed=seed, urdf_path=urdf), {})
     out["boom_speeds"] = (S.calibration_speeds(seed=seed, urdf_path=urdf), {})
     b = S.ScenarioBuilder(m, {fb: 0.45, fk: 0.15})
@@ -135,6 +172,15 @@ def _scenarios(seed: int, machine=None) -> dict:
     out["loaded_slow"] = (b.build("loaded_slow", payload=known_weight(test_mass), seed=seed,
                                   description=f"calibration: slow boom and bucket up/down with {test_mass:.0f} kg"),
                           {"load_case": f"{test_mass:.0f}kg"})
+    # the same slow boom pair with a heavy test weight: a third seal-load level, so the friction
+    # plane's slope over the piston-side load (k1) is not traded against its constant (k3) and
+    # holds up to the rated load
+    heavy = heavy_test_weight(m)
+    b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.15})
+    b.hold(2.0).move(0.015, **{fb: 0.7}).hold(1.5).move(0.015, **{fb: 0.1}).hold(1.0)
+    out["loaded_slow_heavy"] = (b.build("loaded_slow_heavy", payload=known_weight(heavy), seed=seed,
+                                        description=f"calibration: slow boom up/down with {heavy:.0f} kg"),
+                                {"load_case": f"{heavy:.0f}kg"})
     for mass in common_payloads(m):
         b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.13})
         b.hold(2.0).move(0.05, **{fb: 0.7}).hold(1.0)
@@ -143,6 +189,10 @@ def _scenarios(seed: int, machine=None) -> dict:
                                                description=f"common system: lift with {mass:.0f} kg"),
                                        {"known_payload": mass})
     return out
+
+
+def _ramp_name(deg: float) -> str:
+    return f"imu_ramp{deg:+.0f}"
 
 
 def _simulate_one(args) -> tuple[str, float]:
@@ -182,13 +232,19 @@ def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0, machine=None
     ch = {k: s.measure(t, np.full_like(t, REFERENCE_PRESSURE), t_out=t_out) for k, s in plant.pressure_sensors.items()}
     save_recording(Recording(t_out, ch, meta={"name": "pressure_ref", "sample_rate": 100.0,
                                               "reference_pressure": REFERENCE_PRESSURE}), work / "pressure_ref")
+    # near working pressure: the true pressure is the gauge reading's, up to the gauge's own error
+    gauge = np.random.default_rng([seed, 98]).normal(0.0, REFERENCE_GAUGE_SIGMA)
+    p_true = REFERENCE_PRESSURE_HIGH * (1.0 + gauge)
+    ch = {k: s.measure(t, np.full_like(t, p_true), t_out=t_out) for k, s in plant.pressure_sensors.items()}
+    save_recording(Recording(t_out, ch, meta={"name": "pressure_ref_high", "sample_rate": 100.0,
+                                              "reference_pressure": REFERENCE_PRESSURE_HIGH}), work / "pressure_ref_high")
 
 
 def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False, machine=None) -> None:
     """Run the calibration manoeuvres on the plant (realistic effects) into ``work``."""
     work.mkdir(parents=True, exist_ok=True)
     machine = str(_urdf(machine))
-    if not (reuse and (work / "pressure_zero.csv").is_file() and (work / "pressure_ref.csv").is_file()):
+    if not (reuse and all((work / f"{n}.csv").is_file() for n in ("pressure_zero", "pressure_ref", "pressure_ref_high"))):
         simulate_zero(work, seed, machine=machine)
     todo = [n for n in _scenarios(seed, machine) if not (reuse and (work / f"{n}.csv").is_file())]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
@@ -198,62 +254,68 @@ def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False, mach
 
 # ------------------------------------------------------------------------------------ calibration
 def static_pose_recordings(work: Path, lm: LoaderModel, seed: int = 1) -> list:
-    """Cut the pose recording into one static recording per pose, with what the operator knows:
-    the end stops, the inclinometer reading of the chassis pitch in the first pose, and in every
-    pose a digital inclinometer laid on the boom (thesis 3.5: the boom is set against a level).
-    The inclinometers are instruments: their readings are the true angles with a 0.05° (1 σ)
-    error, drawn per reading, to the instrument's 0.01° resolution."""
-    rec = load_recording(work / "imu_poses")
-    notes = json.loads((work / "imu_poses.operator.json").read_text())
-    truth = load_ground_truth(work / "imu_poses")  # the inclinometers (instruments)
+    """Cut the pose recordings into one static recording per pose, with what the operator knows:
+    the end stops, the inclinometer reading of the chassis pitch in the first pose of each
+    recording (level ground and each ramp), and in every pose a digital inclinometer laid on the
+    boom (thesis 3.5: the boom is set against a level). The inclinometers are instruments: their
+    readings are the true angles with a 0.05° (1 σ) error, drawn per reading, to the
+    instrument's 0.01° resolution. Ramp recordings missing from ``work`` are skipped."""
     rng = np.random.default_rng([seed, 99])
 
     def inclinometer(x: float) -> float:
         return round(math.radians(round(math.degrees(x) + rng.normal(0.0, INCLINOMETER_SIGMA_DEG), 2)), 6)
 
     out = []
-    for k, ((t0, t1), (fb, fk)) in enumerate(zip(notes["windows"], POSES, strict=True)):
-        r = rec.slice(t0, t1)
-        pose = {}
-        sel = (truth.time >= t0) & (truth.time <= t1)
-        pitch = float(np.mean(truth["chassis_pitch"][sel]))
-        pose["boom_pitch"] = inclinometer(pitch + float(np.mean(truth["phi_bm"][sel])))
-        if k == 0:
-            pose["tilt"] = inclinometer(pitch)
-        if fb in (0.0, 1.0):
-            pose["boom_stroke"] = "min" if fb == 0.0 else "max"
-            if fk in (0.0, 1.0):
-                pose["bucket_stroke"] = "min" if fk == 0.0 else "max"
-        r.meta.update({"name": f"imu_pose{k}", "pose": pose})
-        out.append(r)
+    sets = [("imu_poses", POSES)] + [(_ramp_name(d), RAMP_POSES) for d in RAMP_SLOPES_DEG]
+    for name, poses in sets:
+        if not (work / f"{name}.csv").is_file() and name != "imu_poses":
+            continue
+        rec = load_recording(work / name)
+        notes = json.loads((work / f"{name}.operator.json").read_text())
+        truth = load_ground_truth(work / name)  # the inclinometers (instruments)
+        for k, ((t0, t1), (fb, fk)) in enumerate(zip(notes["windows"], poses, strict=True)):
+            t1 = t1 - POSE_END_MARGIN
+            r = rec.slice(t0, t1)
+            pose = {}
+            sel = (truth.time >= t0) & (truth.time <= t1)
+            pitch = float(np.mean(truth["chassis_pitch"][sel]))
+            pose["boom_pitch"] = inclinometer(pitch + float(np.mean(truth["phi_bm"][sel])))
+            if k == 0:
+                pose["tilt"] = inclinometer(pitch)
+            if fb in (0.0, 1.0):
+                pose["boom_stroke"] = "min" if fb == 0.0 else "max"
+                if fk in (0.0, 1.0):
+                    pose["bucket_stroke"] = "min" if fk == 0.0 else "max"
+            label = f"imu_pose{k}" if name == "imu_poses" else f"{name}_pose{k}"
+            r.meta.update({"name": label, "pose": pose})
+            out.append(r)
     return out
 
 
 def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     """Run the procedures on the recordings in ``work``; returns the fitted procedures."""
     lm = LoaderModel(_urdf(machine))
-    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow")}
+    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow",
+                                                 "loaded_slow_heavy")}
     for n in rec:
         rec[n].meta["name"] = n
-    # S4's static poses with the bucket at an end stop vibrate on this plant: S4 keeps its nominal
-    # mounting. The boom inclinometer in every pose fixes S3's mounting angle. The scale factors
-    # stay at 1, which puts S3's ≈4 % x scale error into its mounting angle (1.1° on the reference
-    # loader). Measured on the same demo recordings (reference loader / wheel loader):
-    #   scales fixed:         -1.4 / -4.0 kg, S3 mount error +1.07° / -0.73°
-    #   x scale fitted:       -5.8 / -23.2 kg, S3 mount error +0.44° / -0.33°
-    #   x and z fitted:       -4.6 / -23.3 kg, S3 mount error +0.06° / +0.05°
-    # The fitted scales match the plant's truth, yet weigh worse: something downstream (the
-    # reduced-model and friction fits are made with these corrections) does not yet use them
-    # consistently. Until that is found, the record is made with the scales fixed.
-    imu = ImuCalibration(machine=lm, imus=("S2", "S3"), fit_scale=IMU_FIT_SCALE).fit(static_pose_recordings(work, lm))
+    # All three IMUs with their scale factors: S2's x scale (a chassis that is never tilted
+    # sees ≈ 0 g along x) is not determined by the poses and is held at 1 by the procedure; S2's
+    # mounting angle and x offset are only known together (the tilt, eq. A.14).
+    imu = ImuCalibration(machine=lm, fit_scale=IMU_FIT_SCALE).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
-    po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n) for n in ("pressure_zero", "pressure_ref")])
-    off = po.offsets_
-    ld = LineDropCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off).fit(rec["boom_speeds"])
-    moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"]]
+    po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n)
+                                                    for n in ("pressure_zero", "pressure_ref", "pressure_ref_high")])
+    off = po.corrections_  # zero offsets and span errors
+    # the line drop of both functions, each from its own speed runs (the bucket's matters on the
+    # wheel loader: ≈ 5 kN at 70 mm/s, which the friction fit took for friction, R² 0.49)
+    ld_fns = tuple(lm.functions[:2])
+    speed_runs = [rec["boom_speeds"], rec["bucket_speeds"]]
+    ld = LineDropCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off, function=ld_fns).fit(speed_runs)
+    moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"], rec["loaded_slow_heavy"]]
     fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_, pressure_offsets=off).fit(moves)
     ld = LineDropCalibration(machine=lm, imu_corrections=corr, friction=fr.coefficients_,
-                             pressure_offsets=off).fit(rec["boom_speeds"])
+                             pressure_offsets=off, function=ld_fns).fit(speed_runs)
     fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_, pressure_offsets=off).fit(moves)
     # friction compensated before the up/down mean: this plant's friction differs by ≈ 2.9 kN
     # between boom up and down, which the thesis' plain mean (4.6.4) does not cancel
@@ -277,8 +339,28 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
 
 
 # ------------------------------------------------------------------------------------ evaluation
-def _as_built_urdf(meta: dict, path: Path, machine=None) -> Path:
-    """The plant's as-built machine description (link masses, CoGs, valve) from the truth meta."""
+def _oil_masses(truth, machine=None) -> dict[str, float]:
+    """Oil in each cylinder [kg] at the recording's mean strokes, as the plant (realistic
+    effects, ``oil_mass``) adds it to the cylinder barrels (thesis 4.5.2.2)."""
+    from dynweisys.sim import scenarios as S
+    from dynweisys.sim.plant import Plant
+
+    eff = S.resolve_effects("realistic")
+    if not eff.oil_mass.enabled:
+        return {}
+    plant = Plant(str(_urdf(machine)), effects=eff, seed=1)
+    out = {}
+    for f, h in plant.hyd.items():
+        names = [c.name for c in plant.machine.cylinders if c.function == f]
+        strokes = np.array([float(np.mean(truth[f"stroke_{n}"])) for n in names])
+        oil = h.oil_mass(strokes) * (eff.oil_mass.density / h.params.oil.density)
+        out.update({n: float(m) for n, m in zip(names, oil, strict=True)})
+    return out
+
+
+def _as_built_urdf(meta: dict, path: Path, machine=None, oil: dict[str, float] | None = None) -> Path:
+    """The plant's as-built machine description (link masses, CoGs, valve) from the truth meta;
+    with ``oil`` (cylinder → kg, :func:`_oil_masses`) the oil added to each cylinder's barrel."""
     import xml.etree.ElementTree as ET
 
     urdf = _urdf(machine)
@@ -300,6 +382,13 @@ def _as_built_urdf(meta: dict, path: Path, machine=None) -> Path:
             m += mv
         m_el.set("value", f"{m:.12g}")
         o_el.set("xyz", " ".join(f"{v:.12g}" for v in xyz))
+    if oil:
+        barrel = {j.get("name"): j.find("parent").get("link") for j in tree.getroot().iter("joint")}
+        links = {lk.get("name"): lk for lk in tree.getroot().iter("link")}
+        for c in spec.cylinders:
+            if c.name in oil:
+                m_el = links[barrel[c.joint]].find("inertial").find("mass")
+                m_el.set("value", f"{float(m_el.get('value')) + oil[c.name]:.12g}")
     tree.write(path)
     return path
 
@@ -309,14 +398,21 @@ def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
     out = {}
     urdf = _urdf(machine)
     tr = load_ground_truth(work / "boom_slow")
-    lm_true = LoaderModel(_as_built_urdf(tr.meta, work / "as_built.urdf", urdf))
     idx = np.arange(0, len(tr), 200)
-    r_true = np.mean([lm_true.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0)
     red = procs["reduced_model"]
-    out["m_sum_true"] = lm_true.m_sum
-    out["r_cog_sum_true"] = r_true.tolist()
+    # the plant's merged CoG: its as-built bodies with the oil in the cylinders (the plant carries
+    # it, ≈ 8 kg on the reference loader: 10 mm of m_Sum·r_cogSum); the rigid bodies alone as well
+    for label, oil in (("rigid", None), ("with_oil", _oil_masses(tr, urdf))):
+        lm_t = LoaderModel(_as_built_urdf(tr.meta, work / f"as_built_{label}.urdf", urdf, oil=oil))
+        r_t = np.mean([lm_t.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0)
+        err = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_t.m_sum * r_t) / lm_t.m_sum)
+        out[f"m_r_error_mm_{label}"] = err
+        if label == "with_oil":
+            lm_true, r_true = lm_t, r_t
+            out["m_sum_true"] = lm_t.m_sum
+            out["r_cog_sum_true"] = r_t.tolist()
+            out["m_r_error_mm"] = err
     out["r_cog_sum_fit"] = red.r_cog_sum_.tolist()
-    out["m_r_error_mm"] = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_true.m_sum * r_true) / lm_true.m_sum)
     lm = LoaderModel(urdf)
     slow = load_recording(work / "boom_slow")
     corr = procs["imu"].corrections_
@@ -353,7 +449,9 @@ def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
     out["friction"] = {"k": procs["friction"].coefficients_.to_dict(), "r2": procs["friction"].report_["r2"]}
     out["common_system"] = {"a": procs["common_system"].a_, "b": procs["common_system"].b_}
     out["pressure_offsets"] = {"fit": procs["pressure_offsets"].offsets_,
-                               "true": {k: v["offset"] for k, v in tr.meta["pressure_sensor_params"].items()}}
+                               "true": {k: v["offset"] for k, v in tr.meta["pressure_sensor_params"].items()},
+                               "gain_fit": procs["pressure_offsets"].gains_,
+                               "gain_true": {k: v["gain_error"] for k, v in tr.meta["pressure_sensor_params"].items()}}
     if "time_lag" in procs:
         tl = procs["time_lag"]
         imu_delay = np.mean([p.get("delay", 0.0) for p in tr2.meta["imu_params"].values()])

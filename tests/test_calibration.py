@@ -300,6 +300,19 @@ def test_reduced_model_warnings(urdf, nominal):
         ReducedModelCalibration(machine=nominal).fit(m.record(s, name="uponly")[0])
 
 
+def test_reduced_model_without_a_finite_down_sample_says_so(slow_runs, nominal):
+    """A boom-down movement whose pressures are all NaN (a dead sensor there) gives a clear error,
+    not NumPy's "zero-size array" from deep inside the fit."""
+    rec = slow_runs[0][1]
+    ch = dict(rec.channels)
+    p = ch["p_boom_a"].copy()
+    p[len(p) // 2:] = np.nan  # the down half of the up/down run
+    ch["p_boom_a"] = p
+    bad = Recording(rec.time, ch, meta=dict(rec.meta))
+    with pytest.raises(ValueError, match="no finite torque sample in the boom down"):
+        ReducedModelCalibration(machine=nominal).fit(bad)
+
+
 # ------------------------------------------------------------------------------------------------
 # friction (4.1.2.2)
 # ------------------------------------------------------------------------------------------------
@@ -410,6 +423,26 @@ def test_line_drop_within_10_percent(lifts, nominal, use_friction):
 # ------------------------------------------------------------------------------------------------
 # common system (A.7)
 # ------------------------------------------------------------------------------------------------
+def test_line_drop_of_both_functions_in_one_entry(lifts, urdf, nominal):
+    """function=("boom", "bucket"): each function identified on its own lifts (the bucket's speed
+    runs), both resistances within 10 % of the machine's, one record entry with both that reads
+    back to the same LineDrop."""
+    m = Machine(urdf, seed=22)
+    bucket = []
+    for v in (0.02, 0.06, 0.12):
+        s = m.strokes_path({"boom": 1.2, "bucket": 1.2}, [("bucket", 1.6, v)])
+        bucket.append(m.record(s, name=f"bucket_lift_{v * 1e3:.0f}")[0])
+    est = LineDropCalibration(machine=nominal, friction=TRUE_FRICTION, function=("boom", "bucket")).fit(lifts + bucket)
+    for fn in ("boom", "bucket"):
+        assert est.line_drop_.laminar[fn] == pytest.approx(LINE_RESISTANCE, rel=0.10), fn
+        single = LineDropCalibration(machine=nominal, friction=TRUE_FRICTION, function=fn).fit(lifts + bucket)
+        assert est.line_drop_.laminar[fn] == pytest.approx(single.line_drop_.laminar[fn], rel=1e-12), fn
+    rec = CalibrationRecord("jd683_nsl")
+    rec.add("line_drop", est.to_entry())
+    assert line_drop_from_record(rec) == est.line_drop_
+    assert {"boom_laminar", "bucket_laminar", "bucket_dp_b"} <= set(est.to_entry().values)
+
+
 def test_common_system_two_point(urdf, nominal):
     m = Machine(urdf, seed=31)
     recs = []
@@ -474,6 +507,35 @@ def test_imu_mounting_and_offsets(imu_fit, nominal):
     assert not est.determined_["S2"]["offset_x"]
     assert any("S2" in w for w in est.report_["warnings"])
     assert est.report_["gravity_error_rms"] < 0.01
+
+
+def test_imu_scale_the_poses_cannot_see_is_held_at_one(imu_fit, nominal):
+    """S2 only ever sees the level chassis (≈ 0 g along x): its x scale is not determined, so it
+    is held at exactly 1 with a warning instead of drifting within its prior (it drifted to 1.10
+    on the reference plant and multiplied the chassis' driving accelerations)."""
+    _, _, est = imu_fit
+    assert est.corrections_["S2"].scale[0] == 1.0
+    assert not est.determined_["S2"]["scale_x"]
+    assert any("S2" in w and "scale_x" in w and "held at 1" in w for w in est.report_["warnings"])
+    for name in ("S3", "S4"):  # their poses span the boom's and the bucket's angle ranges
+        assert est.determined_[name]["scale_x"] and est.determined_[name]["scale_z"], name
+        assert est.corrections_[name].scale[0] == pytest.approx(IMU_ERRORS[name]["scale"][0], abs=0.01)
+
+
+def test_imu_posterior_is_finite_with_a_subset_of_imus(imu_fit, nominal):
+    """Calibrating only some IMUs leaves pose angles no reading touches (φ_4 without S4) and
+    fixed parameters in the problem; the posterior of the fitted ones is still finite (it was
+    NaN for every parameter: the normal matrix was singular) and the bars still hold."""
+    _, recs, _ = imu_fit
+    est = ImuCalibration(machine=nominal, imus=("S2", "S3")).fit(recs)
+    geo = loader_geometry(nominal)
+    s3 = est.std_["S3"]
+    assert all(np.isfinite(v) and v < 0.01 for v in s3.values()), s3
+    assert est.determined_["S3"]["mount_angle"]
+    c = est.corrections_["S3"]
+    assert abs(c.mount_angle - (geo.imus["boom"].mount_angle + IMU_ERRORS["S3"]["mount"])) < math.radians(0.2)
+    assert est.corrections_["S4"].scale == (1.0, 1.0, 1.0)
+    assert not any(est.determined_["S4"].values())
 
 
 def test_imu_needs_absolute_reference(imu_fit, nominal):

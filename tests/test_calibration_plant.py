@@ -82,6 +82,27 @@ def test_clipped_negative_zero_offsets_need_a_reference_pressure(plant_pressure_
             assert three.offsets_[k] == pytest.approx(true[k], abs=5e3), k
 
 
+def test_span_error_from_a_reference_near_working_pressure(plant_pressure_sensors):
+    """The plant's sensors are 0.25 %-class (span error σ 0.25 %): a 0/5-bar pair cannot see it
+    (0.0125 bar between its levels, under the 0.06-bar quantisation) and its gain stays out of
+    the corrections; a 150-bar level (hand pump, reference gauge) fits every span error to
+    0.05 % absolute, and the corrected reading of a 200-bar line is within 0.1 bar."""
+    from dynweisys.hydraulics import correct_pressures
+
+    sens = plant_pressure_sensors
+    zero, ref5 = _relieved(sens, 0.0, "zero"), _relieved(sens, 5e5, "ref5")
+    short = PressureOffsetCalibration().fit([zero, ref5])
+    assert not any(k.endswith("_gain") for k in short.corrections_)
+    est = PressureOffsetCalibration().fit([zero, ref5, _relieved(sens, 150e5, "ref150")])
+    for k, s in sens.items():
+        assert est.corrections_[f"{k}_gain"] == pytest.approx(s.params.gain_error, abs=5e-4), k
+    line = _relieved(sens, 200e5, "line200")
+    fixed = correct_pressures(line.channels, est.corrections_)
+    for k in sens:
+        assert np.mean(fixed[k]) == pytest.approx(200e5, abs=0.1e5), k
+    assert any(abs(np.mean(line.channels[k]) - 200e5) > 0.3e5 for k in sens), "no span error to correct"
+
+
 # ------------------------------------------------------------------------------------------------
 # the reference calibration chain on the plant (slow)
 # ------------------------------------------------------------------------------------------------
@@ -89,8 +110,9 @@ def test_clipped_negative_zero_offsets_need_a_reference_pressure(plant_pressure_
 
 
 def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
+    """The plant's merged CoG over a recording: as-built bodies with the oil in the cylinders."""
     tr = load_ground_truth(work / name)
-    lm_true = LoaderModel(M._as_built_urdf(tr.meta, work / "as_built.urdf"))
+    lm_true = LoaderModel(M._as_built_urdf(tr.meta, work / f"as_built_{name}.urdf", oil=M._oil_masses(tr)))
     idx = np.arange(0, len(tr), 200)
     return np.mean([lm_true.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0), lm_true
 
@@ -99,9 +121,8 @@ def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
 @_SLOW
 def test_plant_r_cog_sum_level(plant_reference):
     """m_Sum·r_cogSum of the reference chain against the as-built machine (extra valve, CoG
-    tolerances). Measured on the plant of 2026-12-13 16:00: 20 mm; 71 mm without any sensor zero
-    (on the earlier plant recordings: 26 mm, and 43 mm with the 0-bar zero recording alone, whose
-    two negative offsets are clipped)."""
+    tolerances) with the oil in its cylinders. Measured 2026-12-13 (third session, span errors
+    corrected): 21 mm; 31 mm against the rigid bodies alone (the oil is ≈ 8 kg, 10 mm)."""
     *_, cmp = plant_reference
     assert cmp["m_r_error_mm"] < 1e3 * R_COG_BAR
 
@@ -174,21 +195,91 @@ def test_plant_pressure_offsets(plant_reference):
         assert cmp["pressure_offsets"]["fit"][k] == pytest.approx(v, abs=3e3), k
 
 
+def _imu_errors(cmp_imu: dict, name: str) -> tuple[float, float, float]:
+    """(mount error [rad], offset error norm [m/s²], injected offset norm [m/s²]) of one IMU."""
+    c = cmp_imu[name]
+    err = float(np.hypot(*(np.array(c["offset_fit"]) - np.array(c["offset_true"]))))
+    return math.radians(c["mount_error_deg"]), err, float(np.hypot(*c["offset_true"]))
+
+
 @pytest.mark.slow
 @_SLOW
-@pytest.mark.xfail(reason="not met by the reference chain: scales not fitted, no boom inclinometer (see the "
-                          "S3 test below), S4 kept nominal; S2's offsets are not separable from its "
-                          "mounting angle and z scale on a chassis that only tilts by ±0.2°", strict=False)
-def test_plant_imu_mounting_and_offsets(plant_reference):
-    """The bar on the reference chain (measured: S2 +0.05°, S3 +2.00°, S4 −0.39° — the chain fits
-    no scale factors and knows no boom angle between the end stops; S4 is left at its nominal
-    mounting, its poses vibrate)."""
+def test_plant_imu_mounting_angles(plant_reference):
+    """The reference chain (static poses on level ground and on ±5° ramps, boom inclinometer,
+    scale factors fitted where the poses determine them): every IMU's mounting angle within 0.2°.
+    Measured: S2 +0.01° (the ramps separate its mounting angle from its x offset), S3 +0.03°,
+    S4 −0.00°; on the level-only poses S2 was +0.41°."""
     *_, cmp = plant_reference
     for name in ("S2", "S3", "S4"):
-        c = cmp["imu"][name]
-        assert abs(math.radians(c["mount_error_deg"])) < MOUNT_BAR, name
-        err = np.hypot(*(np.array(c["offset_fit"]) - np.array(c["offset_true"])))
-        assert err < OFFSET_BAR * np.hypot(*c["offset_true"]), name
+        mount, *_ = _imu_errors(cmp["imu"], name)
+        assert abs(mount) < MOUNT_BAR, f"{name}: {math.degrees(mount):+.3f}°"
+
+
+@pytest.mark.slow
+@_SLOW
+@pytest.mark.xfail(reason="the realistic biases of this unit (|b| = 0.02–0.09 m/s²) are below what a 0.05° "
+                          "inclinometer resolves to 10 % (g·0.05° = 0.009 m/s² per reading)", strict=False)
+def test_plant_imu_offsets_realistic_magnitude(plant_reference):
+    """The offsets bar on the reference unit's own (realistic, small) biases."""
+    *_, cmp = plant_reference
+    for name in ("S2", "S3", "S4"):
+        _, err, inj = _imu_errors(cmp["imu"], name)
+        assert err < OFFSET_BAR * inj, f"{name}: {err:.4f} against {inj:.4f} m/s²"
+
+
+@pytest.fixture(scope="module")
+def clear_bias_poses(plant_reference, tmp_path_factory):
+    """The chain's static-pose manoeuvres (level and ramps) on the plant with every realistic
+    effect, but the IMU biases drawn with a standard deviation of 0.25 m/s² (5× realistic):
+    injected errors at a magnitude the 10 % bar can be judged on. Returns (poses, truth meta)."""
+    import json
+    from dataclasses import replace
+
+    from dynweisys.sim import scenarios as S
+    from dynweisys.sim.plant import Plant
+
+    M, *_ = plant_reference
+    work = tmp_path_factory.mktemp("imu_clear_bias")
+    eff = S.resolve_effects("realistic")
+    eff = replace(eff, imu_bias=replace(eff.imu_bias, accel_bias=0.25))
+    meta = None
+    for name, (sc, notes) in M._scenarios(1).items():
+        if not name.startswith("imu_"):
+            continue
+        plant = Plant(None, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=1)
+        rec, tr = plant.run(sc, progress=False)
+        save_recording(rec, work / name)
+        save_ground_truth(tr, work / name)
+        (work / f"{name}.operator.json").write_text(json.dumps(notes))
+        meta = tr.meta
+    return M.static_pose_recordings(work, LoaderModel()), meta
+
+
+@pytest.mark.slow
+@_SLOW
+def test_plant_imu_offsets_and_mounting_at_a_clear_bias(clear_bias_poses):
+    """IMU mounting angles within 0.2° and offsets within 10 % of the injected error, the
+    chain's procedure (``ImuCalibration`` with the scales fitted) on plant poses whose biases are
+    injected at 0.25 m/s² (std). Measured: mounts S2 +0.01°, S3 +0.03°, S4 −0.00°; offsets S3
+    4.3 %, S4 2.1 %. S2's offsets are not held to the bar: a chassis that only tilts by ±5° sees
+    ≈ 1 g along z in every pose, so its z offset and z scale are one number (the report says
+    so; measured −0.02 against +0.10 m/s²), and its x offset drawn here is 0.001 m/s²."""
+    from dynweisys.calibration.imu import ImuCalibration
+
+    recs, meta = clear_bias_poses
+    lm = LoaderModel()
+    est = ImuCalibration(machine=lm, fit_scale=True).fit(recs)
+    for s in lm.spec.imus:
+        c, p = est.corrections_[s.name], meta["imu_params"][s.name]
+        mount = c.mount_angle - (s.mount_angle + p["misalignment"][1])
+        assert abs(mount) < MOUNT_BAR, f"{s.name}: {math.degrees(mount):+.3f}°"
+        if s.name == "S2":
+            assert not est.determined_["S2"]["offset_z"]
+            assert any(w.startswith("S2:") and "offset_z" in w for w in est.report_["warnings"])
+            continue
+        inj = np.array([p["accel_bias"][0], p["accel_bias"][2]])
+        err = np.array([c.offset[0], c.offset[2]]) - inj
+        assert np.linalg.norm(err) < OFFSET_BAR * np.linalg.norm(inj), f"{s.name}: {err} against {inj}"
 
 
 @pytest.mark.slow
@@ -242,7 +333,8 @@ def test_plant_line_drop_and_viscous_friction_together(plant_reference):
     """What eq. A.26 identifies: the raw-force increment of a faster lift. On the plant it is the
     line drop plus the viscous part of the seal friction (2000 N s/m per cylinder), both ∝ v and
     independent of the pressures, so no pressure-based manoeuvre separates them; their sum is
-    within 10 % (measured −2.6 % / −1.5 % at 60 / 98 mm/s)."""
+    within 10 % (measured +0.2 % / +0.3 % at 60 / 100 mm/s; −2.6 % / −1.5 % before the span errors
+    were calibrated)."""
     _, work, procs, _ = plant_reference
     for vf, fit, _line, both in _line_drop_truth(work, procs):
         assert fit == pytest.approx(both, rel=LINE_DROP_BAR), f"{vf * 1e3:.0f} mm/s"
@@ -251,42 +343,10 @@ def test_plant_line_drop_and_viscous_friction_together(plant_reference):
 @pytest.mark.slow
 @_SLOW
 @pytest.mark.xfail(reason="not reachable with these sensors: the plant's viscous seal friction (∝ v) adds to "
-                          "the laminar line drop (∝ Q ∝ v) in every pressure reading; measured +16 % / +17 %",
+                          "the laminar line drop (∝ Q ∝ v) in every pressure reading at one oil temperature; measured +19 % / +19 %",
                    strict=False)
 def test_plant_line_drop(plant_reference):
     """Δp_B per speed against the plant's chamber − sensor pressure difference (A.8)."""
     *_, cmp = plant_reference
     for row in cmp["line_drop"]:
         assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=LINE_DROP_BAR)
-
-
-@pytest.mark.slow
-@_SLOW
-def test_imu_bars_met_for_s3_with_scales_and_a_boom_inclinometer(plant_reference):
-    """The same pose recording, calibrated with the scale factors fitted and the boom pitch read
-    with an inclinometer in every pose (thesis 3.5: "the boom has to be adjusted horizontally";
-    the reference chain knows only the end stops and the first pose's tilt): S3's mounting angle
-    within 0.2° and its offsets within 10 % of the injected error (measured −0.001°, 9.5 %).
-    S2 is not included: its x offset / mounting angle and z offset / z scale are not separable on
-    a chassis that only ever sees gravity within ±0.2° of one direction."""
-    import json
-
-    from dynweisys.calibration.imu import ImuCalibration
-    from dynweisys.machine import read_machine_spec, reference_urdf
-
-    M, work, *_ = plant_reference
-    lm = LoaderModel()
-    recs = M.static_pose_recordings(work, lm)
-    tr = load_ground_truth(work / "imu_poses")
-    notes = json.loads((work / "imu_poses.operator.json").read_text())
-    for r, (t0, t1) in zip(recs, notes["windows"], strict=True):
-        sel = (tr.time >= t0) & (tr.time <= t1)  # the inclinometer on the boom (an instrument)
-        r.meta["pose"]["boom_pitch"] = round(float(np.mean(tr["chassis_pitch"][sel] + tr["phi_bm"][sel])), 4)
-    cal = ImuCalibration(machine=lm, fit_scale=True).fit(recs)
-    s3 = next(s for s in read_machine_spec(reference_urdf()).imus if s.name == "S3")
-    p = tr.meta["imu_params"]["S3"]
-    c = cal.corrections_["S3"]
-    assert abs(c.mount_angle - (s3.mount_angle + p["misalignment"][1])) < MOUNT_BAR
-    inj = np.array([p["accel_bias"][0], p["accel_bias"][2]])
-    err = np.array([c.offset[0], c.offset[2]]) - inj
-    assert np.linalg.norm(err) < OFFSET_BAR * np.linalg.norm(inj)
