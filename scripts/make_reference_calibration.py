@@ -299,9 +299,10 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
                                                  "loaded_slow_heavy")}
     for n in rec:
         rec[n].meta["name"] = n
-    # All three IMUs with their scale factors: S2's x scale (a chassis that is never tilted
-    # sees ≈ 0 g along x) is not determined by the poses and is held at 1 by the procedure; S2's
-    # mounting angle and x offset are only known together (the tilt, eq. A.14).
+    # All three IMUs with their scale factors. On level ground alone S2's mounting angle, x offset
+    # and x scale are one number (the tilt, eq. A.14; the procedure then holds the scale at 1);
+    # the ramp poses separate them. S2's z offset and z scale stay one number (≈ 1 g along z in
+    # every pose), which the report says.
     imu = ImuCalibration(machine=lm, fit_scale=IMU_FIT_SCALE).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n)
