@@ -122,7 +122,7 @@ def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
 def test_plant_r_cog_sum_level(plant_reference):
     """m_Sum·r_cogSum of the reference chain against the as-built machine (extra valve, CoG
     tolerances) with the oil in its cylinders. Measured 2026-12-13 (third session, span errors
-    corrected): 21 mm; 31 mm against the rigid bodies alone (the oil is ≈ 8 kg, 10 mm)."""
+    corrected, heavy test weight): 19 mm; 28 mm against the rigid bodies alone (the oil is ≈ 8 kg, 10 mm)."""
     *_, cmp = plant_reference
     assert cmp["m_r_error_mm"] < 1e3 * R_COG_BAR
 
