@@ -135,24 +135,23 @@ def _scenarios(seed: int, machine=None) -> dict:
     fb, fk = m.functions[0], m.functions[1]
     test_mass = known_test_weight(m)
     out = {}
-    # static poses for the IMUs; the cylinders go onto their end stops (margin 0)
-    b = S.ScenarioBuilder(m, {fb: POSES[0][0], fk: POSES[0][1]}, margin=0.0)
-    windows = []
-    b.hold(DWELL)
-    windows.append((b.t - DWELL + SETTLE, b.t))
-    for pb, pk in POSES[1:]:
-        b.move(0.06, **{fb: pb, fk: pk}).hold(DWELL)
-        windows.append((b.t - DWELL + SETTLE, b.t))
-    out["imu_poses"] = (b.build("imu_poses", payload=no_payload(), seed=seed,
-                                description="calibration: static poses incl. end stops"), {"windows": windows})
-    for deg in RAMP_SLOPES_DEG:
-        b = S.ScenarioBuilder(m, {fb: RAMP_POSES[0][0], fk: RAMP_POSES[0][1]})
+    def poses(sequence, **kw):
+        """A static-pose manoeuvre: (builder, the hold windows after settling)."""
+        b = S.ScenarioBuilder(m, {fb: sequence[0][0], fk: sequence[0][1]}, **kw)
         windows = []
         b.hold(DWELL)
         windows.append((b.t - DWELL + SETTLE, b.t))
-        for pb, pk in RAMP_POSES[1:]:
+        for pb, pk in sequence[1:]:
             b.move(0.06, **{fb: pb, fk: pk}).hold(DWELL)
             windows.append((b.t - DWELL + SETTLE, b.t))
+        return b, windows
+
+    # static poses for the IMUs; the cylinders go onto their end stops (margin 0)
+    b, windows = poses(POSES, margin=0.0)
+    out["imu_poses"] = (b.build("imu_poses", payload=no_payload(), seed=seed,
+                                description="calibration: static poses incl. end stops"), {"windows": windows})
+    for deg in RAMP_SLOPES_DEG:
+        b, windows = poses(RAMP_POSES)
         name = _ramp_name(deg)
         out[name] = (b.build(name, payload=no_payload(), seed=seed, terrain=S.Terrain(slope_x=math.radians(deg)),
                              description=f"calibration: static poses on a {deg:+.0f}° ramp"), {"windows": windows})
