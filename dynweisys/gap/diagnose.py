@@ -58,7 +58,15 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import signal
 
-from .residuals import GRAVITY, ResidualTable, per_recording, stage_residuals, time_derivative
+from .residuals import (
+    GRAVITY,
+    ResidualTable,
+    lowpass,
+    stage_residuals,
+    time_derivative,
+)
+from .residuals import filled as _filled
+from .residuals import sample_rate as _sample_rate
 from .signatures import SIGNATURES, Correction, CorrectionTerm, Signature, signature_columns
 
 __all__ = [
@@ -300,23 +308,6 @@ def where_table(table: ResidualTable, mask: np.ndarray | None = None,
     return rows
 
 
-def _sample_rate(table: ResidualTable) -> float:
-    dts = []
-    for r in np.unique(table.recording_id):
-        t = table.time[table.recording_id == r]
-        if t.size > 1:
-            dts.append(np.median(np.diff(t)))
-    return 1.0 / float(np.median(dts)) if dts else 1.0
-
-
-def _filled(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
-    """x with unusable samples replaced by linear interpolation (0 if none usable)."""
-    if not ok.any():
-        return np.zeros_like(x)
-    idx = np.arange(x.size)
-    return np.interp(idx, idx[ok], x[ok])
-
-
 def residual_spectrum(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
                       nperseg: int = 1024) -> dict:
     """Welch power spectral density of the payload error, averaged over recordings.
@@ -439,18 +430,6 @@ def cross_correlations(table: ResidualTable, e: np.ndarray, mask: np.ndarray,
     return rows
 
 
-def _lowpass(table: ResidualTable, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
-    """Zero-phase Butterworth low-pass within each recording (no lag is introduced)."""
-    fs = _sample_rate(table)
-    if cutoff_hz >= 0.5 * fs:
-        return x
-    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos")
-
-    def f(t, a):
-        return signal.sosfiltfilt(sos, a) if a.size > 15 else a
-    return per_recording(table, f, np.nan_to_num(x))
-
-
 def torque_lag(table: ResidualTable, mask: np.ndarray, max_lag_s: float = 0.2,
                cutoff_hz: float = 3.0) -> float:
     """Lag of the measured against the modelled torque rate [s] (> 0: measured is late).
@@ -461,8 +440,8 @@ def torque_lag(table: ResidualTable, mask: np.ndarray, max_lag_s: float = 0.2,
     """
     fs = _sample_rate(table)
     L = max(2, int(round(max_lag_s * fs)))
-    a = time_derivative(table, _lowpass(table, table.tq1_meas - table.tq2_meas, cutoff_hz))
-    b = time_derivative(table, _lowpass(table, table.tq1_model - table.tq2_model
+    a = time_derivative(table, lowpass(table, table.tq1_meas - table.tq2_meas, cutoff_hz))
+    b = time_derivative(table, lowpass(table, table.tq1_model - table.tq2_model
                                         + table.load * table.denominator, cutoff_hz))
     lags, rho = _xcorr(a, b, mask, table.recording_id, L)
     i = int(np.argmax(rho))

@@ -45,6 +45,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
+from scipy import signal
 
 __all__ = [
     "GRAVITY",
@@ -52,6 +53,9 @@ __all__ = [
     "stage_residuals",
     "per_recording",
     "time_derivative",
+    "sample_rate",
+    "filled",
+    "lowpass",
     "from_weigh_result",
 ]
 
@@ -398,6 +402,43 @@ def time_derivative(table: ResidualTable, x: np.ndarray) -> np.ndarray:
     def grad(t, a):
         return np.gradient(a, t) if a.size >= 2 else np.zeros_like(a)
     return per_recording(table, grad, np.asarray(x, float))
+
+
+def sample_rate(table: ResidualTable) -> float:
+    """Sample rate of the table [Hz]: the median over recordings of their median sample step."""
+    dts = []
+    for r in np.unique(table.recording_id):
+        t = table.time[table.recording_id == r]
+        if t.size > 1:
+            dts.append(np.median(np.diff(t)))
+    return 1.0 / float(np.median(dts)) if dts else 1.0
+
+
+def filled(x: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    """x with unusable samples replaced by linear interpolation (0 if none usable)."""
+    if not ok.any():
+        return np.zeros_like(x)
+    idx = np.arange(x.size)
+    return np.interp(idx, idx[ok], x[ok])
+
+
+def lowpass(table: ResidualTable, x: np.ndarray, cutoff_hz: float, *, fill_gaps: bool = False) -> np.ndarray:
+    """Zero-phase 2nd-order Butterworth low-pass within each recording (no lag is introduced).
+
+    NaN samples become 0 before filtering, or with ``fill_gaps`` are bridged by linear
+    interpolation within the recording (so that a gap does not ring as a step to 0). Recordings
+    shorter than 16 samples (NaN → 0) and a cut-off at or above Nyquist pass unfiltered.
+    """
+    fs = sample_rate(table)
+    x = np.asarray(x, float)
+    sos = signal.butter(2, cutoff_hz, fs=fs, output="sos") if cutoff_hz < 0.5 * fs else None
+
+    def f(t, a):
+        if a.size <= 15:
+            return np.nan_to_num(a)
+        a = filled(a, np.isfinite(a)) if fill_gaps else np.nan_to_num(a)
+        return signal.sosfiltfilt(sos, a) if sos is not None else a
+    return per_recording(table, f, x)
 
 
 def stage_residuals(table: ResidualTable) -> dict[str, np.ndarray]:

@@ -72,7 +72,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import signal
 
-from .residuals import GRAVITY, ResidualTable, per_recording, time_derivative
+from .residuals import GRAVITY, ResidualTable, lowpass, per_recording, time_derivative
 
 __all__ = [
     "Signature",
@@ -206,23 +206,6 @@ def _imu_misalignment(table):
 FORCE_SMOOTH_HZ = 5.0
 
 
-def _smooth(table: ResidualTable, x: np.ndarray, cutoff_hz: float) -> np.ndarray:
-    """Zero-phase 2nd-order Butterworth low-pass within each recording (NaN gaps filled
-    linearly first)."""
-    def f(t, a):
-        ok = np.isfinite(a)
-        if t.size < 16 or not ok.any():
-            return np.nan_to_num(a)
-        if not ok.all():
-            i = np.arange(a.size)
-            a = np.interp(i, i[ok], a[ok])
-        fs = 1.0 / float(np.median(np.diff(t)))
-        if cutoff_hz >= 0.5 * fs:
-            return a
-        return signal.sosfiltfilt(signal.butter(2, cutoff_hz, fs=fs, output="sos"), a)
-    return per_recording(table, f, np.asarray(x, float))
-
-
 def _sensor_time_lag(table):
     # The IMUs (pose, rates, accelerations) lag the pressures by d. With the pose late by d,
     # the measured torque F(t)·L(φ(t−d)) and the model T~(φ(t−d)) miss the truth
@@ -233,7 +216,7 @@ def _sensor_time_lag(table):
     if forces:
         c = np.zeros(len(table))
         for fn, F in forces.items():
-            c += _lever(table, fn) * time_derivative(table, _smooth(table, F, FORCE_SMOOTH_HZ))
+            c += _lever(table, fn) * time_derivative(table, lowpass(table, F, FORCE_SMOOTH_HZ, fill_gaps=True))
         return c[:, None], ["sum L*dF/dt"]
     tqm = table.tq1_model - table.tq2_model     # no forces: the torques' rates
     d1 = time_derivative(table, tqm)
