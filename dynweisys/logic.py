@@ -260,12 +260,13 @@ class LogicConfig:
         boom = spec.functions[0]
         (lo1, hi1), (lo2, hi2) = lm.limits[spec.j1], lm.limits[spec.j2]
         q_mid = lm.solve(0.5 * (lo1 + hi1), 0.5 * (lo2 + hi2), check_limits=False)
-        d_boom = float(lm.function_levers(q_mid)[0, list(lm.functions).index(boom)])
+        levers = lm.function_levers(q_mid)  # rows J1, J2; columns the functions
+        d_boom = float(levers[0, list(lm.functions).index(boom)])
         if d_boom < 0 and "low_stroke" not in overrides:  # the boom cylinder extends to raise (φ_BM < 0)
             cyl = spec.cylinders_of(boom)[0]
             extra["low_stroke"] = cyl.stroke_min + LOW_POSE_FRACTION * (cyl.stroke_max - cyl.stroke_min)
         if tool is not None and "dump_direction" not in overrides:
-            d = float(lm.function_levers(q_mid)[1, list(lm.functions).index(tool)])
+            d = float(levers[1, list(lm.functions).index(tool)])
             if d != 0.0 and math.isfinite(d):
                 extra["dump_direction"] = 1 if d > 0 else -1
         cap = float(spec.capacity)

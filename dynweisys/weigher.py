@@ -366,12 +366,15 @@ class WeighStream:
         s = dict(sample)
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
-        for key, off in w.pressure_offsets.items():
-            if key in s and not key.endswith("_gain"):
-                try:
-                    s[key] = (float(s[key]) - off) / (1.0 + float(w.pressure_offsets.get(f"{key}_gain", 0.0)))
-                except (TypeError, ValueError):  # a malformed value is flagged downstream, not raised here
-                    s[key] = math.nan
+        if w.pressure_offsets:
+            raw = {}
+            for key in w.pressure_offsets:
+                if key in s and not key.endswith("_gain"):
+                    try:
+                        raw[key] = float(s[key])
+                    except (TypeError, ValueError):  # a malformed value is flagged downstream, not raised here
+                        raw[key] = math.nan
+            s.update({k: float(v) for k, v in correct_pressures(raw, w.pressure_offsets).items()})
         if w.pressure_delay > 0.0:
             pressures = {k: v for k, v in s.items() if k.startswith("p_")}
             self._buf.append(pressures)
