@@ -393,18 +393,29 @@ def _as_built_urdf(meta: dict, path: Path, machine=None, oil: dict[str, float] |
     return path
 
 
+def true_merged_cog(work: Path, name: str, machine=None, oil: bool = True) -> tuple[np.ndarray, LoaderModel]:
+    """The plant's merged CoG r_cogSum (K3) over a recording, the mean over its poses (every
+    200th sample), and the as-built model it comes from: the as-built bodies, with ``oil`` the
+    oil in the cylinders as well (for the evaluation; not part of the calibration)."""
+    urdf = _urdf(machine)
+    tr = load_ground_truth(work / name)
+    label = "with_oil" if oil else "rigid"
+    lm = LoaderModel(_as_built_urdf(tr.meta, work / f"as_built_{name}_{label}.urdf", urdf,
+                                    oil=_oil_masses(tr, urdf) if oil else None))
+    idx = np.arange(0, len(tr), 200)
+    return np.mean([lm.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0), lm
+
+
 def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
     """Fitted values against the plant's truth (for the report; not part of the calibration)."""
     out = {}
     urdf = _urdf(machine)
     tr = load_ground_truth(work / "boom_slow")
-    idx = np.arange(0, len(tr), 200)
     red = procs["reduced_model"]
     # the plant's merged CoG: its as-built bodies with the oil in the cylinders (the plant carries
     # it, ≈ 8 kg on the reference loader: 10 mm of m_Sum·r_cogSum); the rigid bodies alone as well
-    for label, oil in (("rigid", None), ("with_oil", _oil_masses(tr, urdf))):
-        lm_t = LoaderModel(_as_built_urdf(tr.meta, work / f"as_built_{label}.urdf", urdf, oil=oil))
-        r_t = np.mean([lm_t.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0)
+    for label, oil in (("rigid", False), ("with_oil", True)):
+        r_t, lm_t = true_merged_cog(work, "boom_slow", urdf, oil=oil)
         err = float(1e3 * np.linalg.norm(red.m_sum_ * red.r_cog_sum_ - lm_t.m_sum * r_t) / lm_t.m_sum)
         out[f"m_r_error_mm_{label}"] = err
         if label == "with_oil":

@@ -420,9 +420,6 @@ def test_line_drop_within_10_percent(lifts, nominal, use_friction):
     assert len(est.speeds_) == 2
 
 
-# ------------------------------------------------------------------------------------------------
-# common system (A.7)
-# ------------------------------------------------------------------------------------------------
 def test_line_drop_of_both_functions_in_one_entry(lifts, urdf, nominal):
     """function=("boom", "bucket"): each function identified on its own lifts (the bucket's speed
     runs), both resistances within 10 % of the machine's, one record entry with both that reads
@@ -443,6 +440,9 @@ def test_line_drop_of_both_functions_in_one_entry(lifts, urdf, nominal):
     assert {"boom_laminar", "bucket_laminar", "bucket_dp_b"} <= set(est.to_entry().values)
 
 
+# ------------------------------------------------------------------------------------------------
+# common system (A.7)
+# ------------------------------------------------------------------------------------------------
 def test_common_system_two_point(urdf, nominal):
     m = Machine(urdf, seed=31)
     recs = []

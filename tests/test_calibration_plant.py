@@ -109,14 +109,6 @@ def test_span_error_from_a_reference_near_working_pressure(plant_pressure_sensor
 # ``plant_reference`` (script module, work dir, procedures, comparison): conftest.py
 
 
-def _true_r_cog(M, work: Path, name: str) -> np.ndarray:
-    """The plant's merged CoG over a recording: as-built bodies with the oil in the cylinders."""
-    tr = load_ground_truth(work / name)
-    lm_true = LoaderModel(M._as_built_urdf(tr.meta, work / f"as_built_{name}.urdf", oil=M._oil_masses(tr)))
-    idx = np.arange(0, len(tr), 200)
-    return np.mean([lm_true.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0), lm_true
-
-
 @pytest.mark.slow
 @_SLOW
 def test_plant_r_cog_sum_level(plant_reference):
@@ -158,7 +150,7 @@ def test_plant_r_cog_sum_tilted(plant_reference, tilted_boom_slow):
     enters ψ = φ_BM + φ_tilt (eq. 4.55). Measured: 21.9 mm (nose up 4.9°), 15.4 mm (nose down 5.5°)."""
     M, work, procs, _ = plant_reference
     for deg, name in tilted_boom_slow.items():
-        r_true, lm_true = _true_r_cog(M, work, name)
+        r_true, lm_true = M.true_merged_cog(work, name)
         tr = load_ground_truth(work / name)
         assert abs(abs(np.mean(tr["chassis_pitch"])) - math.radians(abs(deg))) < math.radians(1.5)  # R_y sense: uphill = nose up
         est = ReducedModelCalibration(machine=LoaderModel(), imu_corrections=procs["imu"].corrections_,
