@@ -46,6 +46,9 @@ __all__ = [
     "THESIS_FRICTION",
     "K_TANH_DEFAULT",
     "LineDrop",
+    "ISO_VG46",
+    "walther_viscosity",
+    "viscosity_ratio",
     "DEFAULT_PRESSURE_RANGE",
     "DEFAULT_END_STROKE_MARGIN",
     "raw_force",
@@ -153,38 +156,103 @@ class FrictionCoefficients:
 THESIS_FRICTION = FrictionCoefficients(k1=0.12, k2=0.07, k3=700.0, k_tanh=K_TANH_DEFAULT)
 
 
+#: ISO VG 46 mineral hydraulic oil, the common grade of loader circuits: kinematic viscosity at
+#: 40 °C and 100 °C [m²/s] (ISO 3448 mid-point; 6.8 mm²/s at 100 °C for a viscosity index ≈ 100).
+ISO_VG46 = (46.0e-6, 6.8e-6)
+
+_T0 = 273.15
+
+
+def walther_viscosity(temperature, nu_40: float = ISO_VG46[0], nu_100: float = ISO_VG46[1]):
+    """Kinematic viscosity of a mineral oil at ``temperature`` [K] (Walther, ASTM D341) [m²/s].
+
+    ``log10 log10(ν[mm²/s] + 0.7) = A − B log10(T)`` through the two data-sheet points ν(40 °C)
+    and ν(100 °C). Thesis 1.2.4: the line pressure drop depends on the oil temperature through
+    the viscosity (eq. A.19: k_D ∝ 1/η).
+    """
+    w40 = math.log10(math.log10(nu_40 * 1e6 + 0.7))
+    w100 = math.log10(math.log10(nu_100 * 1e6 + 0.7))
+    t40, t100 = math.log10(_T0 + 40.0), math.log10(_T0 + 100.0)
+    b = (w40 - w100) / (t100 - t40)
+    a = w40 + b * t40
+    w = a - b * np.log10(np.asarray(temperature, dtype=float))
+    return (10.0 ** (10.0 ** w) - 0.7) * 1e-6
+
+
+def viscosity_ratio(temperature, reference: float, nu_40: float = ISO_VG46[0], nu_100: float = ISO_VG46[1]):
+    """η(T) / η(T_ref) of the oil (Walther; the density's change, < 1.5 % over 20 K, neglected).
+
+    A NaN temperature (no reading) or one outside −40…150 °C (a broken sensor, a wrong unit) gives
+    1: the line drop at the temperature it was calibrated at.
+    """
+    t = np.asarray(temperature, dtype=float)
+    with np.errstate(invalid="ignore"):
+        good = np.isfinite(t) & (t > _T0 - 40.0) & (t < _T0 + 150.0)
+    r = walther_viscosity(np.where(good, t, reference), nu_40, nu_100) / walther_viscosity(reference, nu_40, nu_100)
+    return float(r) if r.ndim == 0 else r
+
+
 @dataclass(frozen=True)
 class LineDrop:
     """Pressure drop in the lines between pressure sensor and cylinder (1.2.4, A.8).
 
-    Per hydraulic function, Δp = R_lam · Q + R_quad · Q·|Q| for the flow Q [m³/s] through the
+    Per hydraulic function, Δp = R_lam(T) · Q + R_quad · Q·|Q| for the flow Q [m³/s] through the
     line. R_lam = 1/k_D is the laminar throttle of eq. A.19 (Hagen–Poiseuille,
-    k_D = π r⁴ / (8 η l)); the quadratic (turbulent / orifice) term is not in the thesis, which
-    only states Δp = f(V̇) (1.2.4); it is offered for fittings and valves. The A and B lines of
-    a function are assumed equal (l_A = l_B, eq. A.20), so for the laminar term Δp_A = α Δp_B.
+    k_D = π r⁴ / (8 η l)), so it scales with the oil's viscosity: with ``temperature`` set,
+    R_lam(T) = R_lam · η(T)/η(temperature) (Walther, :func:`viscosity_ratio`). The quadratic
+    (turbulent / orifice) term is not in the thesis, which only states Δp = f(V̇) (1.2.4); it is
+    offered for fittings and valves. The A and B lines of a function are assumed equal
+    (l_A = l_B, eq. A.20), so for the laminar term Δp_A = α Δp_B.
 
-    A function missing from both mappings has no line drop (the default: off). Note that the
+    ``seal_viscous`` is the part of the seal friction proportional to the stroke velocity,
+    F = c · v per function [N s/m]. Like the laminar drop it is odd in v and independent of the
+    pressures, so eq. A.26 sees the sum of both; only a second oil temperature tells them apart
+    (:class:`~dynweisys.calibration.hydraulic.LineDropCalibration`). It is kept here, with the
+    drop it is identified with, and the static model adds it to the friction force.
+
+    A function missing from all mappings has no line drop (the default: off). Note that the
     parameter is the *resistance* 1/k_D, so that 0 means "off"; use :meth:`from_conductance`
     for k_D values as returned by :func:`identify_line_drop`.
 
     Parameters
     ----------
     laminar : mapping of str to float
-        R_lam per function [Pa s/m³].
+        R_lam per function at ``temperature`` [Pa s/m³].
     quadratic : mapping of str to float
         R_quad per function [Pa s²/m⁶].
+    seal_viscous : mapping of str to float
+        Viscous seal friction c per function [N s/m] (summed over its cylinders).
+    temperature : float or None
+        Oil temperature [K] at which ``laminar`` holds; None: no temperature correction.
+    nu_40, nu_100 : float
+        The oil's kinematic viscosity at 40 °C and 100 °C [m²/s] (default ISO VG 46).
     """
 
     laminar: Mapping[str, float] = field(default_factory=dict)
     quadratic: Mapping[str, float] = field(default_factory=dict)
+    seal_viscous: Mapping[str, float] = field(default_factory=dict)
+    temperature: float | None = None
+    nu_40: float = ISO_VG46[0]
+    nu_100: float = ISO_VG46[1]
 
     def __post_init__(self) -> None:
-        for what, mp in (("laminar", self.laminar), ("quadratic", self.quadratic)):
+        for what in ("laminar", "quadratic", "seal_viscous"):
+            mp = getattr(self, what)
             for fn, val in mp.items():
                 if not isinstance(val, (int, float)) or not math.isfinite(val) or val < 0:
                     raise ValueError(f"line drop {what}[{fn!r}]={val!r} must be a finite number ≥ 0")
-        object.__setattr__(self, "laminar", {k: float(v) for k, v in self.laminar.items()})
-        object.__setattr__(self, "quadratic", {k: float(v) for k, v in self.quadratic.items()})
+            object.__setattr__(self, what, {k: float(v) for k, v in mp.items()})
+        if self.temperature is not None:
+            t = self.temperature
+            if not isinstance(t, (int, float)) or not 200.0 < t < 450.0:
+                raise ValueError(f"line drop temperature={t!r} must be an oil temperature in K (200…450)")
+            object.__setattr__(self, "temperature", float(t))
+        for what in ("nu_40", "nu_100"):
+            val = getattr(self, what)
+            if not isinstance(val, (int, float)) or not 0 < val < 1e-2:
+                raise ValueError(f"line drop {what}={val!r} must be a kinematic viscosity in m²/s")
+        if not self.nu_40 > self.nu_100:
+            raise ValueError(f"oil viscosity nu_40={self.nu_40} must exceed nu_100={self.nu_100}")
 
     @classmethod
     def from_conductance(cls, k_d: Mapping[str, float]) -> LineDrop:
@@ -204,35 +272,62 @@ class LineDrop:
         return cls(laminar=lam)
 
     def is_off(self, function: str) -> bool:
-        """True if the function has no line drop."""
-        return self.laminar.get(function, 0.0) == 0.0 and self.quadratic.get(function, 0.0) == 0.0
+        """True if the function has neither line drop nor viscous seal friction."""
+        return (self.laminar.get(function, 0.0) == 0.0 and self.quadratic.get(function, 0.0) == 0.0
+                and self.seal_viscous.get(function, 0.0) == 0.0)
 
-    def drop(self, function: str, flow):
+    def resistance(self, function: str, temperature=None):
+        """R_lam [Pa s/m³] at the oil temperature [K] (scalar or array; None or NaN: as calibrated)."""
+        r = self.laminar.get(function, 0.0)
+        if self.temperature is None or temperature is None or r == 0.0:
+            return r
+        return r * viscosity_ratio(temperature, self.temperature, self.nu_40, self.nu_100)
+
+    def drop(self, function: str, flow, temperature=None):
         """Signed Δp [Pa] for a flow [m³/s] through the function's line."""
-        return line_pressure_drop(flow, self.laminar.get(function, 0.0), self.quadratic.get(function, 0.0))
+        return line_pressure_drop(flow, self.resistance(function, temperature), self.quadratic.get(function, 0.0))
 
-    def to_dict(self) -> dict[str, dict[str, float]]:
+    def chamber_pressures(self, function: str, p_a_meas, p_b_meas, velocity, area_a: float, area_b: float,
+                          temperature=None):
+        """Chamber pressures of ``function`` from its sensor pressures (eq. A.22), see
+        :func:`chamber_pressures`; ``temperature`` [K] scales the laminar term."""
+        return chamber_pressures(p_a_meas, p_b_meas, velocity, area_a, area_b,
+                                 self.resistance(function, temperature), self.quadratic.get(function, 0.0))
+
+    def viscous_force(self, function: str, velocity):
+        """Viscous seal friction c · v of ``function`` [N] (sign of v: against the motion, like eq. 4.11)."""
+        return self.seal_viscous.get(function, 0.0) * np.asarray(velocity, dtype=float)
+
+    def to_dict(self) -> dict:
         """Plain dict for a calibration record (TOML table)."""
-        return {"laminar": dict(self.laminar), "quadratic": dict(self.quadratic)}
+        out: dict = {"laminar": dict(self.laminar), "quadratic": dict(self.quadratic)}
+        if self.seal_viscous:
+            out["seal_viscous"] = dict(self.seal_viscous)
+        if self.temperature is not None:
+            out.update(temperature=self.temperature, nu_40=self.nu_40, nu_100=self.nu_100)
+        return out
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Mapping[str, float]]) -> LineDrop:
-        """Read from a calibration record (keys ``laminar`` and/or ``quadratic``).
+    def from_dict(cls, data: Mapping) -> LineDrop:
+        """Read from a calibration record (keys ``laminar``, ``quadratic``, ``seal_viscous``,
+        ``temperature``, ``nu_40``, ``nu_100``; all optional).
 
         Raises
         ------
         ValueError
             On unknown keys or invalid values.
         """
-        unknown = set(data) - {"laminar", "quadratic"}
+        maps = ("laminar", "quadratic", "seal_viscous")
+        scalars = ("temperature", "nu_40", "nu_100")
+        unknown = set(data) - set(maps) - set(scalars)
         if unknown:
-            raise ValueError(f"unknown line drop key(s) {sorted(unknown)}; expected laminar, quadratic")
+            raise ValueError(f"unknown line drop key(s) {sorted(unknown)}; expected {', '.join(maps + scalars)}")
         try:
-            lam = {k: float(v) for k, v in dict(data.get("laminar", {})).items()}
-            quad = {k: float(v) for k, v in dict(data.get("quadratic", {})).items()}
+            kw = {m: {k: float(v) for k, v in dict(data.get(m, {})).items()} for m in maps}
+            kw.update({k: float(data[k]) for k in scalars if k in data})
         except (TypeError, ValueError) as exc:
             raise ValueError(f"line drop values must be numbers: {dict(data)!r}") from exc
-        return cls(laminar=lam, quadratic=quad)
+        return cls(**kw)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -166,7 +166,8 @@ class StaticModel:
         return self.friction is not None or (self.line_drop is not None and not self.line_drop.is_off(fn))
 
     def torques(self, phi_bm: float, phi_4: float, pressures: Mapping[str, float],
-                stroke_velocity: Mapping[str, float] | None = None) -> StaticResult:
+                stroke_velocity: Mapping[str, float] | None = None,
+                oil_temperature: float | None = None) -> StaticResult:
         """Static model for one sample.
 
         Parameters
@@ -179,6 +180,8 @@ class StaticModel:
         stroke_velocity : mapping of str to float, optional
             Stroke velocity per function [m/s], positive extending; needed for friction and
             line-drop compensation (missing = flagged ``VELOCITY_INVALID`` if needed).
+        oil_temperature : float, optional
+            Oil temperature [K] for the line drop's viscosity (None/NaN: as calibrated).
 
         Returns
         -------
@@ -188,7 +191,8 @@ class StaticModel:
         p1 = {k: [np.nan if v is None else v] for k, v in dict(pressures).items()}
         v1 = None if stroke_velocity is None else {
             k: [np.nan if v is None else v] for k, v in dict(stroke_velocity).items()}
-        r = self.torques_batch([phi_bm], [phi_4], p1, v1)
+        r = self.torques_batch([phi_bm], [phi_4], p1, v1,
+                               None if oil_temperature is None else [oil_temperature])
         return StaticResult(
             functions=r.functions,
             p_a={k: float(v[0]) for k, v in r.p_a.items()},
@@ -202,7 +206,8 @@ class StaticModel:
         )
 
     def torques_batch(self, phi_bm, phi_4, pressures: Mapping[str, np.ndarray],
-                      stroke_velocity: Mapping[str, np.ndarray] | None = None) -> StaticResult:
+                      stroke_velocity: Mapping[str, np.ndarray] | None = None,
+                      oil_temperature=None) -> StaticResult:
         """Static model for a series of samples (same length out, flags per sample).
 
         Parameters
@@ -213,6 +218,10 @@ class StaticModel:
             Sensor gauge pressures ``"<function>_a"``, ``"<function>_b"`` [Pa].
         stroke_velocity : mapping of str to array_like (n,), optional
             Stroke velocity per function [m/s], positive extending.
+        oil_temperature : array_like (n,) or float, optional
+            Oil temperature [K] (recording channel ``oil_temp``): the laminar line drop scales
+            with the viscosity (eq. A.19, :class:`~dynweisys.hydraulics.LineDrop`); None or NaN
+            uses the line drop as calibrated.
 
         Returns
         -------
@@ -243,6 +252,7 @@ class StaticModel:
             return arr
 
         phi_4 = series(phi_4, "phi_4")
+        temp = None if oil_temperature is None else series(oil_temperature, "oil_temperature")
         flags = np.zeros(n, dtype=np.int64)
         nan = np.full(n, np.nan)
         res = StaticResult(functions=self.functions)
@@ -262,10 +272,10 @@ class StaticModel:
                 v = np.where(np.isfinite(v), v, 0.0)
             else:
                 v = np.zeros(n)
-            if self.line_drop is not None and not self.line_drop.is_off(fn):
-                p_a, p_b = hy.chamber_pressures(
-                    p_meas["a"], p_meas["b"], v, self._area_a[fn], self._area_b[fn],
-                    self.line_drop.laminar.get(fn, 0.0), self.line_drop.quadratic.get(fn, 0.0))
+            ld = self.line_drop if self.line_drop is not None and not self.line_drop.is_off(fn) else None
+            if ld is not None:
+                p_a, p_b = ld.chamber_pressures(fn, p_meas["a"], p_meas["b"], v, self._area_a[fn],
+                                                self._area_b[fn], temp)
             else:
                 p_a, p_b = p_meas["a"], p_meas["b"]
             f_raw = hy.function_raw_force(p_a, p_b, self._cyl[fn])
@@ -273,6 +283,8 @@ class StaticModel:
                 f_fr = hy.function_friction_force(p_a, p_b, v, self._cyl[fn], self.friction)
             else:
                 f_fr = np.zeros(n)
+            if ld is not None:
+                f_fr = f_fr + ld.viscous_force(fn, v)
             bad = fflags != 0
             res.p_a[fn] = np.where(bad, np.nan, p_a)
             res.p_b[fn] = np.where(bad, np.nan, p_b)

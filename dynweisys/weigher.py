@@ -262,7 +262,8 @@ class Weigher:
         pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
                      for fn in self.functions for s in ("a", "b")}
         sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
-        st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv)
+        temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
+        st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv, temp)
         base = self._base_motion_batch(ch, pos, n)
         est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pos["phi_bm"], pos["phi_4"], pos["dphi_bm"],
                                       pos["dphi_4"], pos["ddphi_bm"], pos["ddphi_4"], base)
@@ -400,7 +401,8 @@ class WeighStream:
         w = self.w
         pst = self.detector.update(s)
         pressures = {f"{fn}_{x}": s.get(f"p_{fn}_{x}", math.nan) for fn in w.functions for x in ("a", "b")}
-        st = w.static.torques(pst.phi_bm, pst.phi_4, pressures, pst.stroke_velocities or None)
+        st = w.static.torques(pst.phi_bm, pst.phi_4, pressures, pst.stroke_velocities or None,
+                              _finite_or_none(s.get("oil_temp")))
         if w.use_imu:
             readings = {name: ImuReading.from_channels(s, name) for name in w.imu_names}
             base = select_base_motion(w.lm, readings, w.source, pst.phi_bm, pst.dphi_bm, pst.ddphi_bm,
@@ -421,3 +423,12 @@ class WeighStream:
             sig[f"stroke_velocity_{fn}"] = sv.get(fn, math.nan)
             sig[f"f_raw_{fn}"] = st.f_raw.get(fn, math.nan)
         return WeighSample(t, mass, flags, STATUS_NAMES[status], sig)
+
+
+def _finite_or_none(x) -> float | None:
+    """A stream sample's value as a finite float, or None (missing, malformed or NaN)."""
+    try:
+        x = float(x)
+    except (TypeError, ValueError):
+        return None
+    return x if math.isfinite(x) else None

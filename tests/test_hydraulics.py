@@ -275,3 +275,38 @@ def test_flags_helpers():
     assert {"PRESSURE_MISSING", "PRESSURE_RANGE", "VELOCITY_INVALID", "END_STROKE",
             "POSITION_UNKNOWN", "IMU_FAULT", "NOT_DETERMINABLE", "STANDSTILL"} <= names
     assert len({int(m) for m in SampleFlag if m}) == len([m for m in SampleFlag if m])
+
+
+def test_oil_viscosity_walther_through_the_data_sheet_points():
+    """ASTM D341 through ν(40 °C) and ν(100 °C) of ISO VG 46 gives those two back, and at 50 °C the
+    ≈ 30 mm²/s of VG 46 tables (VI ≈ 100: 29–31 mm²/s); η ratio 30/50 °C independent of the base."""
+    nu40, nu100 = hy.ISO_VG46
+    assert hy.walther_viscosity(313.15) == pytest.approx(nu40, rel=1e-12)
+    assert hy.walther_viscosity(373.15) == pytest.approx(nu100, rel=1e-12)
+    assert 29e-6 < hy.walther_viscosity(323.15) < 31.5e-6
+    r = hy.viscosity_ratio(303.15, 323.15)
+    assert r == pytest.approx(hy.walther_viscosity(303.15) / hy.walther_viscosity(323.15), rel=1e-12)
+    assert hy.viscosity_ratio(np.array([323.15, np.nan, 40.0, 1e4]), 323.15) == pytest.approx([1.0] * 4)
+
+
+def test_line_drop_with_temperature_and_viscous_seal_friction():
+    """R_lam scales with η(T)/η(T_ref); no temperature means as calibrated; the viscous seal
+    friction is c·v; the record form round-trips; bad values are refused."""
+    ld = hy.LineDrop(laminar={"boom": 2.0e8}, seal_viscous={"boom": 4000.0}, temperature=303.15)
+    assert ld.resistance("boom") == 2.0e8 and ld.resistance("boom", None) == 2.0e8
+    assert ld.resistance("boom", 323.15) == pytest.approx(2.0e8 * hy.viscosity_ratio(323.15, 303.15))
+    assert ld.resistance("boom", 323.15) < 0.5 * 2.0e8  # VG 46: 2.5× thinner at 50 °C than at 30 °C
+    assert ld.viscous_force("boom", np.array([0.1, -0.05])) == pytest.approx([400.0, -200.0])
+    assert not ld.is_off("boom") and ld.is_off("bucket")
+    assert not hy.LineDrop(seal_viscous={"boom": 1.0}).is_off("boom")
+    p_a, p_b = ld.chamber_pressures("boom", 100e5, 5e5, 0.1, 0.01, 0.005, 323.15)
+    r = ld.resistance("boom", 323.15)
+    assert (100e5 - p_a, p_b - 5e5) == pytest.approx((r * 0.001, r * 0.0005))
+    back = hy.LineDrop.from_dict(tomllib.loads(tomli_w.dumps({"line_drop": ld.to_dict()}))["line_drop"])
+    assert back == ld
+    with pytest.raises(ValueError, match="temperature"):
+        hy.LineDrop(laminar={"boom": 1.0}, temperature=30.0)  # °C, not K
+    with pytest.raises(ValueError, match="seal_viscous"):
+        hy.LineDrop(seal_viscous={"boom": -1.0})
+    with pytest.raises(ValueError, match="nu_40"):
+        hy.LineDrop(nu_40=1e-6, nu_100=7e-6)

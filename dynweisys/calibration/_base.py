@@ -122,6 +122,8 @@ class RecordingKinematics:
         :class:`~dynweisys.flags.SampleFlag` of the position detection.
     sample_rate : float
         Rate of the decimated samples [Hz].
+    oil_temperature : ndarray (m,) or None
+        Oil temperature [K] from the ``oil_temp`` channel (None without it).
     """
 
     name: str
@@ -135,6 +137,7 @@ class RecordingKinematics:
     pressures: dict[str, np.ndarray]
     flags: np.ndarray
     sample_rate: float
+    oil_temperature: np.ndarray | None = None
     extra: dict[str, Any] = field(default_factory=dict)
 
     def __len__(self) -> int:
@@ -240,7 +243,9 @@ def _analyse(name, recording, loader_model, corrections, step, smooth_time) -> R
     return RecordingKinematics(name=name, time=t, index=idx, phi_bm=phi_bm, phi_4=phi_4,
                                tilt=out["tilt"][idx], strokes=strokes, stroke_velocity=vel,
                                pressures=pressures, flags=out["flags"][idx].astype(np.int64),
-                               sample_rate=rate)
+                               sample_rate=rate,
+                               oil_temperature=(np.asarray(recording.channels["oil_temp"], dtype=float)[idx]
+                                                if "oil_temp" in recording.channels else None))
 
 
 # ---------------------------------------------------------------------------------------------

@@ -34,13 +34,21 @@ __all__ = ["PressureOffsetCalibration", "FrictionCalibration", "LineDropCalibrat
 DEFAULT_MAX_REFERENCE_SPEED = 0.03
 
 
-def _function_forces(lm, fn: str, p_a, p_b, v, line_drop: LineDrop | None):
-    """(F_raw, p_A, p_B) of a function with the optional line-drop correction (eqs. 4.3, A.22)."""
+def _function_forces(lm, fn: str, p_a, p_b, v, line_drop: LineDrop | None, temperature=None):
+    """(F, p_A, p_B) of a function with the optional line-drop correction (eqs. 4.3, A.22).
+
+    F is the raw force of eq. 4.3 from the chamber pressures, less the line drop's viscous seal
+    friction c·v (:class:`~dynweisys.hydraulics.LineDrop`) when one is given: what is left for
+    the pressure-dependent friction of eq. 4.8. ``temperature`` [K] scales the laminar drop.
+    """
     cyl = lm.spec.cylinders_of(fn)
     if line_drop is not None and not line_drop.is_off(fn):
-        p_a, p_b = hy.chamber_pressures(p_a, p_b, v, sum(c.area_a for c in cyl), sum(c.area_b for c in cyl),
-                                        line_drop.laminar.get(fn, 0.0), line_drop.quadratic.get(fn, 0.0))
-    return hy.function_raw_force(p_a, p_b, cyl), np.asarray(p_a, float), np.asarray(p_b, float)
+        p_a, p_b = line_drop.chamber_pressures(fn, p_a, p_b, v, sum(c.area_a for c in cyl),
+                                               sum(c.area_b for c in cyl), temperature)
+        f = hy.function_raw_force(p_a, p_b, cyl) - line_drop.viscous_force(fn, v)
+    else:
+        f = hy.function_raw_force(p_a, p_b, cyl)
+    return f, np.asarray(p_a, float), np.asarray(p_b, float)
 
 
 def _friction_regressors(lm, fn: str, p_a, p_b, v, k_tanh: float) -> np.ndarray:
@@ -327,7 +335,8 @@ class FrictionCalibration(CalibrationProcedure):
                     b = seg.box
                     v = kin.stroke_velocity[fn][b]
                     f, pa, pb = _function_forces(lm, fn, kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
-                                                 v, self.line_drop)
+                                                 v, self.line_drop,
+                                                 None if kin.oil_temperature is None else kin.oil_temperature[b])
                     X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
                     key = _group_key(kin, fn, b, self.pose_tolerance) + (rec.meta.get("load_case"),)
                     moves.append((fn, key, seg, kin.strokes[fn][b], f, pa, pb, v, X))
@@ -551,6 +560,21 @@ class LineDropCalibration(CalibrationProcedure):
     function's cylinders, as :class:`dynweisys.hydraulics.LineDrop` applies it) is fitted by a
     laminar resistance (eq. A.19), optionally plus a quadratic term.
 
+    Eq. A.26 assumes equal friction in both lifts (A.24). Seal friction has a part that grows
+    with the speed (viscous, c·v); it is odd in v and independent of the pressures like the
+    laminar drop, so at one oil temperature the fitted "line drop" is the sum of both. The two
+    differ in one respect: the drop scales with the oil's viscosity η(T) (eq. A.19), the seal's
+    film much less. Given speed runs at two or more oil temperatures (recording channel
+    ``oil_temp``; e.g. after a cold start and warm), each temperature gets its own slow
+    reference, and the increments of all fast lifts are fitted at once by
+
+        ΔΔp_B = R_lam · η(T)/η(T_ref) · A_B Δv  [+ R_quad · Δ(Q²)]  +  c · Δv / (A_B (α² + 1)),
+
+    which separates R_lam (at T_ref) from the viscous seal friction c [N s/m]; both go into
+    :attr:`line_drop_` (its ``seal_viscous`` and ``temperature``), and the weigher scales the
+    drop with the recording's oil temperature. At one temperature c is 0 and the report says
+    that the drop includes the viscous friction.
+
     Parameters
     ----------
     machine : str, Path, LoaderModel or None
@@ -579,15 +603,26 @@ class LineDropCalibration(CalibrationProcedure):
     pressure_offsets : mapping of channel to float, optional
         Zero offsets of the pressure sensors [Pa] from :class:`PressureOffsetCalibration`
         (``{"p_boom_a": ...}``), subtracted from the readings before everything else.
+    temperature_tolerance : float
+        Lifts whose mean oil temperatures differ by less than this are one temperature [K].
+    min_temperature_span : float
+        Smallest span of the oil temperatures that separates the viscous seal friction [K];
+        below it (or without ``oil_temp``) c = 0.
+    nu_40, nu_100 : float
+        The oil's kinematic viscosity at 40 °C and 100 °C [m²/s] (data sheet; default ISO VG 46).
 
     Attributes
     ----------
     line_drop_ : LineDrop
     dp_b_ : ndarray
-        Δp_B per fast lift [Pa] (eq. A.26), ``speeds_`` their stroke speeds [m/s].
+        Δp_B per fast lift [Pa] (eq. A.26: line drop plus the viscous friction's share),
+        ``speeds_`` their stroke speeds [m/s], ``temperatures_`` their oil temperatures [K].
+    seal_viscous_ : float
+        c [N s/m] (0 if not separated).
     report_ : dict
-        ``n_samples``, ``slow_speed``, ``speeds``, ``dp_b`` [Pa], ``dp_a`` [Pa], ``residual_rms``
-        [Pa], ``warnings``.
+        ``n_samples``, ``slow_speed``, ``speeds``, ``temperatures``, ``dp_b`` [Pa], ``dp_a``
+        [Pa], ``dp_b_line`` (the drop alone), ``residual_rms`` [Pa], ``separated``,
+        ``warnings``.
     """
 
     key = "line_drop"
@@ -596,7 +631,9 @@ class LineDropCalibration(CalibrationProcedure):
     def __init__(self, machine=None, imu_corrections=None, function: str = "boom",
                  friction: FrictionCoefficients | None = None, quadratic: bool = False,
                  min_speed_ratio: float = 2.0, bin_width: float = 0.01, trim: float = DEFAULT_TRIM,
-                 min_duration: float = 1.0, step: int = DEFAULT_STEP, pressure_offsets=None):
+                 min_duration: float = 1.0, step: int = DEFAULT_STEP, pressure_offsets=None,
+                 temperature_tolerance: float = 3.0, min_temperature_span: float = 8.0,
+                 nu_40: float = hy.ISO_VG46[0], nu_100: float = hy.ISO_VG46[1]):
         self.machine = machine
         self.imu_corrections = imu_corrections
         self.function = function
@@ -608,6 +645,10 @@ class LineDropCalibration(CalibrationProcedure):
         self.min_duration = min_duration
         self.step = step
         self.pressure_offsets = pressure_offsets
+        self.temperature_tolerance = temperature_tolerance
+        self.min_temperature_span = min_temperature_span
+        self.nu_40 = nu_40
+        self.nu_100 = nu_100
 
     def fit(self, recordings) -> LineDropCalibration:
         """Identify the line drop of ``function`` from lifting movements at different speeds.
@@ -615,7 +656,8 @@ class LineDropCalibration(CalibrationProcedure):
         Parameters
         ----------
         recordings : Recording, path, or list of them
-            At least one slow and one fast up movement of the function, same payload.
+            At least one slow and one fast up movement of the function, same payload; for the
+            viscous seal friction the same at a second oil temperature.
 
         Returns
         -------
@@ -646,80 +688,133 @@ class LineDropCalibration(CalibrationProcedure):
                 warnings.extend(seg.warnings)
                 if seg.direction > 0 and seg.box.any():
                     b = seg.box
+                    temp = (float(np.nanmean(kin.oil_temperature[b]))
+                            if kin.oil_temperature is not None and np.isfinite(kin.oil_temperature[b]).any()
+                            else math.nan)
                     lifts.append((seg, kin.strokes[fn][b], kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
-                                  kin.stroke_velocity[fn][b]))
+                                  kin.stroke_velocity[fn][b], temp))
         if len(lifts) < 2:
             raise ValueError(f"LineDropCalibration needs a slow and a fast lift of {fn!r}; found {len(lifts)}. "
                              + "; ".join(warnings))
-        lifts.sort(key=lambda x: x[0].speed)
-        slow = lifts[0]
-        v_slow = slow[0].speed
-        fast = [x for x in lifts[1:] if x[0].speed >= self.min_speed_ratio * v_slow]
-        if not fast:
-            raise ValueError(f"no lift is {self.min_speed_ratio}x faster than the slowest ({v_slow * 1e3:.1f} mm/s)")
-        speeds, dps, n_used = [], [], 0
-        for seg, s, pa, pb, _v in fast:
-            lo = max(np.nanmin(s), np.nanmin(slow[1]))
-            hi = min(np.nanmax(s), np.nanmax(slow[1]))
-            if not hi - lo > 2 * self.bin_width:
-                warnings.append(f"{seg.recording}: lift at {seg.speed * 1e3:.0f} mm/s does not overlap the slow lift")
-                continue
-            edges = np.arange(lo, hi + self.bin_width, self.bin_width)
-            pa1, _ = binned_mean(slow[1], slow[2], edges, 2)
-            pb1, _ = binned_mean(slow[1], slow[3], edges, 2)
-            pa2, _ = binned_mean(s, pa, edges, 2)
-            pb2, _ = binned_mean(s, pb, edges, 2)
-            ok = np.isfinite(pa1) & np.isfinite(pb1) & np.isfinite(pa2) & np.isfinite(pb2)
-            if np.count_nonzero(ok) < 2:
-                continue
-            pa1, pb1, pa2, pb2 = pa1[ok], pb1[ok], pa2[ok], pb2[ok]
-            if self.friction is not None:
-                # remove the friction difference between the lifts from the A-side (A.24 without
-                # the equal-friction assumption): α Δ(p_A) − Δ(p_B) loses ΔF_friction / A_B
-                f1 = hy.function_friction_force(pa1, pb1, v_slow, cyl, self.friction)
-                f2 = hy.function_friction_force(pa2, pb2, seg.speed, cyl, self.friction)
-                pa2 = pa2 - (f2 - f1) / a_a
-            dp_b, _ = hy.identify_line_drop(pa1, pb1, pa2, pb2, alpha, seg.speed, a_b, v_slow)
-            speeds.append(seg.speed)
-            dps.append(dp_b)
-            n_used += int(s.size)
-        if not dps:
+        groups = self._temperature_groups(lifts)
+        rows = []  # (speed, v_slow, temperature, dp_b)
+        n_used = 0
+        for group in groups:
+            group.sort(key=lambda x: x[0].speed)
+            slow = group[0]
+            v_slow = slow[0].speed
+            fast = [x for x in group[1:] if x[0].speed >= self.min_speed_ratio * v_slow]
+            for seg, s, pa, pb, _v, temp in fast:
+                lo = max(np.nanmin(s), np.nanmin(slow[1]))
+                hi = min(np.nanmax(s), np.nanmax(slow[1]))
+                if not hi - lo > 2 * self.bin_width:
+                    warnings.append(f"{seg.recording}: lift at {seg.speed * 1e3:.0f} mm/s does not overlap the slow lift")
+                    continue
+                edges = np.arange(lo, hi + self.bin_width, self.bin_width)
+                pa1, _ = binned_mean(slow[1], slow[2], edges, 2)
+                pb1, _ = binned_mean(slow[1], slow[3], edges, 2)
+                pa2, _ = binned_mean(s, pa, edges, 2)
+                pb2, _ = binned_mean(s, pb, edges, 2)
+                ok = np.isfinite(pa1) & np.isfinite(pb1) & np.isfinite(pa2) & np.isfinite(pb2)
+                if np.count_nonzero(ok) < 2:
+                    continue
+                pa1, pb1, pa2, pb2 = pa1[ok], pb1[ok], pa2[ok], pb2[ok]
+                if self.friction is not None:
+                    # remove the friction difference between the lifts from the A-side (A.24 without
+                    # the equal-friction assumption): α Δ(p_A) − Δ(p_B) loses ΔF_friction / A_B
+                    f1 = hy.function_friction_force(pa1, pb1, v_slow, cyl, self.friction)
+                    f2 = hy.function_friction_force(pa2, pb2, seg.speed, cyl, self.friction)
+                    pa2 = pa2 - (f2 - f1) / a_a
+                dp_b, _ = hy.identify_line_drop(pa1, pb1, pa2, pb2, alpha, seg.speed, a_b, v_slow)
+                rows.append((seg.speed, v_slow, temp, dp_b))
+                n_used += int(s.size)
+            n_used += int(slow[1].size)
+        if not rows:
+            if not any(len(g) > 1 for g in groups):
+                raise ValueError(f"no lift of {fn!r} is {self.min_speed_ratio}x faster than the slowest at its oil temperature")
             raise ValueError("no fast lift overlaps the slow lift in stroke")
-        speeds, dps = np.array(speeds), np.array(dps)
-        # Δp_B(v) = R Q + R_q Q|Q| with Q = A_B v: through the increments against the slow lift
-        q_f, q_s = a_b * speeds, a_b * v_slow
-        cols = [q_f]
+        speeds, v_slows, temps, dps = (np.array(c, dtype=float) for c in zip(*rows, strict=True))
+        known_t = temps[np.isfinite(temps)]
+        separated = known_t.size == temps.size and np.ptp(known_t) >= self.min_temperature_span
+        t_ref = float(self._reference_temperature(groups)) if known_t.size == temps.size else None
+        ratio = (hy.viscosity_ratio(temps, t_ref, self.nu_40, self.nu_100) if t_ref is not None
+                 else np.ones_like(temps))
+        # Δp_B(v) = R(T) Q + R_q Q|Q| (+ the viscous friction's share) with Q = A_B v, through the
+        # increments against each temperature's slow lift: identify_line_drop returned the fast
+        # lift's drop under the laminar model, dps·(1 − v_s/v_f) is the increment itself
+        q_f, q_s = a_b * speeds, a_b * v_slows
+        incr = dps * (1.0 - v_slows / speeds)
+        cols = [ratio * (q_f - q_s)]
         if self.quadratic:
-            if speeds.size < 2:
+            if np.unique(np.round(speeds, 3)).size < 2:
                 warnings.append("quadratic line drop needs two fast speeds; fitted laminar only")
             else:
-                cols.append(q_f**2)
+                cols.append(q_f**2 - q_s**2)
+        if separated:
+            cols.append((speeds - v_slows) / (a_b * (alpha**2 + 1.0)))
+        elif known_t.size and np.ptp(known_t) > 0:
+            warnings.append(f"oil temperatures span {np.ptp(known_t):.1f} K < {self.min_temperature_span:.0f} K: "
+                            "the line drop includes the viscous seal friction")
+        from scipy.optimize import nnls
+
         A = np.column_stack(cols)
-        # identify_line_drop returned the fast lift's drop under the laminar model; refit on the
-        # increments Δp_B,fast − Δp_B,slow so the quadratic term is consistent
-        incr = dps * (1.0 - q_s / q_f)
-        A_incr = np.column_stack([q_f - q_s] + ([q_f**2 - q_s**2] if A.shape[1] > 1 else []))
-        coef, *_ = np.linalg.lstsq(A_incr, incr, rcond=None)
-        r_lam = max(float(coef[0]), 0.0)
-        r_q = max(float(coef[1]), 0.0) if coef.size > 1 else 0.0
-        self.line_drop_ = LineDrop(laminar={fn: r_lam}, quadratic={fn: r_q} if r_q else {})
-        model_dp = hy.line_pressure_drop(q_f, r_lam, r_q)
+        coef, _ = nnls(A, incr)
+        r_lam = float(coef[0])
+        r_q = float(coef[1]) if self.quadratic and len(cols) > (2 if separated else 1) else 0.0
+        c_visc = float(coef[-1]) if separated else 0.0
+        if separated and (r_lam == 0.0 or c_visc == 0.0):
+            warnings.append("the two oil temperatures did not split line drop and viscous friction "
+                            f"(R_lam={r_lam:.3g}, c={c_visc:.3g} at the bound 0)")
+        self.seal_viscous_ = c_visc
+        self.line_drop_ = LineDrop(laminar={fn: r_lam}, quadratic={fn: r_q} if r_q else {},
+                                   seal_viscous={fn: c_visc} if c_visc else {},
+                                   temperature=t_ref, nu_40=self.nu_40, nu_100=self.nu_100)
+        line = hy.line_pressure_drop(q_f, r_lam * ratio, r_q)
+        model_dp = (A @ coef) / (1.0 - v_slows / speeds)
         self.speeds_ = speeds
+        self.temperatures_ = temps
         self.dp_b_ = dps
-        self.slow_speed_ = v_slow
+        self.slow_speed_ = float(np.min(v_slows))
         self.recordings_ = [n for n, _ in recs]
         self.report_ = {
-            "n_samples": n_used + int(slow[1].size),
+            "n_samples": n_used,
             "alpha": alpha,
-            "slow_speed": v_slow,
+            "slow_speed": self.slow_speed_,
             "speeds": speeds.tolist(),
+            "temperatures": temps.tolist(),
+            "reference_temperature": math.nan if t_ref is None else t_ref,
+            "separated": bool(separated),
+            "seal_viscous": c_visc,
             "dp_b": dps.tolist(),
             "dp_a": (alpha * dps).tolist(),
             "dp_b_model": np.asarray(model_dp).tolist(),
+            "dp_b_line": np.asarray(line).tolist(),
             "residual_rms": float(np.sqrt(np.mean((dps - model_dp) ** 2))),
             "warnings": warnings,
         }
         return self
+
+    def _temperature_groups(self, lifts) -> list[list]:
+        """Lifts grouped by oil temperature (within ``temperature_tolerance``), in the order the
+        temperatures first appear; lifts without a temperature form one group."""
+        groups: list[tuple[float, list]] = []
+        for x in lifts:
+            t = x[-1]
+            for i, (t0, members) in enumerate(groups):
+                same = (math.isnan(t) and math.isnan(t0)) or abs(t - t0) < self.temperature_tolerance
+                if same:
+                    members.append(x)
+                    groups[i] = (t0, members)
+                    break
+            else:
+                groups.append((t, [x]))
+        return [m for _, m in groups]
+
+    @staticmethod
+    def _reference_temperature(groups) -> float:
+        """T_ref: the mean oil temperature of the first (largest if tied, first listed) group."""
+        best = max(groups, key=len)
+        return float(np.mean([x[-1] for x in best]))
 
     def _fit_several(self, recordings, functions: list[str]) -> LineDropCalibration:
         """One identification per function on the same recordings; merged line drop and report."""
@@ -730,10 +825,24 @@ class LineDropCalibration(CalibrationProcedure):
         for fn in functions:
             self.per_function_[fn] = type(self)(**{**params, "function": fn}).fit(recordings)
         first = self.per_function_[functions[0]]
-        self.line_drop_ = LineDrop(laminar={fn: e.line_drop_.laminar[fn] for fn, e in self.per_function_.items()},
+        temps = {e.line_drop_.temperature for e in self.per_function_.values()}
+        if len(temps) > 1:
+            # one reference temperature for the entry: the first function's (every laminar
+            # resistance is rescaled to it by the viscosity ratio)
+            t_ref = first.line_drop_.temperature
+            lam = {fn: (e.line_drop_.resistance(fn, t_ref) if t_ref is not None else e.line_drop_.laminar[fn])
+                   for fn, e in self.per_function_.items()}
+        else:
+            t_ref = temps.pop()
+            lam = {fn: e.line_drop_.laminar[fn] for fn, e in self.per_function_.items()}
+        self.line_drop_ = LineDrop(laminar=lam,
                                    quadratic={fn: e.line_drop_.quadratic[fn] for fn, e in self.per_function_.items()
-                                              if fn in e.line_drop_.quadratic})
+                                              if fn in e.line_drop_.quadratic},
+                                   seal_viscous={fn: e.line_drop_.seal_viscous[fn] for fn, e in self.per_function_.items()
+                                                 if fn in e.line_drop_.seal_viscous},
+                                   temperature=t_ref, nu_40=self.nu_40, nu_100=self.nu_100)
         self.speeds_, self.dp_b_, self.slow_speed_ = first.speeds_, first.dp_b_, first.slow_speed_
+        self.temperatures_, self.seal_viscous_ = first.temperatures_, first.seal_viscous_
         self.recordings_ = first.recordings_
         self.report_ = {"n_samples": sum(e.report_["n_samples"] for e in self.per_function_.values()),
                         "per_function": {fn: {k: v for k, v in e.report_.items() if k != "warnings"}
@@ -747,19 +856,37 @@ class LineDropCalibration(CalibrationProcedure):
         for fn, e in self.per_function_.items():
             out.update({f"{fn}_laminar": (self.line_drop_.laminar.get(fn, 0.0), "Pa s/m^3"),
                         f"{fn}_quadratic": (self.line_drop_.quadratic.get(fn, 0.0), "Pa s^2/m^6"),
+                        f"{fn}_seal_viscous": (self.line_drop_.seal_viscous.get(fn, 0.0), "N s/m"),
                         f"{fn}_speeds": (e.speeds_.tolist(), "m/s"),
                         f"{fn}_dp_b": (e.dp_b_.tolist(), "Pa")})
+            if self.line_drop_.temperature is not None:
+                out[f"{fn}_temperatures"] = (e.temperatures_.tolist(), "K")
+        if self.line_drop_.temperature is not None:
+            out.update({"oil_temperature": (self.line_drop_.temperature, "K"),
+                        "oil_nu_40": (self.line_drop_.nu_40, "m^2/s"),
+                        "oil_nu_100": (self.line_drop_.nu_100, "m^2/s")})
         return out
 
     def _plot(self, plt):
         fig, axes = plt.subplots(1, len(self.per_function_), figsize=(6 * len(self.per_function_), 4), squeeze=False)
         lm = self._loader_model()
+        ld = self.line_drop_
         for ax, (fn, e) in zip(axes[0], self.per_function_.items(), strict=True):
-            ax.plot(e.speeds_ * 1e3, e.dp_b_ / 1e5, "o", label="Δp_B by eq. A.26")
             v = np.linspace(0, max(e.speeds_) * 1.1, 50)
             q = sum(c.area_b for c in lm.spec.cylinders_of(fn)) * v
-            ax.plot(v * 1e3, hy.line_pressure_drop(q, self.line_drop_.laminar.get(fn, 0.0),
-                                                   self.line_drop_.quadratic.get(fn, 0.0)) / 1e5, "-", label="fit")
+            temps = e.temperatures_
+            levels = [math.nan] if not np.isfinite(temps).any() else sorted({round(float(t), 1) for t in temps})
+            for k, t in enumerate(levels):
+                sel = np.isnan(temps) if math.isnan(t) else np.abs(temps - t) < 0.5
+                lab = "" if math.isnan(t) else f" at {t - 273.15:.0f} °C"
+                ax.plot(e.speeds_[sel] * 1e3, e.dp_b_[sel] / 1e5, "o", color=f"C{k}", label=f"Δp_B by eq. A.26{lab}")
+                tt = None if math.isnan(t) else t
+                ax.plot(v * 1e3, ld.drop(fn, q, tt) / 1e5, "-", color=f"C{k}", label=f"line drop{lab}")
+            if ld.seal_viscous.get(fn, 0.0):
+                a_b = sum(c.area_b for c in lm.spec.cylinders_of(fn))
+                alpha = sum(c.area_a for c in lm.spec.cylinders_of(fn)) / a_b
+                ax.plot(v * 1e3, ld.seal_viscous[fn] * v / (a_b * (alpha**2 + 1)) / 1e5, "k--",
+                        label=f"viscous seal friction c={ld.seal_viscous[fn]:.0f} N s/m")
             ax.set_xlabel("stroke velocity [mm/s]")
             ax.set_ylabel("Δp_B [bar]")
             ax.set_title(f"Line pressure drop, {fn} (A.8)")

@@ -142,10 +142,17 @@ def line_drop_from_record(record: CalibrationRecord) -> LineDrop | None:
     if "line_drop" not in record:
         return None
     e = record.get("line_drop")
-    lam = {k[: -len("_laminar")]: float(v) for k, (v, _) in e.values.items() if k.endswith("_laminar")}
-    quad = {k[: -len("_quadratic")]: float(v) for k, (v, _) in e.values.items()
-            if k.endswith("_quadratic") and float(v) > 0}
-    return LineDrop(laminar=lam, quadratic=quad)
+
+    def per_function(suffix, keep_zero=True):
+        return {k[: -len(suffix)]: float(v) for k, (v, _) in e.values.items()
+                if k.endswith(suffix) and (keep_zero or float(v) > 0)}
+
+    kw = {}
+    if "oil_temperature" in e.values:
+        kw = {"temperature": float(e.value("oil_temperature")),
+              **{k: float(e.value(f"oil_{k}")) for k in ("nu_40", "nu_100") if f"oil_{k}" in e.values}}
+    return LineDrop(laminar=per_function("_laminar"), quadratic=per_function("_quadratic", False),
+                    seal_viscous=per_function("_seal_viscous", False), **kw)
 
 
 def reduced_model_from_record(record: CalibrationRecord) -> dict[str, object]:

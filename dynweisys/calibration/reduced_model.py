@@ -193,7 +193,8 @@ class ReducedModelCalibration(CalibrationProcedure):
             ii = np.flatnonzero(sel)
             r = sm.torques_batch(kin.phi_bm[ii], kin.phi_4[ii],
                                  {k: v[ii] for k, v in kin.pressures.items()},
-                                 {fn: v[ii] for fn, v in kin.stroke_velocity.items()})
+                                 {fn: v[ii] for fn, v in kin.stroke_velocity.items()},
+                                 None if kin.oil_temperature is None else kin.oil_temperature[ii])
             y = r.tq1_meas - r.tq2_meas
             for s in segs:
                 m = s.box[ii] & np.isfinite(y)
