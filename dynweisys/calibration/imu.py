@@ -42,7 +42,7 @@ from dynweisys.position import ImuCorrection, loader_geometry
 
 from ._base import CalibrationProcedure, as_recordings
 
-__all__ = ["ImuCalibration", "pose_angles"]
+__all__ = ["ImuCalibration", "ImuOutputCalibration", "pose_angles"]
 
 _PARTS = ("chassis", "boom", "tool_carrier")
 _KNOWN_SIGMA = 1e-5  # [rad] weight of a known pose angle (a hard constraint in practice)
@@ -143,6 +143,11 @@ class ImuCalibration(CalibrationProcedure):
     reject_moving : bool
         Leave out an IMU's accelerations in a pose where one of its gyro rates fluctuates by more
         than ``max_rate`` (the part is not at rest, so its mean reading is not gravity alone).
+    output : mapping of IMU name to ImuCorrection, or ImuOutputCalibration, optional
+        Output corrections from the bench (:class:`ImuOutputCalibration`, thesis 3.6): these
+        units' offsets and scales are held at the bench values and only their mounting angles
+        (and the pose angles) are fitted. On the machine a chassis IMU's z offset and z scale
+        are one number (≈ 1 g along z in every pose); the bench tells them apart.
 
     Attributes
     ----------
@@ -166,8 +171,9 @@ class ImuCalibration(CalibrationProcedure):
     def __init__(self, machine=None, prior_mount: float = math.radians(3.0), prior_offset: float = 0.2,
                  prior_scale: float = 0.05, noise_floor: float = 0.002, max_rate: float = 0.01,
                  min_duration: float = 1.0, fit_scale: bool = True, robust_scale: float | None = 5.0,
-                 imus: Sequence[str] | None = None, reject_moving: bool = True):
+                 imus: Sequence[str] | None = None, reject_moving: bool = True, output=None):
         self.machine = machine
+        self.output = output
         self.prior_mount = prior_mount
         self.prior_offset = prior_offset
         self.prior_scale = prior_scale
@@ -282,6 +288,16 @@ class ImuCalibration(CalibrationProcedure):
             if not use[k]:
                 ok[:, k, :] = False
         prior_sd_imu = np.array([prior_sd if use[k] else np.full(n_imu, 1e-9) for k in range(3)])
+        bench = _bench_outputs(self.output)
+        unknown_bench = set(bench) - {i.name for i in imus}
+        if unknown_bench:
+            raise ValueError(f"bench output for unknown IMU(s) {sorted(unknown_bench)}")
+        for k, imu in enumerate(imus):
+            if use[k] and imu.name in bench:  # offsets and scales from the bench, held fixed
+                c = bench[imu.name]
+                prior_mu[k, 1:] = (c.offset[0], c.offset[2], c.scale[0], c.scale[2])
+                prior_sd_imu[k, 1:] = 1e-9
+        x0[: 3 * n_imu] = np.where(prior_sd_imu.ravel() <= 1e-9, prior_mu.ravel(), x0[: 3 * n_imu])
 
         def residuals(x):
             P, th, pb, p4 = unpack(x)
@@ -370,13 +386,18 @@ class ImuCalibration(CalibrationProcedure):
             sol = solve(xs)
             sd = posterior_sd(sol.x)
         held = [(imus[k].name, ("scale_x", "scale_z")[j - 3]) for k in range(3) for j in (3, 4)
-                if use[k] and prior_sd_imu[k, j] <= 1e-9 and (fit_x, fit_z)[j - 3]]
+                if use[k] and prior_sd_imu[k, j] <= 1e-9 and (fit_x, fit_z)[j - 3] and imus[k].name not in bench]
         P, th, pb, p4 = unpack(sol.x)
+        for k, imu in enumerate(imus):
+            if use[k] and imu.name in bench:
+                P[k, 1:] = prior_mu[k, 1:]  # exactly the bench's (the fit held them to 1e-9)
         names = ("mount_angle", "offset_x", "offset_z", "scale_x", "scale_z")
         self.corrections_, self.std_, self.determined_ = {}, {}, {}
         for k, imu in enumerate(imus):
             g = np.array(gyro[imu.name], dtype=float).reshape(-1, 3)
             goff = tuple(float(np.mean(col[np.isfinite(col)])) if np.isfinite(col).any() else 0.0 for col in g.T)
+            if imu.name in bench and not np.isfinite(g).any():
+                goff = bench[imu.name].gyro_offset
             self.corrections_[imu.name] = ImuCorrection(float(math.remainder(P[k, 0], 2 * math.pi)),
                                                         (float(P[k, 1]), 0.0, float(P[k, 2])),
                                                         (float(P[k, 3]), 1.0, float(P[k, 4])), goff)
@@ -385,7 +406,8 @@ class ImuCalibration(CalibrationProcedure):
                    for j, n in enumerate(names)}
             self.determined_[imu.name] = det
             held_k = [n for name, n in held if name == imu.name]
-            und = [n for n in names[:3] if not det[n]] if use[k] else []
+            und = ([n for n in names[:3] if not det[n] and not (imu.name in bench and n != "mount_angle")]
+                   if use[k] else [])
             if und:
                 warnings.append(f"{imu.name}: {', '.join(und)} not determined by the poses (kept near the "
                                 "prior); add poses with other orientations of this part")
@@ -441,5 +463,182 @@ class ImuCalibration(CalibrationProcedure):
             ax.set_ylabel("a_z raw [m/s²]")
             ax.grid(True, alpha=0.3)
         axes[0].legend(fontsize=7)
+        fig.tight_layout()
+        return fig
+
+
+def _bench_outputs(output) -> dict[str, ImuCorrection]:
+    """{IMU name: ImuCorrection} from ``ImuCalibration(output=...)`` (a mapping or a fitted
+    :class:`ImuOutputCalibration`)."""
+    if output is None:
+        return {}
+    if isinstance(output, ImuOutputCalibration):
+        output._check_fitted()
+        return dict(output.corrections_)
+    return {str(k): v for k, v in dict(output).items()}
+
+
+class ImuOutputCalibration(CalibrationProcedure):
+    """Accelerometer offsets and scales of IMU units on a bench (thesis 3.6).
+
+    Thesis 3.6: "These values can be obtained by aligning the IMU with different previously
+    defined angles relative to the gravity and comparing the actual acceleration output with the
+    gravity." The units sit on a fixture turned about their y axis to known angles θ (a dividing
+    head, or the faces of a machined cube); at rest the true specific force in sensor axes is
+
+        f = g (sin θ, 0, cos θ),     θ = 0: lying flat, z up,
+
+    and each axis' mean reading over the positions is a straight line in its true value,
+    ``f_raw = f / scale + offset`` (the inverse of :class:`~dynweisys.position.ImuCorrection`).
+    Positions at θ and θ + 180° see ±g on the same axis, which splits offset from scale; the
+    fixture's angle error enters only through the cosine there (a 0.05° error: 4e-7 g). Gyro
+    offsets are the mean rates. The mounting angle is not seen on the bench: pass the result to
+    :class:`ImuCalibration` (``output=``), which then fits the mounting from the machine's poses
+    with these offsets and scales held.
+
+    Parameters
+    ----------
+    machine : str, Path, LoaderModel or None
+        Nominal machine description (IMU names and channel prefixes).
+    min_span : float
+        Smallest spread of an axis' true specific force over the positions [m/s²] (1.5 g):
+        below it the axis' scale is held at 1 and its offset is the mean residual (warning).
+    max_rate : float
+        Largest gyro standard deviation at rest [rad/s]; above it the position gets a warning.
+    min_duration : float
+        Shortest position recording [s] (warning below).
+
+    Attributes
+    ----------
+    corrections_ : dict of str to ImuCorrection
+        Offsets, scales and gyro offsets per unit (mount angle 0: not determined here).
+    residual_ : dict of str to ndarray (n_positions, 2)
+        Per unit the x/z mean readings minus the fitted line [m/s²].
+    report_ : dict
+        ``n_samples``, ``n_positions`` per unit, ``residual_rms`` [m/s²], ``determined``,
+        ``warnings``.
+
+    Recording meta
+    --------------
+    ``meta["bench_angle"]`` [rad], the fixture's angle θ for every unit whose channels the
+    recording holds (or ``meta["bench_angles"] = {"S2": θ, ...}`` per unit).
+    """
+
+    key = "imu_output"
+    title = "ImuOutputCalibration (thesis 3.6, bench)"
+
+    def __init__(self, machine=None, min_span: float = 1.5 * GRAVITY, max_rate: float = 0.01,
+                 min_duration: float = 1.0):
+        self.machine = machine
+        self.min_span = min_span
+        self.max_rate = max_rate
+        self.min_duration = min_duration
+
+    def fit(self, recordings) -> ImuOutputCalibration:
+        """Fit offsets and scales from bench recordings (one fixture angle per recording).
+
+        Raises
+        ------
+        ValueError
+            If a recording gives no fixture angle, or no unit has two positions.
+        """
+        lm = self._loader_model()
+        geo = loader_geometry(lm)
+        units = {i.name: i for i in (geo.imus[p] for p in _PARTS)}
+        recs = as_recordings(recordings)
+        warnings: list[str] = []
+        data: dict[str, list] = {n: [] for n in units}  # (θ, mean_x, mean_z, gyro means)
+        n_samples = 0
+        for name, rec in recs:
+            meta = rec.meta
+            angles = dict(meta.get("bench_angles", {}))
+            if "bench_angle" in meta:
+                angles = {u: float(meta["bench_angle"]) for u in units} | angles
+            if not angles:
+                raise ValueError(f"{name}: no fixture angle (meta['bench_angle'] or meta['bench_angles'])")
+            dur = float(rec.time[-1] - rec.time[0]) if len(rec) > 1 else 0.0
+            if dur < self.min_duration:
+                warnings.append(f"{name}: bench recording too short ({dur:.1f} s < {self.min_duration:.1f} s)")
+            n_samples += len(rec)
+            for u, theta in angles.items():
+                if u not in units:
+                    raise ValueError(f"{name}: unknown IMU {u!r} in bench_angles")
+                pre = units[u].prefix
+                chans = [f"{pre}_{a}" for a in ("ax", "az")]
+                if not any(c in rec.channels for c in chans):
+                    continue
+                m = [float(np.nanmean(rec.channels[c])) if c in rec.channels and np.isfinite(rec.channels[c]).any()
+                     else np.nan for c in chans]
+                gm = []
+                for a in ("gx", "gy", "gz"):
+                    c = f"{pre}_{a}"
+                    w = rec.channels.get(c)
+                    if w is None or not np.isfinite(w).any():
+                        gm.append(np.nan)
+                        continue
+                    if np.nanstd(w) > self.max_rate:
+                        warnings.append(f"{name}: {u} {a} fluctuates by {np.nanstd(w):.3f} rad/s: not at rest")
+                    gm.append(float(np.nanmean(w)))
+                data[u].append((float(theta), m[0], m[1], gm))
+        self.corrections_, self.residual_ = {}, {}
+        determined, n_pos, rms = {}, {}, {}
+        for u, rows in data.items():
+            if len(rows) < 2:
+                continue
+            th = np.array([r[0] for r in rows])
+            f_true = np.column_stack([GRAVITY * np.sin(th), GRAVITY * np.cos(th)])
+            raw = np.array([[r[1], r[2]] for r in rows])
+            off, sc, res, det = [0.0, 0.0], [1.0, 1.0], np.full_like(raw, np.nan), [False, False]
+            for j, axis in enumerate(("x", "z")):
+                ok = np.isfinite(raw[:, j])
+                if not ok.any():
+                    continue
+                f, y = f_true[ok, j], raw[ok, j]
+                if np.ptp(f) >= self.min_span:
+                    A = np.column_stack([f, np.ones_like(f)])
+                    (inv_s, b), *_ = np.linalg.lstsq(A, y, rcond=None)
+                    sc[j], off[j], det[j] = 1.0 / inv_s, b, True
+                else:
+                    off[j] = float(np.mean(y - f))
+                    warnings.append(f"{u}: the positions span {np.ptp(f):.1f} m/s² along {axis} "
+                                    f"(< {self.min_span:.1f}): scale_{axis} held at 1")
+                res[ok, j] = y - (f / sc[j] + off[j])
+            g = np.array([r[3] for r in rows], dtype=float)
+            goff = tuple(float(np.nanmean(col)) if np.isfinite(col).any() else 0.0 for col in g.T)
+            self.corrections_[u] = ImuCorrection(0.0, (off[0], 0.0, off[1]), (sc[0], 1.0, sc[1]), goff)
+            self.residual_[u] = res
+            determined[u] = {"offset_x": det[0], "offset_z": det[1], "scale_x": det[0], "scale_z": det[1]}
+            n_pos[u] = len(rows)
+            rms[u] = float(np.sqrt(np.nanmean(res**2))) if np.isfinite(res).any() else float("nan")
+        if not self.corrections_:
+            raise ValueError("ImuOutputCalibration needs at least two fixture positions of one unit")
+        self.recordings_ = [n for n, _ in recs]
+        self.report_ = {"n_samples": n_samples, "n_positions": n_pos, "residual_rms": rms,
+                        "determined": determined, "warnings": warnings}
+        self._data = data
+        return self
+
+    def _values(self):
+        out = {}
+        for name, c in self.corrections_.items():
+            p = name.lower()
+            out[f"{p}_offset"] = (list(c.offset), "m/s^2")
+            out[f"{p}_scale"] = (list(c.scale), "1")
+            out[f"{p}_gyro_offset"] = (list(c.gyro_offset), "rad/s")
+        return out
+
+    def _plot(self, plt):
+        fig, axes = plt.subplots(1, len(self.corrections_), figsize=(4 * len(self.corrections_), 3.6), squeeze=False)
+        for ax, (u, c) in zip(axes[0], self.corrections_.items(), strict=True):
+            res = self.residual_[u] * 1e3
+            th = np.degrees([r[0] for r in self._data[u]])
+            ax.plot(th, res[:, 0], "o", label=f"x: offset {c.offset[0]:+.3f}, scale {c.scale[0]:.4f}")
+            ax.plot(th, res[:, 1], "s", label=f"z: offset {c.offset[2]:+.3f}, scale {c.scale[2]:.4f}")
+            ax.axhline(0.0, color="k", lw=0.6)
+            ax.set_xlabel("fixture angle θ [°]")
+            ax.set_ylabel("residual [mm/s²]")
+            ax.set_title(f"{u} on the bench (3.6)")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=7)
         fig.tight_layout()
         return fig

@@ -5,6 +5,7 @@ Procedures (each a scikit-learn-style estimator, see :mod:`dynweisys.calibration
 =========================== ====================================== ===========================
 key                         class                                  thesis
 =========================== ====================================== ===========================
+``imu_output``              :class:`ImuOutputCalibration`          3.6 (IMU units on a bench)
 ``imu``                     :class:`ImuCalibration`                3.5, 3.6
 ``reduced_model``           :class:`ReducedModelCalibration`       4.6.2–4.6.5, A.5
 ``friction``                :class:`FrictionCalibration`           4.1.2.2 (eqs. 4.4–4.10)
@@ -39,7 +40,7 @@ from .hydraulic import (
     LineDropCalibration,
     PressureOffsetCalibration,
 )
-from .imu import ImuCalibration
+from .imu import ImuCalibration, ImuOutputCalibration
 from .record import CalibrationRecord, CalibrationRecordError
 from .reduced_model import ReducedModelCalibration
 
@@ -48,6 +49,8 @@ __all__ = [
     "CalibrationProcedure",
     "NotFittedError",
     "ImuCalibration",
+    "ImuOutputCalibration",
+    "imu_output_from_record",
     "ReducedModelCalibration",
     "FrictionCalibration",
     "LineDropCalibration",
@@ -66,7 +69,8 @@ __all__ = [
 from .time_lag import TimeLagCalibration  # noqa: E402  (after the other procedures it builds on)
 
 PROCEDURES: dict[str, type[CalibrationProcedure]] = {
-    c.key: c for c in (PressureOffsetCalibration, ImuCalibration, ReducedModelCalibration, FrictionCalibration,
+    c.key: c for c in (PressureOffsetCalibration, ImuOutputCalibration, ImuCalibration, ReducedModelCalibration,
+                       FrictionCalibration,
                        LineDropCalibration, CommonSystemCalibration, TimeLagCalibration)
 }
 
@@ -117,6 +121,22 @@ def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorre
                 "scale": e.values.get(f"{p}_scale", ([1.0] * 3, ""))[0],
                 "gyro_offset": e.values.get(f"{p}_gyro_offset", ([0.0] * 3, ""))[0],
             })
+    return out
+
+
+def imu_output_from_record(record: CalibrationRecord) -> dict[str, ImuCorrection]:
+    """Bench output corrections (offsets, scales, gyro offsets) per IMU name from the record's
+    ``imu_output`` entry ({} if absent); ``ImuCalibration(output=...)`` holds them."""
+    if "imu_output" not in record:
+        return {}
+    e = record.get("imu_output")
+    out = {}
+    for key in e.values:
+        if key.endswith("_offset") and not key.endswith("_gyro_offset"):
+            p = key[: -len("_offset")]
+            out[p.upper()] = ImuCorrection(0.0, e.value(f"{p}_offset"),
+                                           e.values.get(f"{p}_scale", ([1.0] * 3, ""))[0],
+                                           e.values.get(f"{p}_gyro_offset", ([0.0] * 3, ""))[0])
     return out
 
 
@@ -219,6 +239,10 @@ def calibrate_main(procedure: str, recordings: Sequence[str | Path], machine: st
         import inspect
 
         params = inspect.signature(cls.__init__).parameters
+        if "output" in params and "output" not in settings:
+            bench = imu_output_from_record(record)
+            if bench:
+                settings["output"] = bench
         if "imu_corrections" in params and "imu_corrections" not in settings:
             corr = imu_corrections_from_record(record)
             if corr:
