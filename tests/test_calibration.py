@@ -40,6 +40,7 @@ from dynweisys.machine import reference_urdf
 from dynweisys.model import LoaderModel
 from dynweisys.position import loader_geometry, rot_y
 from dynweisys.recording import Recording, load_recording, save_recording
+from dynweisys.static import StaticModel
 
 G = 9.80665
 DT = 0.01
@@ -89,8 +90,11 @@ class Machine:
     """Quasi-static generator of recordings of the as-built loader."""
 
     def __init__(self, urdf, tilt=0.0, friction=TRUE_FRICTION, line_resistance=LINE_RESISTANCE,
-                 imu_errors=None, seed=0, return_resistance=RETURN_RESISTANCE, pressure_offsets=None):
+                 imu_errors=None, seed=0, return_resistance=RETURN_RESISTANCE, pressure_offsets=None,
+                 viscous=0.0, oil_temperature=None):
         self.lm = LoaderModel(urdf)
+        self.viscous = viscous  # viscous seal friction per function [N s/m]
+        self.oil_temperature = oil_temperature  # [K]: an ``oil_temp`` channel
         self.geo = loader_geometry(self.lm)
         self.tilt = tilt
         self.friction = friction
@@ -142,7 +146,7 @@ class Machine:
             pa = (f_load[fn] + pb * a_b) / a_a
             for _ in range(6):  # friction depends on the pressures (eq. 4.11): fixed point
                 fr = (hy.function_friction_force(pa, pb, v, cyl, self.friction) if self.friction is not None
-                      else np.zeros(n))
+                      else np.zeros(n)) + self.viscous * v
                 f_raw = f_load[fn] + fr
                 pa = (f_raw + pb * a_b) / a_a
                 low = pa < P0  # a pulling cylinder: the rod side carries
@@ -182,6 +186,8 @@ class Machine:
             ch[f"{p}_dgy"] = np.gradient(w, DT)
             if "gz" in imu.axes:
                 ch[f"{p}_gz"] = self.rng.normal(0, 1e-3, n)
+        if self.oil_temperature is not None:
+            ch["oil_temp"] = np.full(n, float(self.oil_temperature))
         rec = Recording(t, ch, meta={"name": name, "sample_rate": 100.0, **(meta or {})})
         return rec, truth
 
@@ -420,6 +426,76 @@ def test_line_drop_within_10_percent(lifts, nominal, use_friction):
     assert len(est.speeds_) == 2
 
 
+def _viscosity(temperature_k):
+    """VG 46 kinematic viscosity by the plant's own Walther implementation (not the estimator's)."""
+    from dynweisys.sim.hydraulics import walther_viscosity
+
+    return walther_viscosity(temperature_k)
+
+
+VISCOUS_SEAL = 4000.0  # N s/m per function: the plant's 2000 N s/m per boom cylinder
+COLD, WARM = 303.15, 323.15  # K
+#: a short sensor line [Pa s/m³ at 50 °C]: the viscous friction is ≈ 20 % of what eq. A.26 sees cold
+#: (the plant's share), not the 2.5 % of LINE_RESISTANCE
+SHORT_LINE = 5.0e7
+
+
+def _lifts_at(urdf, temperature, seed):
+    """Slow/medium/fast lifts with a line of SHORT_LINE at 50 °C, the viscous seal friction and
+    the oil at ``temperature``: R_lam ∝ η(T) (eq. A.19), the seal's c does not change."""
+    r = SHORT_LINE * _viscosity(temperature) / _viscosity(WARM)
+    m = Machine(urdf, seed=seed, line_resistance=r, viscous=VISCOUS_SEAL, oil_temperature=temperature)
+    return [m.record(m.strokes_path({"boom": 1.05, "bucket": BUCKET}, [("boom", 1.40, v)]),
+                     name=f"lift_{v * 1e3:.0f}_{temperature - 273.15:.0f}C")[0] for v in (0.02, 0.06, 0.12)], r
+
+
+def test_line_drop_and_viscous_seal_friction_at_two_oil_temperatures(urdf, nominal, tmp_path):
+    """Eq. A.26 sees line drop plus viscous seal friction (both ∝ v, neither depends on the
+    pressures); a second oil temperature separates them, since only the drop scales with η(T).
+    At one temperature the fitted drop is the sum (as before) and the report says so."""
+    cold, r_cold = _lifts_at(urdf, COLD, 31)
+    warm, r_warm = _lifts_at(urdf, WARM, 32)
+    cyl = nominal.spec.cylinders_of("boom")
+    a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
+    est = LineDropCalibration(machine=nominal, friction=TRUE_FRICTION).fit(cold + warm)
+    ld = est.line_drop_
+    assert est.report_["separated"] and ld.temperature == pytest.approx(COLD, abs=0.01)
+    assert ld.laminar["boom"] == pytest.approx(r_cold, rel=0.10)
+    assert ld.resistance("boom", WARM) == pytest.approx(r_warm, rel=0.10)
+    assert ld.seal_viscous["boom"] == pytest.approx(VISCOUS_SEAL, rel=0.20)
+    assert sorted(set(np.round(est.temperatures_, 2))) == [COLD, WARM]
+    # one temperature: the drop takes the viscous friction's share, c·v / (A_B (α² + 1)) per Δp_B
+    one = LineDropCalibration(machine=nominal, friction=TRUE_FRICTION).fit(cold)
+    lumped = r_cold + VISCOUS_SEAL / (a_b**2 * ((a_a / a_b) ** 2 + 1.0))
+    assert not one.report_["separated"] and not one.line_drop_.seal_viscous
+    assert one.line_drop_.laminar["boom"] == pytest.approx(lumped, rel=0.10)
+    assert one.line_drop_.laminar["boom"] > 1.1 * r_cold  # the 20 % share, not the drop alone
+    # the record round trip keeps the temperature, the oil and c
+    rec = CalibrationRecord(machine="test")
+    rec.add("line_drop", est.to_entry())
+    back = line_drop_from_record(CalibrationRecord.from_toml(rec.to_toml(tmp_path / "m.toml")))
+    assert back == ld
+
+
+def test_static_model_scales_the_line_drop_with_the_oil_temperature(nominal):
+    """StaticModel with a temperature-aware LineDrop: the chamber pressures at the calibration
+    temperature, at a warmer one (drop × η(T)/η(T_ref)) and without a reading (as calibrated)."""
+    ld = LineDrop(laminar={"boom": LINE_RESISTANCE}, seal_viscous={"boom": VISCOUS_SEAL}, temperature=COLD)
+    sm = StaticModel(nominal, friction=None, line_drop=ld)
+    cyl = nominal.spec.cylinders_of("boom")
+    a_a = sum(c.area_a for c in cyl)
+    p = {"boom_a": np.full(3, 100e5), "boom_b": np.full(3, 5e5), "bucket_a": np.full(3, 50e5),
+         "bucket_b": np.full(3, 5e5)}
+    v = {"boom": np.full(3, 0.1), "bucket": np.zeros(3)}
+    r = sm.torques_batch(np.full(3, -0.2), np.full(3, 0.3), p, v, np.array([COLD, WARM, np.nan]))
+    ratio = _viscosity(WARM) / _viscosity(COLD)
+    dp_a = 100e5 - r.p_a["boom"]
+    assert dp_a[0] == pytest.approx(LINE_RESISTANCE * a_a * 0.1, rel=1e-9)
+    assert dp_a[1] == pytest.approx(LINE_RESISTANCE * a_a * 0.1 * ratio, rel=1e-9)
+    assert dp_a[2] == pytest.approx(dp_a[0], rel=1e-12)
+    assert r.f_friction["boom"] == pytest.approx(np.full(3, VISCOUS_SEAL * 0.1), rel=1e-12)
+
+
 def test_line_drop_of_both_functions_in_one_entry(lifts, urdf, nominal):
     """function=("boom", "bucket"): each function identified on its own lifts (the bucket's speed
     runs), both resistances within 10 % of the machine's, one record entry with both that reads
@@ -538,6 +614,75 @@ def test_imu_posterior_is_finite_with_a_subset_of_imus(imu_fit, nominal):
     assert not any(est.determined_["S4"].values())
 
 
+def _bench_recordings(nominal, errors, angles_deg=(0, 45, 90, 135, 180, 225, 270, 315), seed=51):
+    """The units on a dividing head (thesis 3.6): f = g (sin θ, 0, cos θ) in sensor axes, read
+    through each unit's offset and scale (f_raw = f / scale + offset) with noise."""
+    rng = np.random.default_rng(seed)
+    geo = loader_geometry(nominal)
+    out = []
+    for deg in angles_deg:
+        th = math.radians(deg)
+        n = 300
+        ch = {}
+        for imu in geo.imus.values():
+            err = errors.get(imu.name, {})
+            f = np.array([G * math.sin(th), 0.0, G * math.cos(th)])
+            raw = f / np.array(err.get("scale", (1.0, 1.0, 1.0))) + np.array(err.get("offset", (0.0, 0.0, 0.0)))
+            ch[f"{imu.prefix}_ax"] = raw[0] + rng.normal(0, IMU_NOISE, n)
+            ch[f"{imu.prefix}_az"] = raw[2] + rng.normal(0, IMU_NOISE, n)
+            ch[f"{imu.prefix}_gy"] = err.get("gyro_offset", 0.0) + rng.normal(0, 1e-3, n)
+        out.append(Recording(np.arange(n) * DT, ch, meta={"name": f"bench_{deg}", "bench_angle": th}))
+    return out
+
+
+def test_imu_output_on_the_bench_then_mounting_on_the_machine(imu_fit, nominal, tmp_path):
+    """Thesis 3.6 on a bench: offsets and scales of every unit within 10 % / 0.002 of the truth,
+    including S2's, whose z offset and z scale the level machine cannot tell apart and whose x
+    offset is one number with its mounting angle there. Held in ImuCalibration(output=...), the
+    level-ground poses then give S2's mounting angle within 0.2° as well; the record reads back."""
+    from dynweisys.calibration.procedures import ImuOutputCalibration, imu_output_from_record
+
+    _, recs, _ = imu_fit
+    bench = ImuOutputCalibration(machine=nominal).fit(_bench_recordings(nominal, IMU_ERRORS))
+    assert not bench.report_["warnings"]
+    for name, err in IMU_ERRORS.items():
+        c = bench.corrections_[name]
+        for j in (0, 2):
+            assert c.offset[j] == pytest.approx(err["offset"][j], abs=max(0.10 * abs(err["offset"][j]), 2e-3)), (name, j)
+            assert c.scale[j] == pytest.approx(err["scale"][j], abs=2e-3), (name, j)
+    assert bench.corrections_["S3"].gyro_offset[1] == pytest.approx(0.002, abs=2e-4)
+    est = ImuCalibration(machine=nominal, output=bench).fit(recs)
+    geo = loader_geometry(nominal)
+    for imu in geo.imus.values():
+        c, err = est.corrections_[imu.name], IMU_ERRORS[imu.name]
+        assert c.offset == bench.corrections_[imu.name].offset and c.scale == bench.corrections_[imu.name].scale
+        assert abs(c.mount_angle - (imu.mount_angle + err["mount"])) < math.radians(0.2), imu.name
+        assert est.determined_[imu.name]["mount_angle"], imu.name
+    assert not any("offset" in w or "held at 1" in w for w in est.report_["warnings"]), est.report_["warnings"]
+    rec = CalibrationRecord(machine="test")
+    rec.add("imu_output", bench.to_entry())
+    back = imu_output_from_record(CalibrationRecord.from_toml(rec.to_toml(tmp_path / "b.toml")))
+    assert {k: (v.offset, v.scale, v.gyro_offset) for k, v in back.items()} == \
+        {k: (v.offset, v.scale, v.gyro_offset) for k, v in bench.corrections_.items()}
+
+
+def test_imu_output_bench_errors(nominal):
+    """Too few distinct positions: the scale is held at 1 with a warning; no fixture angle or an
+    unknown unit is an error."""
+    from dynweisys.calibration.procedures import ImuOutputCalibration
+
+    est = ImuOutputCalibration(machine=nominal).fit(_bench_recordings(nominal, IMU_ERRORS, angles_deg=(0, 10)))
+    assert est.corrections_["S3"].scale == (1.0, 1.0, 1.0)
+    assert any("S3" in w and "scale_z" in w for w in est.report_["warnings"])
+    bad = _bench_recordings(nominal, IMU_ERRORS, angles_deg=(0,))[0]
+    bad.meta.pop("bench_angle")
+    with pytest.raises(ValueError, match="fixture angle"):
+        ImuOutputCalibration(machine=nominal).fit([bad])
+    bad.meta["bench_angles"] = {"S9": 0.0}
+    with pytest.raises(ValueError, match="unknown IMU"):
+        ImuOutputCalibration(machine=nominal).fit([bad])
+
+
 def test_imu_needs_absolute_reference(imu_fit, nominal):
     _, recs, _ = imu_fit
     with pytest.raises(ValueError, match="absolute reference"):
@@ -599,8 +744,8 @@ def test_calibrate_main_writes_and_updates(tmp_path, lifts):
     assert line_drop_from_record(CalibrationRecord.from_toml(out)) == line_drop_from_record(rec)
     with pytest.raises(ValueError, match="unknown calibration procedure"):
         calibrate_main("nope", paths, output=out)
-    assert set(PROCEDURES) == {"pressure_offsets", "imu", "reduced_model", "friction", "line_drop", "common_system",
-                               "time_lag"}
+    assert set(PROCEDURES) == {"pressure_offsets", "imu_output", "imu", "reduced_model", "friction", "line_drop",
+                               "common_system", "time_lag"}
 
 
 def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal):
