@@ -46,6 +46,7 @@ from dynweisys.calibration.procedures import (
     CommonSystemCalibration,
     FrictionCalibration,
     ImuCalibration,
+    ImuOutputCalibration,
     LineDropCalibration,
     PressureOffsetCalibration,
     ReducedModelCalibration,
@@ -53,7 +54,7 @@ from dynweisys.calibration.procedures import (
     build_record,
 )
 from dynweisys.machine import MachineSpec, read_machine_spec, reference_urdf
-from dynweisys.model import LoaderModel
+from dynweisys.model import GRAVITY, LoaderModel
 from dynweisys.recording import load_ground_truth, load_recording, save_ground_truth, save_recording
 
 #: The known test weight as a fraction of the rated capacity (thesis A.7 and 4.1.2.2: 1024 kg on the
@@ -91,6 +92,16 @@ SETTLE = 1.5  # [s] left out after arriving at a pose
 #: samples (parts accelerating, mean specific force ≠ gravity) made every S4 pose look
 #: "vibrating" (gyro std up to 0.1 rad/s) and biased the pose means
 POSE_END_MARGIN = 0.5
+#: Fixture angles of the IMU bench test [°] (thesis 3.6: the units turned to known angles against
+#: gravity on a dividing head): every axis at +g and −g, plus the diagonals.
+BENCH_ANGLES_DEG = (0.0, 45.0, 90.0, 135.0, 180.0, 225.0, 270.0, 315.0)
+#: Angle error of the dividing head (1 σ) [°].
+BENCH_ANGLE_SIGMA_DEG = 0.01
+BENCH_DURATION = 5.0  # [s] per position
+#: Oil temperature of the second set of speed runs [K] (the warm machine after an hour's work; the
+#: first set runs at the plant's realistic 30 °C). Only the line drop scales with the viscosity
+#: (eq. A.19): the pair separates it from the viscous seal friction, which eq. A.26 sees with it.
+WARM_OIL_TEMPERATURE = 323.15
 
 
 # ------------------------------------------------------------------------------------ machine
@@ -163,6 +174,11 @@ def _scenarios(seed: int, machine=None) -> dict:
         b.move(v, **{fk: 0.85}).hold(1.5).move(v, **{fk: 0.15}).hold(1.5)
     out["bucket_speeds"] = (b.build("bucket_speeds", payload=no_payload(), seed=seed,
                                     description="calibration: bucket up/down at several speeds"), {})
+    # the same speed runs with the oil warm
+    warm = {"oil_temperature": WARM_OIL_TEMPERATURE}
+    out["boom_speeds_warm"] = (S.calibration_speeds(seed=seed, urdf_path=urdf), warm)
+    out["bucket_speeds_warm"] = (b.build("bucket_speeds_warm", payload=no_payload(), seed=seed,
+                                         description="calibration: bucket up/down at several speeds, oil warm"), warm)
     # slow up/down pairs with a test weight: a second pressure level for the friction plane
     # (fig. 4.11 needs different seal loads; the speeds alone hardly change this plant's pressures)
     b = S.ScenarioBuilder(m, {fb: 0.1, fk: 0.15})
@@ -201,6 +217,8 @@ def _simulate_one(args) -> tuple[str, float]:
 
     sc, notes = _scenarios(seed, machine)[name]
     eff = S.resolve_effects("realistic")
+    if "oil_temperature" in notes:  # the operator ran this manoeuvre with the oil at that temperature
+        eff = eff.enable(oil_temperature={"temperature": float(notes["oil_temperature"])})
     plant = Plant(machine, effects=eff, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=seed)
     t0 = time.perf_counter()
     rec, truth = plant.run(sc, progress=False)
@@ -239,12 +257,51 @@ def simulate_zero(work: Path, seed: int = 1, duration: float = 5.0, machine=None
                                               "reference_pressure": REFERENCE_PRESSURE_HIGH}), work / "pressure_ref_high")
 
 
+def bench_name(deg: float) -> str:
+    return f"imu_bench_{deg:03.0f}"
+
+
+def simulate_bench(work: Path, seed: int = 1, machine=None, effects=None) -> None:
+    """The IMU units off their brackets on a dividing head (thesis 3.6), one recording per angle.
+
+    The plant has no bench, so the operator's bench recordings are the plant's own IMU units (same
+    seed: the same drawn biases, scales and noise levels) measuring gravity at rest in the
+    fixture's axes: f = g (sin θ, 0, cos θ) at the fixture's true angle (nominal + its error). The
+    mounting misalignment belongs to the bracket on the machine, not to the unit, so the bench
+    sees none.
+    """
+    from dataclasses import replace
+
+    from dynweisys.recording import Recording
+    from dynweisys.sim import scenarios as S
+    from dynweisys.sim.plant import Plant
+    from dynweisys.sim.sensors import ImuSensor
+
+    plant = Plant(machine, effects=effects if effects is not None else S.resolve_effects("realistic"), seed=seed)
+    rng = np.random.default_rng([seed, 97])
+    t = np.arange(0.0, BENCH_DURATION, 0.001)
+    units = {n: ImuSensor(imu.spec, replace(imu.params, misalignment=(0.0, 0.0, 0.0)), np.random.default_rng([seed, 96, k]))
+             for k, (n, imu) in enumerate(plant.imus.items())}
+    for deg in BENCH_ANGLES_DEG:
+        th = math.radians(deg + rng.normal(0.0, BENCH_ANGLE_SIGMA_DEG))
+        f = np.tile([GRAVITY * math.sin(th), 0.0, GRAVITY * math.cos(th)], (t.size, 1))
+        ch, t_out = {}, None
+        for n, unit in units.items():
+            out = unit.measure(t, f, np.zeros_like(f))
+            t_out = out.pop("t")
+            ch.update({f"{n.lower()}_{k}": v for k, v in out.items() if k != "dgy"})
+        save_recording(Recording(t_out, ch, meta={"name": bench_name(deg), "sample_rate": 100.0,
+                                                  "bench_angle": math.radians(deg)}), work / bench_name(deg))
+
+
 def simulate(work: Path, seed: int = 1, jobs: int = 2, reuse: bool = False, machine=None) -> None:
     """Run the calibration manoeuvres on the plant (realistic effects) into ``work``."""
     work.mkdir(parents=True, exist_ok=True)
     machine = str(_urdf(machine))
     if not (reuse and all((work / f"{n}.csv").is_file() for n in ("pressure_zero", "pressure_ref", "pressure_ref_high"))):
         simulate_zero(work, seed, machine=machine)
+    if not (reuse and all((work / f"{bench_name(d)}.csv").is_file() for d in BENCH_ANGLES_DEG)):
+        simulate_bench(work, seed, machine=machine)
     todo = [n for n in _scenarios(seed, machine) if not (reuse and (work / f"{n}.csv").is_file())]
     with ProcessPoolExecutor(max_workers=max(1, jobs)) as ex:
         for name, wall in ex.map(_simulate_one, [(n, seed, str(work), machine) for n in todo]):
@@ -294,23 +351,26 @@ def static_pose_recordings(work: Path, lm: LoaderModel, seed: int = 1) -> list:
 def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     """Run the procedures on the recordings in ``work``; returns the fitted procedures."""
     lm = LoaderModel(_urdf(machine))
-    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "loaded_slow",
-                                                 "loaded_slow_heavy")}
+    rec = {n: load_recording(work / n) for n in ("boom_slow", "boom_speeds", "bucket_speeds", "boom_speeds_warm",
+                                                 "bucket_speeds_warm", "loaded_slow", "loaded_slow_heavy")}
     for n in rec:
         rec[n].meta["name"] = n
     # All three IMUs with their scale factors. On level ground alone S2's mounting angle, x offset
     # and x scale are one number (the tilt, eq. A.14; the procedure then holds the scale at 1);
     # the ramp poses separate them. S2's z offset and z scale stay one number (≈ 1 g along z in
     # every pose), which the report says.
-    imu = ImuCalibration(machine=lm, fit_scale=IMU_FIT_SCALE).fit(static_pose_recordings(work, lm))
+    # the units' offsets and scales from the bench (3.6), then their mounting angles on the machine
+    bench = ImuOutputCalibration(machine=lm).fit([load_recording(work / bench_name(d)) for d in BENCH_ANGLES_DEG])
+    imu = ImuCalibration(machine=lm, fit_scale=IMU_FIT_SCALE, output=bench).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
     po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n)
                                                     for n in ("pressure_zero", "pressure_ref", "pressure_ref_high")])
     off = po.corrections_  # zero offsets and span errors
     # the line drop of both functions, each from its own speed runs (the bucket's matters on the
-    # wheel loader: ≈ 5 kN at 70 mm/s, which the friction fit took for friction, R² 0.49)
+    # wheel loader: ≈ 5 kN at 70 mm/s, which the friction fit took for friction, R² 0.49), cold and
+    # warm: the viscosity's change separates the drop from the viscous seal friction
     ld_fns = tuple(lm.functions[:2])
-    speed_runs = [rec["boom_speeds"], rec["bucket_speeds"]]
+    speed_runs = [rec["boom_speeds"], rec["bucket_speeds"], rec["boom_speeds_warm"], rec["bucket_speeds_warm"]]
     ld = LineDropCalibration(machine=lm, imu_corrections=corr, pressure_offsets=off, function=ld_fns).fit(speed_runs)
     moves = [rec["boom_speeds"], rec["bucket_speeds"], rec["loaded_slow"], rec["loaded_slow_heavy"]]
     fr = FrictionCalibration(machine=lm, imu_corrections=corr, line_drop=ld.line_drop_, pressure_offsets=off).fit(moves)
@@ -328,7 +388,7 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     com = CommonSystemCalibration(machine=lm, stroke_boom=s_bm, stroke_bucket=s_bu,  # thesis A.7
                                  imu_corrections=corr, pressure_offsets=off).fit(
         commons, payloads=list(payloads))
-    procs = {"pressure_offsets": po, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
+    procs = {"pressure_offsets": po, "imu_output": bench, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
     # time alignment (2.5) last: it weighs the empty speed runs with the record of the steps above
     partial = build_record(lm.spec.name, procs.values())
     procs["time_lag"] = TimeLagCalibration(machine=lm, payload=0.0, calibration=partial).fit([rec["boom_speeds"]])
@@ -406,6 +466,32 @@ def true_merged_cog(work: Path, name: str, machine=None, oil: bool = True) -> tu
     return np.mean([lm.reduced_model(tr["phi_bm"][i], tr["phi_4"][i]).r_cog_sum for i in idx], axis=0), lm
 
 
+def line_drop_rows(work: Path, ld, spec: MachineSpec) -> list[dict]:
+    """Per fast boom lift: the fitted line drop alone (``dp_b_fit``, at the lift's oil temperature),
+    eq. A.26's Δp_B (``dp_b_a26``: drop plus the viscous seal friction's share) and the plant's true
+    Δp_B (chamber − sensor) in the recording at that temperature; ``seal_viscous`` fitted and true
+    [N s/m, per function]."""
+    fb = spec.functions[0]
+    e = ld.per_function_[fb]
+    cyl = spec.cylinders_of(fb)
+    truth = {}
+    for name in ("boom_speeds", "boom_speeds_warm"):
+        if (work / f"{name}.csv").is_file():
+            truth[float(np.mean(load_recording(work / name).channels["oil_temp"]))] = load_ground_truth(work / name)
+    rows = []
+    for vf, temp, line, a26 in zip(e.speeds_, e.temperatures_, e.report_["dp_b_line"], e.dp_b_, strict=True):
+        key = min(truth, key=lambda k: abs(k - temp))
+        tr = truth[key]
+        v = tr[f"stroke_rate_{cyl[0].name}"]
+        dpb = tr[f"p_{fb}_b_chamber"] - tr[f"p_{fb}_b_sensor_true"]
+        sel = np.abs(v - vf) < 0.05 * vf  # the runs are 60 and 70 mm/s on the wheel loader
+        rows.append({"speed": float(vf), "temperature": float(temp), "dp_b_fit": float(line), "dp_b_a26": float(a26),
+                     "dp_b_true": float(np.median(dpb[sel])),
+                     "seal_viscous_fit": float(ld.line_drop_.seal_viscous.get(fb, 0.0)),
+                     "seal_viscous_true": float(tr.meta["effects_used"]["seal_friction"]["viscous"]) * len(cyl)})
+    return rows
+
+
 def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
     """Fitted values against the plant's truth (for the report; not part of the calibration)."""
     out = {}
@@ -448,15 +534,8 @@ def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
                               "scale_fit": [c.scale[0], c.scale[2]],
                               "scale_true": [1 / (1 + p["accel_scale"][0]), 1 / (1 + p["accel_scale"][2])]}
     tr2 = load_ground_truth(work / "boom_speeds")
-    ld = procs["line_drop"]
     fb = spec.functions[0]
-    v = tr2[f"stroke_rate_{spec.cylinders_of(fb)[0].name}"]
-    dpb = tr2[f"p_{fb}_b_chamber"] - tr2[f"p_{fb}_b_sensor_true"]
-    rows = []
-    for vf, dpf in zip(ld.speeds_, ld.dp_b_, strict=True):
-        sel = np.abs(v - vf) < 0.2 * vf
-        rows.append({"speed": float(vf), "dp_b_fit": float(dpf), "dp_b_true": float(np.median(dpb[sel]))})
-    out["line_drop"] = rows
+    out["line_drop"] = line_drop_rows(work, procs["line_drop"], spec)
     out["friction"] = {"k": procs["friction"].coefficients_.to_dict(), "r2": procs["friction"].report_["r2"]}
     out["common_system"] = {"a": procs["common_system"].a_, "b": procs["common_system"].b_}
     out["pressure_offsets"] = {"fit": procs["pressure_offsets"].offsets_,

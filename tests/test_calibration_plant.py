@@ -197,10 +197,10 @@ def _imu_errors(cmp_imu: dict, name: str) -> tuple[float, float, float]:
 @pytest.mark.slow
 @_SLOW
 def test_plant_imu_mounting_angles(plant_reference):
-    """The reference chain (static poses on level ground and on ±5° ramps, boom inclinometer,
-    scale factors fitted where the poses determine them): every IMU's mounting angle within 0.2°.
-    Measured: S2 +0.01° (the ramps separate its mounting angle from its x offset), S3 +0.03°,
-    S4 −0.00°; on the level-only poses S2 was +0.41°."""
+    """The reference chain (offsets and scales from the bench, then static poses on level ground
+    and on ±5° ramps with a boom inclinometer): every IMU's mounting angle within 0.2°. Measured:
+    S2 −0.01°, S3 +0.01°, S4 +0.00° (without the bench: S2 +0.01°, S3 +0.03°, S4 −0.00°; on the
+    level-only poses without the bench S2 was +0.41°)."""
     *_, cmp = plant_reference
     for name in ("S2", "S3", "S4"):
         mount, *_ = _imu_errors(cmp["imu"], name)
@@ -209,10 +209,11 @@ def test_plant_imu_mounting_angles(plant_reference):
 
 @pytest.mark.slow
 @_SLOW
-@pytest.mark.xfail(reason="the realistic biases of this unit (|b| = 0.02–0.09 m/s²) are below what a 0.05° "
-                          "inclinometer resolves to 10 % (g·0.05° = 0.009 m/s² per reading)", strict=False)
 def test_plant_imu_offsets_realistic_magnitude(plant_reference):
-    """The offsets bar on the reference unit's own (realistic, small) biases."""
+    """The offsets bar on the reference unit's own (realistic, small: |b| = 0.02–0.09 m/s²) biases,
+    with the units' offsets and scales from the bench (thesis 3.6, ``ImuOutputCalibration``): a
+    0.05° inclinometer on the machine resolves only g·0.05° ≈ 0.009 m/s² (S3 21 %, S4 10.5 %
+    without the bench), the bench's ±g positions resolve the offset to the noise."""
     *_, cmp = plant_reference
     for name in ("S2", "S3", "S4"):
         _, err, inj = _imu_errors(cmp["imu"], name)
@@ -234,6 +235,7 @@ def clear_bias_poses(plant_reference, tmp_path_factory):
     work = tmp_path_factory.mktemp("imu_clear_bias")
     eff = S.resolve_effects("realistic")
     eff = replace(eff, imu_bias=replace(eff.imu_bias, accel_bias=0.25))
+    M.simulate_bench(work, 1, effects=eff)
     meta = None
     for name, (sc, notes) in M._scenarios(1).items():
         if not name.startswith("imu_"):
@@ -244,34 +246,40 @@ def clear_bias_poses(plant_reference, tmp_path_factory):
         save_ground_truth(tr, work / name)
         (work / f"{name}.operator.json").write_text(json.dumps(notes))
         meta = tr.meta
-    return M.static_pose_recordings(work, LoaderModel()), meta
+    bench = [load_recording(work / M.bench_name(d)) for d in M.BENCH_ANGLES_DEG]
+    return M.static_pose_recordings(work, LoaderModel()), meta, bench
 
 
 @pytest.mark.slow
 @_SLOW
 def test_plant_imu_offsets_and_mounting_at_a_clear_bias(clear_bias_poses):
     """IMU mounting angles within 0.2° and offsets within 10 % of the injected error, the
-    chain's procedure (``ImuCalibration`` with the scales fitted) on plant poses whose biases are
-    injected at 0.25 m/s² (std). Measured: mounts S2 +0.01°, S3 +0.03°, S4 −0.00°; offsets S3
-    4.3 %, S4 2.1 %. S2's offsets are not held to the bar: a chassis that only tilts by ±5° sees
-    ≈ 1 g along z in every pose, so its z offset and z scale are one number (the report says
-    so; measured −0.02 against +0.10 m/s²), and its x offset drawn here is 0.001 m/s²."""
-    from dynweisys.calibration.imu import ImuCalibration
+    chain's procedures (``ImuOutputCalibration`` on the bench, then ``ImuCalibration`` on the
+    machine's poses with the bench's offsets and scales held) on plant recordings whose biases
+    are injected at 0.25 m/s² (std). Without the bench, S2's z offset is not determined (a chassis
+    that only tilts by ±5° sees ≈ 1 g along z in every pose: z offset and z scale are one number),
+    and the report says so; S3 and S4 meet the bar from the poses alone (4.3 %, 2.1 %)."""
+    from dynweisys.calibration.imu import ImuCalibration, ImuOutputCalibration
 
-    recs, meta = clear_bias_poses
+    recs, meta, bench = clear_bias_poses
     lm = LoaderModel()
-    est = ImuCalibration(machine=lm, fit_scale=True).fit(recs)
+    out = ImuOutputCalibration(machine=lm).fit(bench)
+    assert not out.report_["warnings"]
+    est = ImuCalibration(machine=lm, fit_scale=True, output=out).fit(recs)
+    alone = ImuCalibration(machine=lm, fit_scale=True).fit(recs)
     for s in lm.spec.imus:
-        c, p = est.corrections_[s.name], meta["imu_params"][s.name]
-        mount = c.mount_angle - (s.mount_angle + p["misalignment"][1])
-        assert abs(mount) < MOUNT_BAR, f"{s.name}: {math.degrees(mount):+.3f}°"
-        if s.name == "S2":
-            assert not est.determined_["S2"]["offset_z"]
-            assert any(w.startswith("S2:") and "offset_z" in w for w in est.report_["warnings"])
-            continue
+        p = meta["imu_params"][s.name]
         inj = np.array([p["accel_bias"][0], p["accel_bias"][2]])
-        err = np.array([c.offset[0], c.offset[2]]) - inj
-        assert np.linalg.norm(err) < OFFSET_BAR * np.linalg.norm(inj), f"{s.name}: {err} against {inj}"
+        for e in (est, alone):
+            c = e.corrections_[s.name]
+            mount = c.mount_angle - (s.mount_angle + p["misalignment"][1])
+            assert abs(mount) < MOUNT_BAR, f"{s.name}: {math.degrees(mount):+.3f}°"
+            if e is alone and s.name == "S2":
+                assert not alone.determined_["S2"]["offset_z"]
+                assert any(w.startswith("S2:") and "offset_z" in w for w in alone.report_["warnings"])
+                continue
+            err = np.array([c.offset[0], c.offset[2]]) - inj
+            assert np.linalg.norm(err) < OFFSET_BAR * np.linalg.norm(inj), f"{s.name}: {err} against {inj}"
 
 
 @pytest.mark.slow
@@ -293,52 +301,31 @@ def test_plant_chassis_tilt_reference(plant_reference):
         assert abs(err) < MOUNT_BAR, f"pose at {t0:.0f} s: {math.degrees(err):+.2f}°"
 
 
-def _line_drop_truth(work: Path, procs: dict):
-    """Per fast lift: (fitted, true line drop only, true line drop + viscous seal friction), all as
-    the raw-force increment against the slow lift [N] (eq. 4.3 with eq. A.26's Δp_A = α Δp_B)."""
-    from dynweisys.hydraulics import line_pressure_drop
-
-    lm = LoaderModel()
-    cyl = lm.spec.cylinders_of("boom")
-    a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
-    tr = load_ground_truth(work / "boom_speeds")
-    visc = float(tr.meta["effects_used"]["seal_friction"]["viscous"]) * len(cyl)  # the plant's, [N s/m]
-    v = tr["stroke_rate_boom_cyl_l"]
-    dpa = tr["p_boom_a_sensor_true"] - tr["p_boom_a_chamber"]
-    dpb = tr["p_boom_b_chamber"] - tr["p_boom_b_sensor_true"]
-    ld = procs["line_drop"]
-    v0 = ld.slow_speed_
-    s0 = np.abs(v - v0) < 0.2 * v0
-    r = ld.line_drop_.laminar["boom"]
-    rows = []
-    for vf in ld.speeds_:
-        sel = np.abs(v - vf) < 0.2 * vf
-        line = (np.median(dpa[sel]) - np.median(dpa[s0])) * a_a + (np.median(dpb[sel]) - np.median(dpb[s0])) * a_b
-        fit = (line_pressure_drop(a_b * vf, r) - line_pressure_drop(a_b * v0, r)) * (a_a**2 / a_b + a_b)
-        rows.append((float(vf), float(fit), float(line), float(line + visc * (vf - v0))))
-    return rows
-
-
 @pytest.mark.slow
 @_SLOW
 def test_plant_line_drop_and_viscous_friction_together(plant_reference):
-    """What eq. A.26 identifies: the raw-force increment of a faster lift. On the plant it is the
-    line drop plus the viscous part of the seal friction (2000 N s/m per cylinder), both ∝ v and
-    independent of the pressures, so no pressure-based manoeuvre separates them; their sum is
-    within 10 % (measured +0.2 % / +0.3 % at 60 / 100 mm/s; −2.6 % / −1.5 % before the span errors
-    were calibrated)."""
-    _, work, procs, _ = plant_reference
-    for vf, fit, _line, both in _line_drop_truth(work, procs):
-        assert fit == pytest.approx(both, rel=LINE_DROP_BAR), f"{vf * 1e3:.0f} mm/s"
+    """What eq. A.26 identifies per fast lift: the line drop plus the viscous part of the seal
+    friction (2000 N s/m per cylinder), both ∝ v and independent of the pressures. Against the
+    plant's true drop plus that share, c·v / (A_B (α² + 1)), at both oil temperatures."""
+    *_, cmp = plant_reference
+    lm = LoaderModel()
+    cyl = lm.spec.cylinders_of("boom")
+    a_a, a_b = sum(c.area_a for c in cyl), sum(c.area_b for c in cyl)
+    for row in cmp["line_drop"]:
+        both = row["dp_b_true"] + row["seal_viscous_true"] * row["speed"] / (a_b * ((a_a / a_b) ** 2 + 1.0))
+        assert row["dp_b_a26"] == pytest.approx(both, rel=LINE_DROP_BAR), f"{row['speed'] * 1e3:.0f} mm/s"
 
 
 @pytest.mark.slow
 @_SLOW
-@pytest.mark.xfail(reason="not reachable with these sensors: the plant's viscous seal friction (∝ v) adds to "
-                          "the laminar line drop (∝ Q ∝ v) in every pressure reading at one oil temperature; measured +19 % / +19 %",
-                   strict=False)
 def test_plant_line_drop(plant_reference):
-    """Δp_B per speed against the plant's chamber − sensor pressure difference (A.8)."""
+    """Δp_B per speed and oil temperature against the plant's chamber − sensor pressure difference
+    (A.8): the speed runs cold (30 °C) and warm (50 °C) separate the drop (∝ η(T), eq. A.19) from
+    the viscous seal friction, which is recovered too."""
     *_, cmp = plant_reference
+    temps = {round(r["temperature"]) for r in cmp["line_drop"]}
+    assert len(temps) == 2
     for row in cmp["line_drop"]:
-        assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=LINE_DROP_BAR)
+        assert row["dp_b_fit"] == pytest.approx(row["dp_b_true"], rel=LINE_DROP_BAR), \
+            f"{row['speed'] * 1e3:.0f} mm/s at {row['temperature'] - 273.15:.0f} °C"
+        assert row["seal_viscous_fit"] == pytest.approx(row["seal_viscous_true"], rel=0.3)

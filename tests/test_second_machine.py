@@ -120,7 +120,7 @@ def test_gap_diagnosis_report_builds(short_cycle, record, tmp_path):
 @pytest.mark.parametrize("fraction,travel_time,cycles", [
     (0.3, 8.0, 2), (0.6, 8.0, 2),
     pytest.param(0.9, 8.0, 2, marks=pytest.mark.xfail(
-        reason="measured -1.09 % (2026-12-13, third session): with the corrected IMU calibration the "
+        reason="measured -1.23 % (2026-12-13, fourth session; -1.09 % in the third): with the corrected IMU calibration the "
                "wheel loader reads about -1.2 % of the payload (-0.31 / -0.75 / -1.09 % of capacity at "
                "30 / 60 / 90 %); the earlier record's IMU errors had compensated it. Cause not found yet",
         strict=False)),
