@@ -200,7 +200,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         effects = ["seal_friction", "imu_misalignment", "extra_boom_mass", "sensor_time_lag"] if args.quick else None
         plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3,
                              pairs=() if args.quick else (("seal_friction", "imu_scale"),
-                                                          ("extra_boom_mass", "sensor_time_lag")))
+                                                          ("extra_boom_mass", "sensor_time_lag")),
+                             protocol=args.protocol)
         return 0
     from .benchmark import run_benchmark
 
@@ -286,6 +287,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gap", choices=("fake", "plant"), default=None,
                    help="instead: the withheld-effect benchmark of the gap diagnosis (issue #9) on the fake "
                         "plant (a minute) or on the real plant (about a minute per run)")
+    s.add_argument("--protocol", choices=("cycles", "sweeps"), default="cycles",
+                   help="with --gap plant: the recordings of each run, working cycles or the diagnosis "
+                        "protocol (boom sweeps, bucket sweep, drive; 2 min per payload)")
     s.set_defaults(func=_cmd_benchmark)
     return p
 

@@ -446,3 +446,11 @@ def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     c = d.magnitudes[0]["coefficients"]
     fitted = float(np.hypot(c["g*cos(phi_g)"], c["g*sin(phi_g)"]))
     assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)
+
+
+def test_plant_benchmark_protocol_is_checked():
+    """An unknown recording protocol is refused before anything is simulated."""
+    from dynweisys.gap.harness import plant_benchmark_main
+
+    with pytest.raises(ValueError, match="protocol"):
+        plant_benchmark_main(protocol="zigzag", effects=[], n_null=0, baseline_runs=0, print_fn=lambda *a: None)

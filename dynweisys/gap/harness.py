@@ -404,8 +404,12 @@ class BenchmarkResult:
 
     def confusion(self) -> tuple[list[str], np.ndarray]:
         """Confusion matrix of single and no-effect runs: truth (rows) × first selected
-        (columns), over the registry names plus ``"none"``."""
-        labels = list(self.names) + ["none"]
+        (columns), over the benchmarked names, any other effect a run selected first (its row
+        is empty; it was mapped to ``"none"`` before, which read as "nothing named"), and
+        ``"none"``."""
+        others = sorted({r.selected[0] for r in self.runs if r.kind != "pair" and r.selected}
+                        - set(self.names))
+        labels = list(self.names) + others + ["none"]
         idx = {k: i for i, k in enumerate(labels)}
         M = np.zeros((len(labels), len(labels)), int)
         for r in self.runs:
@@ -413,7 +417,7 @@ class BenchmarkResult:
                 continue
             t = r.truth[0] if r.truth else "none"
             p = r.selected[0] if r.selected else "none"
-            M[idx[t], idx.get(p, idx["none"])] += 1
+            M[idx[t], idx[p]] += 1
         return labels, M
 
 
@@ -524,7 +528,7 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
                          pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
                          baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
-                         print_fn: Callable = print) -> dict[str, float]:
+                         protocol: str = "cycles", print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
     Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
@@ -538,10 +542,22 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     plant's IMU noise, differentiated into angular accelerations, puts a broadband floor of
     ≈ 60 kg RMS on the instantaneous payload error, of which ≈ 17 kg remain below 1–2 Hz,
     where the effects live (measured on no-effect runs after the baseline correction).
+
+    ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
+    ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
+    speeds and two bucket poses, a bucket sweep, a drive over bumps; 2 minutes) empty and with
+    1024 kg, whose pose variety decorrelates the gravity-lever signatures that working cycles
+    leave collinear (extra boom mass, IMU scale, oil mass, hose forces, sensor gain).
     """
-    from dynweisys.sim.scenarios import working_cycle
+    from dynweisys.sim.scenarios import diagnosis_protocol, working_cycle
+
+    if protocol not in ("cycles", "sweeps"):
+        raise ValueError(f"protocol must be 'cycles' or 'sweeps', got {protocol!r}")
 
     def scenarios(seed):
+        if protocol == "sweeps":
+            return [diagnosis_protocol(payload_mass=0.0, seed=seed),
+                    diagnosis_protocol(payload_mass=1024.0, seed=seed + 1)]
         return [working_cycle(payload_mass=0.0, cycles=cycles, travel_time=3.0, seed=seed),
                 working_cycle(payload_mass=1024.0, cycles=cycles, travel_time=3.0, seed=seed + 1)]
 

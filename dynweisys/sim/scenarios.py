@@ -591,6 +591,48 @@ def working_cycle(payload_mass: float = 1524.0, travel_speed: float = 1.5, trave
                    description="working cycle: lift, travel+raise, dump, return, lower (5.6.1)", **kw)
 
 
+def diagnosis_protocol(payload_mass: float = 0.0, speeds=(0.03, 0.08), buckets=(0.15, 0.75), low: float = 0.15,
+                       high: float = 0.9, travel_speed: float = 1.5, travel_time: float = 3.0, seed: int = 0,
+                       urdf_path=None, **kw) -> Scenario:
+    """A manoeuvre for the gap diagnosis (issue #9) with a known test weight held throughout.
+
+    Boom sweeps over most of its range at two speeds with the bucket at two angles (the pose
+    variety that tells the gravity-lever signatures apart: an extra boom mass acts at J1 only,
+    an IMU scale error with the whole model torque, a pressure-sensor gain with the measured one),
+    a bucket sweep at mid boom, and a short drive forward and back over bumps with the boom
+    raised and lowered on the way (accelerations of the chassis: IMU and time-lag signatures).
+
+    Parameters
+    ----------
+    payload_mass : float
+        Test weight on the tool carrier [kg] (0 = empty); it never touches the ground.
+    speeds : sequence of float
+        Boom cylinder speeds of the sweeps [m/s].
+    buckets : sequence of float
+        Bucket poses of the sweeps (fractions of its stroke range).
+    low, high : float
+        Boom range of the sweeps (fractions).
+    """
+    m = _machine(urdf_path)
+    b, fb, fk = _b(m, boom=low, bucket=buckets[0])
+    pl = known_weight(payload_mass) if payload_mass > 0 else no_payload()
+    b.with_payload(pl, _payload_point(m))
+    b.hold(1.5)
+    for k in buckets:
+        b.move(0.06, **{fk: k}).hold(1.0)
+        for v in speeds:
+            b.move(v, **{fb: high}).hold(1.5).move(v, **{fb: low}).hold(1.5)
+    b.move(0.06, **{fb: 0.5}).hold(1.0)
+    b.move(0.06, **{fk: buckets[-1]}).hold(1.0).move(0.06, **{fk: buckets[0]}).hold(1.0)
+    b.drive(travel_speed, travel_time, **{fb: high, f"speed_{fb}": 0.06}).hold(1.0)
+    b.drive(-travel_speed, travel_time, **{fb: low, f"speed_{fb}": 0.06}).hold(1.5)
+    d = travel_speed * travel_time
+    terrain = Terrain(bumps=(Bump(0.4 * d, 0.95, 0.04, 0.6), Bump(0.75 * d, -0.95, 0.05, 0.8)))
+    return b.build("diagnosis_protocol", payload=pl, terrain=terrain, seed=seed,
+                   description="gap diagnosis: boom sweeps at two speeds and two bucket poses, a bucket "
+                               "sweep, a drive over bumps; known test weight", **kw)
+
+
 def lift_lower_speeds(payload_mass: float = 1024.0, speeds=(0.02, 0.04, 0.07, 0.10), bucket: float = 0.2,
                       dwell: float = 1.5, seed: int = 0, urdf_path=None, **kw) -> Scenario:
     """Boom lifting and lowering cycles at several speeds with a known payload (5.6.2)."""
@@ -738,6 +780,7 @@ SCENARIOS: dict[str, Callable[..., Scenario]] = {
     "multi_truck_job": multi_truck_job,
     "swinging_load": swinging_load,
     "bale_handling": bale_handling,
+    "diagnosis_protocol": diagnosis_protocol,
 }
 """Scenario name → function (keyword arguments: the function's parameters, plus ``seed``)."""
 
