@@ -287,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gap", choices=("fake", "plant"), default=None,
                    help="instead: the withheld-effect benchmark of the gap diagnosis (issue #9) on the fake "
                         "plant (a minute) or on the real plant (about a minute per run)")
-    s.add_argument("--protocol", choices=("cycles", "sweeps"), default="cycles",
+    s.add_argument("--protocol", choices=("cycles", "sweeps", "both"), default="cycles",
                    help="with --gap plant: the recordings of each run, working cycles or the diagnosis "
                         "protocol (boom sweeps, bucket sweep, drive; 2 min per payload)")
     s.set_defaults(func=_cmd_benchmark)

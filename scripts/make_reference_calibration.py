@@ -15,8 +15,10 @@ The procedures never see the plant or its ground truth; :func:`compare_with_trut
 evaluation, printed at the end) does.
 
 Order (each step uses the previous ones): pressure-sensor zero and span (depressurised lines at 0,
-5 and 150 bar) → IMU (3.5, 3.6; static poses on level ground and on ±5° ramps, a boom
-inclinometer in each) → line drop of the boom and the bucket without friction (A.8) → friction
+5 and 150 bar) → IMU output (3.6: the units on a dividing head, offsets and scales) → IMU mounting
+(3.5; static poses on level ground and on ±5° ramps, a boom inclinometer in each, the bench's
+offsets and scales held) → line drop of the boom and the bucket without friction (A.8; speed runs
+with the oil at 30 °C and at 50 °C, which separate the drop from the viscous seal friction) → friction
 with that line drop (4.1.2.2; empty movements at four speeds plus slow up/down pairs with the test
 weight (1024 kg on the reference loader) and a heavy one (0.9 of the capacity), the further
 seal-load levels that separate k1..k3) → line drop with that friction → friction again → reduced

@@ -546,20 +546,25 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
     ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
     speeds and two bucket poses, a bucket sweep, a drive over bumps; 2 minutes) empty and with
-    1024 kg, whose pose variety decorrelates the gravity-lever signatures that working cycles
-    leave collinear (extra boom mass, IMU scale, oil mass, hose forces, sensor gain).
+    1024 kg, whose pose variety was meant to decorrelate the gravity-lever signatures that
+    working cycles leave collinear (extra boom mass, IMU scale, oil mass, hose forces, sensor
+    gain); ``"both"`` records both.
     """
     from dynweisys.sim.scenarios import diagnosis_protocol, working_cycle
 
-    if protocol not in ("cycles", "sweeps"):
-        raise ValueError(f"protocol must be 'cycles' or 'sweeps', got {protocol!r}")
+    if protocol not in ("cycles", "sweeps", "both"):
+        raise ValueError(f"protocol must be 'cycles', 'sweeps' or 'both', got {protocol!r}")
 
     def scenarios(seed):
-        if protocol == "sweeps":
-            return [diagnosis_protocol(payload_mass=0.0, seed=seed),
-                    diagnosis_protocol(payload_mass=1024.0, seed=seed + 1)]
-        return [working_cycle(payload_mass=0.0, cycles=cycles, travel_time=3.0, seed=seed),
-                working_cycle(payload_mass=1024.0, cycles=cycles, travel_time=3.0, seed=seed + 1)]
+        out = []
+        if protocol in ("cycles", "both"):
+            out += [working_cycle(payload_mass=0.0, cycles=cycles, travel_time=3.0, seed=seed),
+                    working_cycle(payload_mass=1024.0, cycles=cycles, travel_time=3.0, seed=seed + 1)]
+        if protocol in ("sweeps", "both"):
+            k = len(out)
+            out += [diagnosis_protocol(payload_mass=0.0, seed=seed + k),
+                    diagnosis_protocol(payload_mass=1024.0, seed=seed + k + 1)]
+        return out
 
     simulate = plant_simulator(scenarios, background=("imu_noise",))
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
