@@ -1,5 +1,10 @@
 """IMU mounting (3.5) and output (3.6) calibration from static poses.
 
+Two procedures: :class:`ImuOutputCalibration` fits the units' offsets and scales on a bench
+(thesis 3.6, the units turned to known angles against gravity); :class:`ImuCalibration` fits the
+mounting angles (and, without a bench, the offsets and scales as far as the poses see them) from
+the machine's static poses.
+
 At standstill an IMU measures only gravity's reaction: in sensor axes, with the part at absolute
 pitch ψ (R_y sense) and the sensor mounted at φ_mount on it (``v_part = R_y(−φ_mount) v_sensor``,
 eq. 3.4), the true specific force is
