@@ -454,3 +454,27 @@ def test_plant_benchmark_protocol_is_checked():
 
     with pytest.raises(ValueError, match="protocol"):
         plant_benchmark_main(protocol="zigzag", effects=[], n_null=0, baseline_runs=0, print_fn=lambda *a: None)
+
+
+def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_one():
+    """_transfer_sse: columns whose coefficients are the same for every known payload predict one
+    payload level from a fit on the other (error ≈ the noise); a surrogate whose fit must change
+    with the payload does not. _parsimonious then picks the one that transfers among candidates
+    within 10 % of the best gain, although the surrogate's gain is higher."""
+    from dynweisys.gap.diagnose import CandidateScore, _parsimonious, _transfer_sse
+
+    rng = np.random.default_rng(0)
+    n = 400
+    phi = np.concatenate([np.linspace(-0.6, 0.9, n)] * 2)
+    m = np.repeat([0.0, 1024.0], n)
+    true_cols = np.column_stack([np.cos(phi), np.sin(phi)])  # an extra mass: payload-independent
+    y = true_cols @ np.array([3.0, -1.0]) + rng.normal(0.0, 0.05, 2 * n)
+    surrogate = np.column_stack([np.cos(phi) * (1.0 + m / 300.0), m / 1024.0])  # ∝ the model torque
+    assert _transfer_sse(y, true_cols, m) < 0.1 * _transfer_sse(y, surrogate, m)
+    scores = [CandidateScore("imu_scale", {}, 0.423, 1e-4, True, 2),
+              CandidateScore("extra_boom_mass", {}, 0.413, 1e-4, True, 2),
+              CandidateScore("stribeck", {}, 0.20, 1e-4, True, 1)]
+    gains = {"imu_scale": np.full(12, 0.05), "extra_boom_mass": np.full(12, 0.04), "stribeck": np.full(12, 0.02)}
+    assert _parsimonious(scores, gains) == "imu_scale"  # the one-standard-error rule alone
+    transfer = {"imu_scale": 3.5, "extra_boom_mass": 2.85, "stribeck": 1.0}
+    assert _parsimonious(scores, gains, transfer) == "extra_boom_mass"  # stribeck is not near the best gain

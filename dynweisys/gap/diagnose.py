@@ -748,12 +748,43 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
     return selected
 
 
-def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray]) -> str:
+def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray) -> float:
+    """Squared error of predicting each payload level from a fit on the others: an effect's
+    parameters are physical constants, the same with and without a test weight."""
+    sse = 0.0
+    for g in np.unique(groups):
+        test = groups == g
+        b = _lstsq(X[~test], y[~test])
+        sse += float(np.sum((y[test] - X[test] @ b) ** 2))
+    return sse
+
+
+def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray],
+                  transfer: Mapping[str, float] | None = None, near_gain: float = 0.10,
+                  transfer_tolerance: float = 0.05) -> str:
     """One-standard-error rule: the significant candidate with the fewest columns among
     those whose block gains are not clearly below the best significant one's (mean difference < its standard
-    error over blocks); ties by gain."""
+    error over blocks); ties by gain.
+
+    With ``transfer`` (candidate → :func:`_transfer_sse`, two or more known payloads), the
+    significant candidates whose gain is within ``near_gain`` (relative) of the best are told
+    apart by it first: only those that predict each payload level from a fit on the others
+    within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
+    plant's diagnosis protocol an extra boom mass (payload-independent) and an IMU scale error
+    (∝ the model torque, payload included) explained the table to 0.413 and 0.423; fitted on the
+    empty loader only the mass predicted the loaded one (transfer error 2.85e6 against 3.53e6).
+    """
     best = next(c for c in scores if c.significant)
     gb = gains[best.effect]
+    if transfer:
+        near = [c for c in scores if c.significant and c.effect in transfer
+                and c.gain >= (1.0 - near_gain) * best.gain]
+        if len(near) > 1:
+            t_best = min(transfer[c.effect] for c in near)
+            keep = [c for c in near if transfer[c.effect] <= (1.0 + transfer_tolerance) * t_best]
+            best = max(keep, key=lambda c: c.gain)
+            gb = gains[best.effect]
+            scores = keep
     pool = []
     for c in scores:
         if not c.significant:
@@ -860,7 +891,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              min_gain: float = 0.01, max_effects: int = 3, indistinguishable_r2: float = 0.9,
              unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
              outlier_mad: float | None = None, lowpass_hz: float | None = None,
-             cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None) -> Diagnosis:
+             cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
+             payload_transfer: bool = True) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -899,6 +931,9 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         refers to the low-passed error.
     cycle_s : float
         Longest working cycle for the per-cycle median [s].
+    payload_transfer : bool
+        Tell candidates that fit about equally well apart by whether a fit on one known payload
+        predicts the others (:func:`_parsimonious`); only with two or more payload levels.
     fit_log : list, optional
         If given, every training index set used by a held-out fit is appended (indices into
         the usable samples' order; see ``settings['usable_index']``): the tests prove the
@@ -949,6 +984,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     designs = _designs(table, rows, cands,
                        None if lowpass_hz is None else (usable, lowpass_hz))
     cycles = cycle_ids(table, usable, cycle_s)[rows]
+    levels = np.round(np.asarray(table.payload_true, float)[rows], 0)  # the known test weights
 
     # -- single-candidate ranking and greedy selection ------------------------------------
     selected: list[_Design] = []
@@ -979,7 +1015,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         steps.append(scores)
         if not any(c.significant for c in scores) or len(selected) >= max_effects:
             break
-        top = _parsimonious(scores, {k: v[2] for k, v in preds.items()})
+        transfer = None
+        if payload_transfer and np.unique(levels).size > 1:
+            Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
+            transfer = {c.effect: _transfer_sse(y, np.column_stack([Xf, preds[c.effect][1].X]), levels)
+                        for c in scores if c.significant}
+        top = _parsimonious(scores, {k: v[2] for k, v in preds.items()}, transfer)
         pred_sel, best, _ = preds[top]
         selected.append(best)
         cumulative.append((top, pred_sel.copy()))
@@ -1116,6 +1157,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                   "indistinguishable_r2": indistinguishable_r2, "n_samples": int(rows.size),
                   "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
                   "outlier_mad": outlier_mad, "n_outliers": int(outliers.sum()),
-                  "lowpass_hz": lowpass_hz,
+                  "lowpass_hz": lowpass_hz, "payload_transfer": payload_transfer,
                   "folds": folds},
     )
