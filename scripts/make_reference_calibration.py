@@ -357,11 +357,10 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
                                                  "bucket_speeds_warm", "loaded_slow", "loaded_slow_heavy")}
     for n in rec:
         rec[n].meta["name"] = n
-    # All three IMUs with their scale factors. On level ground alone S2's mounting angle, x offset
-    # and x scale are one number (the tilt, eq. A.14; the procedure then holds the scale at 1);
-    # the ramp poses separate them. S2's z offset and z scale stay one number (≈ 1 g along z in
-    # every pose), which the report says.
-    # the units' offsets and scales from the bench (3.6), then their mounting angles on the machine
+    # The units' offsets and scales from the bench (3.6), then their mounting angles on the machine.
+    # On the machine alone S2's z offset and z scale are one number (≈ 1 g along z in every pose)
+    # and small offsets are limited by the inclinometer (g·0.05°); on level ground alone S2's
+    # mounting angle and x offset are one number too (the ramps separate them).
     bench = ImuOutputCalibration(machine=lm).fit([load_recording(work / bench_name(d)) for d in BENCH_ANGLES_DEG])
     imu = ImuCalibration(machine=lm, fit_scale=IMU_FIT_SCALE, output=bench).fit(static_pose_recordings(work, lm))
     corr = imu.corrections_
