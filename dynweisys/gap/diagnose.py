@@ -52,7 +52,7 @@ its white-noise floor, or if the structured part of the remaining held-out varia
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -760,13 +760,14 @@ def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray) -> float:
 
 
 def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray],
-                  transfer: Mapping[str, float] | None = None, near_gain: float = 0.10,
-                  transfer_tolerance: float = 0.05) -> str:
+                  transfer: Callable[[str], float] | Mapping[str, float] | None = None,
+                  near_gain: float = 0.10, transfer_tolerance: float = 0.05) -> str:
     """One-standard-error rule: the significant candidate with the fewest columns among
     those whose block gains are not clearly below the best significant one's (mean difference < its standard
     error over blocks); ties by gain.
 
-    With ``transfer`` (candidate → :func:`_transfer_sse`, two or more known payloads), the
+    With ``transfer`` (candidate → :func:`_transfer_sse`, a mapping or a function evaluated only
+    for the candidates near the best; two or more known payloads), the
     significant candidates whose gain is within ``near_gain`` (relative) of the best are told
     apart by it first: only those that predict each payload level from a fit on the others
     within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
@@ -777,11 +778,11 @@ def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarr
     best = next(c for c in scores if c.significant)
     gb = gains[best.effect]
     if transfer:
-        near = [c for c in scores if c.significant and c.effect in transfer
-                and c.gain >= (1.0 - near_gain) * best.gain]
+        near = [c for c in scores if c.significant and c.gain >= (1.0 - near_gain) * best.gain]
         if len(near) > 1:
-            t_best = min(transfer[c.effect] for c in near)
-            keep = [c for c in near if transfer[c.effect] <= (1.0 + transfer_tolerance) * t_best]
+            sse = {c.effect: transfer(c.effect) if callable(transfer) else transfer[c.effect] for c in near}
+            t_best = min(sse.values())
+            keep = [c for c in near if sse[c.effect] <= (1.0 + transfer_tolerance) * t_best]
             best = max(keep, key=lambda c: c.gain)
             gb = gains[best.effect]
             scores = keep
@@ -1018,8 +1019,9 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         transfer = None
         if payload_transfer and np.unique(levels).size > 1:
             Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
-            transfer = {c.effect: _transfer_sse(y, np.column_stack([Xf, preds[c.effect][1].X]), levels)
-                        for c in scores if c.significant}
+
+            def transfer(name, Xf=Xf):
+                return _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
         top = _parsimonious(scores, {k: v[2] for k, v in preds.items()}, transfer)
         pred_sel, best, _ = preds[top]
         selected.append(best)
