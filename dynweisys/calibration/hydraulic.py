@@ -812,7 +812,7 @@ class LineDropCalibration(CalibrationProcedure):
 
     @staticmethod
     def _reference_temperature(groups) -> float:
-        """T_ref: the mean oil temperature of the first (largest if tied, first listed) group."""
+        """T_ref: the mean oil temperature of the largest group (of equal ones, the first listed)."""
         best = max(groups, key=len)
         return float(np.mean([x[-1] for x in best]))
 

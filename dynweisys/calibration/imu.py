@@ -443,14 +443,7 @@ class ImuCalibration(CalibrationProcedure):
         return self
 
     def _values(self):
-        out = {}
-        for name, c in self.corrections_.items():
-            p = name.lower()
-            out[f"{p}_mount_angle"] = (c.mount_angle, "rad")
-            out[f"{p}_offset"] = (list(c.offset), "m/s^2")
-            out[f"{p}_scale"] = (list(c.scale), "1")
-            out[f"{p}_gyro_offset"] = (list(c.gyro_offset), "rad/s")
-        return out
+        return _correction_values(self.corrections_, mounted=True)
 
     def _plot(self, plt):
         fig, axes = plt.subplots(1, 3, figsize=(12, 4))
@@ -470,6 +463,20 @@ class ImuCalibration(CalibrationProcedure):
         axes[0].legend(fontsize=7)
         fig.tight_layout()
         return fig
+
+
+def _correction_values(corrections: Mapping[str, ImuCorrection], mounted: bool) -> dict:
+    """Record values ``<imu>_mount_angle`` (if ``mounted``), ``_offset``, ``_scale``, ``_gyro_offset``
+    (read back by ``procedures._imu_entry_corrections``)."""
+    out = {}
+    for name, c in corrections.items():
+        p = name.lower()
+        if mounted:
+            out[f"{p}_mount_angle"] = (c.mount_angle, "rad")
+        out[f"{p}_offset"] = (list(c.offset), "m/s^2")
+        out[f"{p}_scale"] = (list(c.scale), "1")
+        out[f"{p}_gyro_offset"] = (list(c.gyro_offset), "rad/s")
+    return out
 
 
 def _bench_outputs(output) -> dict[str, ImuCorrection]:
@@ -624,13 +631,7 @@ class ImuOutputCalibration(CalibrationProcedure):
         return self
 
     def _values(self):
-        out = {}
-        for name, c in self.corrections_.items():
-            p = name.lower()
-            out[f"{p}_offset"] = (list(c.offset), "m/s^2")
-            out[f"{p}_scale"] = (list(c.scale), "1")
-            out[f"{p}_gyro_offset"] = (list(c.gyro_offset), "rad/s")
-        return out
+        return _correction_values(self.corrections_, mounted=False)
 
     def _plot(self, plt):
         fig, axes = plt.subplots(1, len(self.corrections_), figsize=(4 * len(self.corrections_), 3.6), squeeze=False)

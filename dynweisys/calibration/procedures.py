@@ -106,17 +106,15 @@ def build_record(machine: str, procedures: Iterable[CalibrationProcedure], notes
     return rec
 
 
-def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorrection]:
-    """ImuCorrection per IMU name from the record's ``imu`` entry ({} if absent)."""
-    if "imu" not in record:
-        return {}
-    e = record.get("imu")
+def _imu_entry_corrections(e, key_suffix: str, mounted: bool) -> dict[str, ImuCorrection]:
+    """ImuCorrection per IMU name from a record entry whose keys are ``<imu>_<field>``; one IMU per
+    key ending in ``key_suffix``. ``mounted``: read ``<imu>_mount_angle`` (else 0)."""
     out = {}
     for key in e.values:
-        if key.endswith("_mount_angle"):
-            p = key[: -len("_mount_angle")]
+        if key.endswith(key_suffix) and not key.endswith("_gyro" + key_suffix):
+            p = key[: -len(key_suffix)]
             out[p.upper()] = ImuCorrection.from_dict({
-                "mount_angle": e.value(f"{p}_mount_angle"),
+                "mount_angle": e.value(f"{p}_mount_angle") if mounted else 0.0,
                 "offset": e.values.get(f"{p}_offset", ([0.0] * 3, ""))[0],
                 "scale": e.values.get(f"{p}_scale", ([1.0] * 3, ""))[0],
                 "gyro_offset": e.values.get(f"{p}_gyro_offset", ([0.0] * 3, ""))[0],
@@ -124,20 +122,19 @@ def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorre
     return out
 
 
+def imu_corrections_from_record(record: CalibrationRecord) -> dict[str, ImuCorrection]:
+    """ImuCorrection per IMU name from the record's ``imu`` entry ({} if absent)."""
+    if "imu" not in record:
+        return {}
+    return _imu_entry_corrections(record.get("imu"), "_mount_angle", mounted=True)
+
+
 def imu_output_from_record(record: CalibrationRecord) -> dict[str, ImuCorrection]:
     """Bench output corrections (offsets, scales, gyro offsets) per IMU name from the record's
     ``imu_output`` entry ({} if absent); ``ImuCalibration(output=...)`` holds them."""
     if "imu_output" not in record:
         return {}
-    e = record.get("imu_output")
-    out = {}
-    for key in e.values:
-        if key.endswith("_offset") and not key.endswith("_gyro_offset"):
-            p = key[: -len("_offset")]
-            out[p.upper()] = ImuCorrection(0.0, e.value(f"{p}_offset"),
-                                           e.values.get(f"{p}_scale", ([1.0] * 3, ""))[0],
-                                           e.values.get(f"{p}_gyro_offset", ([0.0] * 3, ""))[0])
-    return out
+    return _imu_entry_corrections(record.get("imu_output"), "_offset", mounted=False)
 
 
 def pressure_offsets_from_record(record: CalibrationRecord) -> dict[str, float]:
