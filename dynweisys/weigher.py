@@ -245,24 +245,17 @@ class Weigher:
         return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)
 
     # -------------------------------------------------------------------------------- batch
-    def run(self, recording) -> WeighResult:
+    def run(self, recording, *, angle_sensitivities: bool = False, sensitivity_step: float = 1.0e-3) -> WeighResult:
         """Weigh a whole recording (:class:`~dynweisys.recording.Recording` or mapping with ``t``).
+
+        With ``angle_sensitivities`` the signals also hold :meth:`angle_sensitivities`
+        (``sens_num_<angle>``, ``sens_den_<angle>``; three more solver passes), for the gap
+        diagnosis.
 
         Returns a :class:`WeighResult` with one row per input row.
         """
-        if hasattr(recording, "channels"):
-            time = np.asarray(recording.time, dtype=float)
-            ch = dict(recording.channels)
-        else:
-            ch = {k: np.asarray(v) for k, v in recording.items()}
-            time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
+        time, ch, pos, pressures, sv, temp = self._prepare(recording)
         n = len(time)
-        ch = self._delay_pressures(time, self._zero_pressures(ch))
-        pos = self._detector().run({**ch, "t": time})
-        pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
-                     for fn in self.functions for s in ("a", "b")}
-        sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
-        temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
         st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv, temp)
         base = self._base_motion_batch(ch, pos, n)
         est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pos["phi_bm"], pos["phi_4"], pos["dphi_bm"],
@@ -287,10 +280,81 @@ class Weigher:
         if est.tq_model is not None:  # the full model gives the joints' torques one by one (eq. 4.42)
             signals["tq1_model"], signals["tq2_model"] = est.tq_model
         signals["common"] = self._common_batch(signals)
+        if angle_sensitivities:
+            signals.update(self._sensitivities(ch, pos, pressures, sv, temp, st, base, est, sensitivity_step))
         meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
                 "use_imu": self.use_imu, "friction": self.friction is not None,
                 "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay}
         return WeighResult(time, mass, flags, status, signals, meta)
+
+    def _prepare(self, recording):
+        """Channels after zero/span and delay correction, the detected pose, pressures, stroke
+        velocities and oil temperature of a recording (or mapping with ``t``)."""
+        if hasattr(recording, "channels"):
+            time = np.asarray(recording.time, dtype=float)
+            ch = dict(recording.channels)
+        else:
+            ch = {k: np.asarray(v) for k, v in recording.items()}
+            time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
+        n = len(time)
+        ch = self._delay_pressures(time, self._zero_pressures(ch))
+        pos = self._detector().run({**ch, "t": time})
+        pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
+                     for fn in self.functions for s in ("a", "b")}
+        sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
+        temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
+        return time, ch, pos, pressures, sv, temp
+
+    def angle_sensitivities(self, recording, delta: float = 1.0e-3) -> dict[str, np.ndarray]:
+        """How the payload numerator and denominator move with the angles the IMUs give.
+
+        The estimator's payload is m = N / D (eq. 4.48) with N = TQ1_meas − TQ2_meas −
+        (TQ1_model − TQ2_model) and D = [r_N × f_L]_y. An IMU mounted off by a small angle, an
+        accelerometer bias or scale error turn the angles the estimator uses (φ_BM, φ_4) or the
+        gravity direction it sees: the difference-torque residual changes by
+        δ·(∂N/∂θ − m·∂D/∂θ). The static model (levers, eq. 4.1–4.4) and the payload solver are
+        re-run with each angle moved by ``delta`` [rad] (forward difference):
+
+        - ``phi_bm``: the boom angle (K3 against K2), with everything that depends on it;
+        - ``phi_4``: the tool-carrier angle;
+        - ``gravity``: the base motion's specific force turned about the pitch axis (a chassis
+          tilt the IMU sees wrong, or a base IMU mounted off).
+
+        Same as ``run(recording, angle_sensitivities=True)`` (signals ``sens_*``).
+
+        Returns
+        -------
+        dict
+            ``num_<angle>`` [N m/rad] and ``den_<angle>`` [N m/(kg rad)] per sample, NaN where the
+            estimate is undetermined. Used by the gap diagnosis (the IMU signatures).
+        """
+        res = self.run(recording, angle_sensitivities=True, sensitivity_step=delta)
+        return {k[len("sens_"):]: v for k, v in res.signals.items() if k.startswith("sens_")}
+
+    def _sensitivities(self, ch, pos, pressures, sv, temp, st0, base0, est0, delta: float) -> dict:
+        """The finite differences of :meth:`angle_sensitivities` (``sens_*`` signals)."""
+        n = len(pos["phi_bm"])
+        pb, p4 = np.asarray(pos["phi_bm"], float), np.asarray(pos["phi_4"], float)
+
+        def solve(pb, p4, base, st=None):
+            if st is None:
+                st = self.static.torques_batch(pb, p4, pressures, sv, temp)
+            est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pb, p4, pos["dphi_bm"], pos["dphi_4"],
+                                          pos["ddphi_bm"], pos["ddphi_4"], base)
+            return np.asarray(est.numerator, float), np.asarray(est.denominator, float)
+
+        n0, d0 = np.asarray(est0.numerator, float), np.asarray(est0.denominator, float)
+        c, s = np.cos(delta), np.sin(delta)
+        f = np.atleast_2d(base0.specific_force)
+        rot = BaseMotion(np.column_stack([c * f[:, 0] + s * f[:, 2], f[:, 1], -s * f[:, 0] + c * f[:, 2]]),
+                         base0.omega, base0.domega)
+        out = {}
+        for name, (nn, dd) in (("phi_bm", solve(pb + delta, p4, self._base_motion_batch(ch, {**pos, "phi_bm": pb + delta}, n))),
+                               ("phi_4", solve(pb, p4 + delta, base0)),
+                               ("gravity", solve(pb, p4, rot, st0))):
+            out[f"sens_num_{name}"] = (nn - n0) / delta
+            out[f"sens_den_{name}"] = (dd - d0) / delta
+        return out
 
     def _standstill(self, stroke_velocity: Mapping) -> np.ndarray:
         """True where every function's stroke speed is below ``standstill_speed`` (unknown = moving)."""

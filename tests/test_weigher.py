@@ -240,3 +240,45 @@ def test_full_model_exposes_per_joint_torques_for_the_diagnosis(plant_lift):
     for fn in ("boom", "bucket"):
         assert np.isfinite(tab.lever_j1[fn]).all() and np.isfinite(tab.seal_load_rod[fn]).all()
     assert "tq1_model" not in Weigher().run(sub).signals
+
+
+def _rotated_imu(rec, imu: str, delta: float):
+    """The recording with IMU ``imu``'s accelerometer turned by ``delta`` about y (mounted off)."""
+    import dataclasses
+
+    ch = dict(rec.channels)
+    ax, az = np.asarray(ch[f"{imu}_ax"], float), np.asarray(ch[f"{imu}_az"], float)
+    ch[f"{imu}_ax"] = np.cos(delta) * ax + np.sin(delta) * az
+    ch[f"{imu}_az"] = -np.sin(delta) * ax + np.cos(delta) * az
+    return dataclasses.replace(rec, channels=ch)
+
+
+def test_angle_sensitivities_predict_a_mounting_error(weigher, plant_lift):
+    """Weigher.angle_sensitivities against an independent route: re-weighing the recording with
+    one IMU's accelerometer turned by 0.5° (through the position detector and the base motion,
+    which the finite differences bypass). The change of the difference-torque residual
+    N − m·D is a combination of the three sensitivity columns (R² > 0.99, measured 0.998–0.9999);
+    the frame IMU S2 turns φ_BM by +δ, the tool-link IMU S4 turns φ_4 by −δ, the boom IMU S3
+    turns φ_BM by −δ and the gravity direction by +δ (coefficients to 5 %)."""
+    rec, _ = plant_lift
+    m, delta = 1024.0, math.radians(0.5)
+    r0 = weigher.run(rec, angle_sensitivities=True)
+    sens = weigher.angle_sensitivities(rec)
+    assert set(sens) == {f"{k}_{a}" for k in ("num", "den") for a in ("phi_bm", "phi_4", "gravity")}
+    np.testing.assert_allclose(sens["num_phi_bm"], r0.signals["sens_num_phi_bm"], equal_nan=True)
+    X = np.column_stack([sens[f"num_{a}"] - m * sens[f"den_{a}"] for a in ("phi_bm", "phi_4", "gravity")])
+
+    def numerator(r):
+        s = r.signals
+        return s["tq1_meas"] - s["tq2_meas"] - s["model_difference"]
+    expected = {"s2": {0: 1.0}, "s4": {1: -1.0}, "s3": {0: -1.0, 2: 1.0}}
+    for imu, coef in expected.items():
+        r1 = weigher.run(_rotated_imu(rec, imu, delta))
+        dr = numerator(r1) - numerator(r0) - m * (r1.signals["denominator"] - r0.signals["denominator"])
+        ok = np.isfinite(dr) & r0.valid & r1.valid & np.all(np.isfinite(X), axis=1)
+        assert ok.sum() > 500
+        b, *_ = np.linalg.lstsq(X[ok], dr[ok], rcond=None)
+        res = dr[ok] - X[ok] @ b
+        assert 1 - res @ res / (dr[ok] @ dr[ok]) > 0.99, imu
+        for k, v in coef.items():
+            assert b[k] / delta == pytest.approx(v, abs=0.05), (imu, b / delta)
