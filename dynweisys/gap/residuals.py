@@ -79,6 +79,7 @@ _DICTS = {
     "lever_j1_": "lever_j1",
     "lever_j2_": "lever_j2",
     "force_": "force",
+    "sens_": "sensitivity",
 }
 
 
@@ -130,6 +131,10 @@ class ResidualTable:
         Cylinder force from the pressures per function (the static model's raw force, before
         friction compensation) [N]; empty if not given (:meth:`cylinder_forces` then derives
         it from the torques and levers).
+    sensitivity : dict of str to ndarray (n,)
+        ``num_<angle>`` [N m/rad] and ``den_<angle>`` [N m/(kg rad)]: how the payload numerator
+        and denominator move with the angle the IMUs give (``phi_bm``, ``phi_4``, ``gravity``;
+        :meth:`dynweisys.weigher.Weigher.angle_sensitivities`); empty if not given.
     imu : dict of str to ndarray (n,)
         IMU channels in recording names (``s3_ax``, ``s3_az``, ``s3_gy`` …) [m/s², rad/s].
     valid : ndarray of bool (n,)
@@ -165,6 +170,7 @@ class ResidualTable:
     lever_j1: dict = field(default_factory=dict)
     lever_j2: dict = field(default_factory=dict)
     force: dict = field(default_factory=dict)
+    sensitivity: dict = field(default_factory=dict)
     imu: dict = field(default_factory=dict)
     valid: np.ndarray | None = None
     recording_id: np.ndarray | None = None
@@ -180,7 +186,7 @@ class ResidualTable:
             if getattr(self, name) is not None:
                 setattr(self, name, _arr(getattr(self, name), n, name))
         for attr in ("stroke", "stroke_velocity", "pressure", "seal_load_piston", "seal_load_rod",
-                     "lever_j1", "lever_j2", "force", "imu"):
+                     "lever_j1", "lever_j2", "force", "sensitivity", "imu"):
             d = getattr(self, attr)
             setattr(self, attr, {k: _arr(v, n, f"{attr}[{k}]") for k, v in d.items()})
         self.valid = (np.ones(n, bool) if self.valid is None
@@ -207,7 +213,7 @@ class ResidualTable:
             differences when missing), ``tilt`` [rad]. Per hydraulic function ``fn``:
             ``stroke_fn`` [m], ``v_fn`` [m/s], ``seal_piston_fn``, ``seal_rod_fn`` [N],
             ``lever_j1_fn``, ``lever_j2_fn`` [m], ``force_fn`` [N], ``p_fn_a``, ``p_fn_b``
-            [Pa]. IMU channels
+            [Pa]; ``sens_num_<angle>``, ``sens_den_<angle>`` (:attr:`sensitivity`). IMU channels
             ``s2_ax`` … ``s4_gy`` [m/s², rad/s]. ``valid`` (bool), ``payload_torque_j1``,
             ``payload_torque_j2`` [N m/kg].
         recording_id : int or array_like, optional
@@ -480,8 +486,8 @@ def stage_residuals(table: ResidualTable) -> dict[str, np.ndarray]:
             "payload_error": table.payload_est - m}
 
 
-def from_weigh_result(result, payload, recording=None, *, recording_name: str | None = None
-                      ) -> ResidualTable:
+def from_weigh_result(result, payload, recording=None, *, recording_name: str | None = None,
+                      sensitivities: Mapping[str, np.ndarray] | None = None) -> ResidualTable:
     """Residual table from a :class:`dynweisys.weigher.WeighResult` (duck-typed).
 
     Parameters
@@ -495,6 +501,10 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
     recording : Recording, optional
         The weighed recording: its pressures ``p_<fn>_<a|b>`` and IMU channels are copied.
     recording_name : str, optional
+    sensitivities : mapping, optional
+        :meth:`dynweisys.weigher.Weigher.angle_sensitivities` of the same recording (stored as
+        :attr:`ResidualTable.sensitivity`; the IMU signatures use them). A result of
+        ``Weigher.run(..., angle_sensitivities=True)`` carries them already.
 
     Returns
     -------
@@ -532,6 +542,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d[k] = np.nan_to_num(np.asarray(v, float))
         elif k.startswith("f_raw_"):   # force from the pressures (before friction compensation)
             d["force_" + k[len("f_raw_"):]] = np.asarray(v, float)
+        elif k.startswith("sens_"):    # Weigher.run(..., angle_sensitivities=True)
+            d[k] = np.nan_to_num(np.asarray(v, float))
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
@@ -542,6 +554,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
                 # eq. 4.7/4.8 with a nominal seal area: the coefficients absorb the true area
                 d[f"seal_piston_{fn}"] = np.nan_to_num(np.abs(pa - pb)) * NOMINAL_SEAL_AREA
                 d[f"seal_rod_{fn}"] = np.nan_to_num(pb) * NOMINAL_SEAL_AREA
+    for k, v in (sensitivities or {}).items():
+        d["sens_" + k] = np.nan_to_num(np.asarray(v, float))
     for k in ("phi_bm", "phi_4"):
         d[k] = _filled_nan(np.asarray(d[k], float))
     valid = np.asarray(result.valid, bool) & np.isfinite(np.asarray(result.mass, float))

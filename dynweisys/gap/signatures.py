@@ -28,7 +28,9 @@ asymmetric_rod_seal       per fn: [v>0]·th(v)·F_r·L (rod seal stronger in one
 line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A.19–A.26)
 imu_bias                  1 (boom-frame offset torque), m (offset of the denominator)
 imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error)
-imu_misalignment          quadrature of the model torque, m·(quadrature of D)
+imu_misalignment          per angle θ ∈ (φ_BM, φ_4, gravity direction): ∂N/∂θ − m·∂D/∂θ from the
+                          estimator's model (:attr:`ResidualTable.sensitivity`); without
+                          them the quadrature of the model torque, m·(quadrature of D)
 sensor_time_lag           Σ_fn L·dF_fn/dt (F the cylinder force, smoothed; coefficient = lag)
 extra_boom_mass           g·cos φ_g, g·sin φ_g (gravity lever, J1 only)
 inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
@@ -176,13 +178,41 @@ def _line_pressure_drop(table):
     return _stack(cols, names, len(table))
 
 
+def _sensor_pitch(table: ResidualTable) -> dict[str, np.ndarray]:
+    """Pitch against gravity of the IMU behind each sensitivity angle: the boom IMU for φ_BM and
+    for the gravity direction (the base motion comes from the boom IMU, 4.5.2.4), the tool
+    link's for φ_4 [rad] (up to a constant mounting angle the coefficients absorb)."""
+    pg = table.phi_gravity
+    return {"phi_bm": pg, "phi_4": pg + table.phi_4, "gravity": pg}
+
+
 def _imu_bias(table):
-    return np.column_stack([np.ones(len(table)), table.load]), ["1", "m"]
+    # An accelerometer bias b turns the inclination an IMU gives by δ ≈ (b_x cos θ − b_z sin θ)/g
+    # at pitch θ: per angle θ of the sensitivities, cos θ and sin θ times ∂N/∂θ − m·∂D/∂θ.
+    # Without sensitivities: a constant torque and m (offset of the denominator).
+    cols = _angle_columns(table)
+    if cols is None:
+        return np.column_stack([np.ones(len(table)), table.load]), ["1", "m"]
+    pitch = _sensor_pitch(table)
+    out, names = [], []
+    for a, c in zip(SENSITIVITY_ANGLES, cols, strict=True):
+        out += [c * np.cos(pitch[a]), c * np.sin(pitch[a])]
+        names += [f"cos*d/d{a}", f"sin*d/d{a}"]
+    return np.column_stack(out), names
 
 
 def _imu_scale(table):
+    # A scale error s on the gravity magnitude scales the model's gravity torque and D; unequal
+    # x/z scale errors turn the inclination by (s_x − s_z)/2·sin 2θ (per sensitivity angle).
     tqm = table.tq1_model - table.tq2_model
-    return np.column_stack([tqm, table.load * table.denominator]), ["TQ_model", "m*D"]
+    out, names = [tqm, table.load * table.denominator], ["TQ_model", "m*D"]
+    cols = _angle_columns(table)
+    if cols is not None:
+        pitch = _sensor_pitch(table)
+        for a, c in zip(SENSITIVITY_ANGLES, cols, strict=True):
+            out.append(c * np.sin(2 * pitch[a]))
+            names.append(f"sin2*d/d{a}")
+    return np.column_stack(out), names
 
 
 def _quadrature(table: ResidualTable, c: np.ndarray) -> np.ndarray:
@@ -196,7 +226,27 @@ def _quadrature(table: ResidualTable, c: np.ndarray) -> np.ndarray:
     return -a * np.sin(ph) + b * np.cos(ph)
 
 
+#: Angles of :attr:`ResidualTable.sensitivity` (Weigher.angle_sensitivities).
+SENSITIVITY_ANGLES = ("phi_bm", "phi_4", "gravity")
+
+
+def _angle_columns(table: ResidualTable) -> list[np.ndarray] | None:
+    """δ-columns ∂N/∂θ − m·∂D/∂θ per angle θ the IMUs give (None without sensitivities)."""
+    sens = table.sensitivity
+    if not all(f"num_{a}" in sens and f"den_{a}" in sens for a in SENSITIVITY_ANGLES):
+        return None
+    m = table.load
+    return [np.nan_to_num(sens[f"num_{a}"] - m * sens[f"den_{a}"]) for a in SENSITIVITY_ANGLES]
+
+
 def _imu_misalignment(table):
+    # An IMU mounted off by δ turns the angle (φ_BM, φ_4) or the gravity direction the estimator
+    # uses: r_diff moves by δ·(∂N/∂θ − m·∂D/∂θ), one column per angle (coefficients = angle
+    # errors [rad]), from the estimator's own model (Weigher.angle_sensitivities). Without
+    # sensitivities: the quadrature of the model torque and of D (rotated gravity at J1 only).
+    cols = _angle_columns(table)
+    if cols is not None:
+        return np.column_stack(cols), [f"d/d{a}" for a in SENSITIVITY_ANGLES]
     tq = _quadrature(table, table.tq1_model - table.tq2_model)
     dq = _quadrature(table, table.denominator)
     return np.column_stack([tq, table.load * dq]), ["quad(TQ_model)", "m*quad(D)"]
@@ -454,7 +504,13 @@ class Correction:
         """Correction of TQ1_meas − TQ2_meas [N m] (subtract it)."""
         out = np.zeros(len(table))
         for term in self.terms:
-            X, _ = signature_columns(term.effect, table, term.params)
+            X, names = signature_columns(term.effect, table, term.params)
+            if term.column_names and tuple(names) != tuple(term.column_names):
+                raise ValueError(
+                    f"the {term.effect} correction was fitted on columns {list(term.column_names)}, "
+                    f"this table gives {list(names)}"
+                    + (" (it lacks the angle sensitivities: weigh with "
+                       "Weigher.run(..., angle_sensitivities=True))" if not table.sensitivity else ""))
             out += X @ np.asarray(term.coefficients, float)
         return out
 
