@@ -148,7 +148,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     def make_table(path, machine, calibration, payload):
         rec = load_recording(path)
         w = Weigher(machine, calibration)
-        res = w.run(rec)
+        res = w.run(rec, angle_sensitivities=True)
         table = from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
         if payload > 0:  # a test weight: only its lifted phases (the weighing logic's lifts) count
             table.valid &= _lifted(res, w.lm)
@@ -192,7 +192,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.gap == "fake":
         from .gap.harness import benchmark_main
 
-        benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10)
+        benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
+                       twins=not args.no_twins, jobs=args.jobs)
         return 0
     if args.gap == "plant":
         from .gap.harness import plant_benchmark_main
@@ -201,7 +202,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3,
                              pairs=() if args.quick else (("seal_friction", "imu_scale"),
                                                           ("extra_boom_mass", "sensor_time_lag")),
-                             protocol=args.protocol)
+                             protocol=args.protocol, jobs=args.jobs, twins=not args.no_twins)
         return 0
     from .benchmark import run_benchmark
 
@@ -287,6 +288,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--gap", choices=("fake", "plant"), default=None,
                    help="instead: the withheld-effect benchmark of the gap diagnosis (issue #9) on the fake "
                         "plant (a minute) or on the real plant (about a minute per run)")
+    s.add_argument("--jobs", type=int, default=1, help="with --gap: runs in parallel (forked processes)")
+    s.add_argument("--no-twins", action="store_true",
+                   help="with --gap: skip the twin runs without the withheld effect (half the time; no gap "
+                        "shrink, no detectability)")
     s.add_argument("--protocol", choices=("cycles", "sweeps", "both"), default="cycles",
                    help="with --gap plant: the recordings of each run, working cycles or the diagnosis "
                         "protocol (boom sweeps, bucket sweep, drive; 2 min per payload)")

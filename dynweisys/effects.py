@@ -68,6 +68,9 @@ class PlantParameter:
         ``"uniform"`` or ``"loguniform"`` (for quantities spanning decades).
     description : str
         What the value means.
+    severity : {1, -1}
+        Which end of the range makes the effect stronger (``-1``: the low end, e.g. a wider
+        line drops less pressure). A draw "stronger than the default" goes that way.
     """
 
     name: str
@@ -77,6 +80,7 @@ class PlantParameter:
     unit: str
     distribution: str = "uniform"
     description: str = ""
+    severity: int = 1
 
     def __post_init__(self):
         if "." not in self.name:
@@ -85,6 +89,8 @@ class PlantParameter:
             raise ValueError(f"{self.name}: default {self.default} not in [{self.low}, {self.high}]")
         if self.distribution not in _DISTRIBUTIONS:
             raise ValueError(f"{self.name}: unknown distribution {self.distribution!r}")
+        if self.severity not in (1, -1):
+            raise ValueError(f"{self.name}: severity must be 1 or -1, got {self.severity!r}")
         if self.distribution == "loguniform" and self.low <= 0:
             raise ValueError(f"{self.name}: a log-uniform range needs low > 0")
 
@@ -159,8 +165,8 @@ class Effect:
         raise KeyError(f"effect {self.name!r} has no plant parameter {name!r}")
 
 
-def _p(name, default, low, high, unit, description, distribution="uniform") -> PlantParameter:
-    return PlantParameter(name, default, low, high, unit, distribution, description)
+def _p(name, default, low, high, unit, description, distribution="uniform", severity=1) -> PlantParameter:
+    return PlantParameter(name, default, low, high, unit, distribution, description, severity)
 
 
 _DEG = math.pi / 180.0
@@ -229,7 +235,8 @@ _LIST = [
         "1.2.4 (eqs. 1.4, 1.5), 2.5, A.8 (eqs. A.17-A.26)",
         "hydraulics", "line_pressure_drop",
         (_p("line_pressure_drop.sensor_line_length", 1.0, 0.2, 3.0, "m", "sensor → port length l"),
-         _p("line_pressure_drop.sensor_line_diameter", 0.010, 0.008, 0.013, "m", "inner diameter 2r")),
+         _p("line_pressure_drop.sensor_line_diameter", 0.010, 0.008, 0.013, "m", "inner diameter 2r",
+            severity=-1)),
     ),
     Effect(
         "oil_temperature",

@@ -310,6 +310,38 @@ def test_diagnose_main_with_a_table_callable(tmp_path, base):
 
 
 # ------------------------------------------------------------------------------ harness
+def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing():
+    """Twin runs (same seed, no withheld effect) measure what the effect added: on the fake plant
+    exactly the RMS payload contribution it was told to inject (the magnitude draw); a pair adds
+    two such contributions (√2·magnitude for uncorrelated ones, within their correlation). A
+    correctly named effect's held-out correction closes most of that gap (the fake plant's
+    signatures are exact: > 80 %), a result the noise-diluted ``shrink`` understates. Two
+    forked workers give the same runs as one process."""
+    sim, weigh = fake_plant(duration=60.0, n_recordings=3)
+    kw = dict(effects=["extra_boom_mass", "sensor_time_lag"], pairs=[("extra_boom_mass", "sensor_time_lag")],
+              n_null=1, magnitude_range=(8.0, 20.0), seed=4, twins=True, detectable_kg=12.0)
+    res = run_benchmark(sim, weigh, **kw)
+    for r in res.runs:
+        if r.kind == "single":
+            assert r.injected_kg == pytest.approx(r.magnitude, rel=0.02)
+        elif r.kind == "pair":
+            assert r.magnitude < r.injected_kg < 2 * r.magnitude
+        else:
+            assert np.isnan(r.injected_kg)
+        if r.kind == "single" and r.top1:
+            assert r.gap_shrink > 0.8 and r.gap_shrink > r.shrink
+    s = res.summary()
+    assert s["top1"] == 1.0 and s["gap_shrink_min"] > 0.8
+    n_det = sum(r.kind == "single" and r.injected_kg >= 12.0 for r in res.runs)
+    assert s["n_detectable"] == n_det
+    par = run_benchmark(sim, weigh, jobs=2, **kw)
+
+    def key(runs):
+        return [(r.truth, r.selected, None if np.isnan(r.injected_kg) else round(r.injected_kg, 9))
+                for r in runs]
+    assert key(par.runs) == key(res.runs)
+
+
 def test_harness_with_fake_plant():
     sim, weigh = fake_plant(duration=60.0, n_recordings=2)
     res = run_benchmark(sim, weigh, effects=["extra_boom_mass", "inertia_error",
@@ -324,10 +356,11 @@ def test_harness_with_fake_plant():
     assert s["shrink"] > TARGETS["shrink"]
     labels, M = res.confusion()
     assert M.sum() == 5 and M[labels.index("none"), labels.index("none")] == 2
-    # a chain with a gap of its own: the baseline run's correction removes it first
+    # a chain with a gap of its own (a 26.5-ms lag, ≈ 10 kg RMS, the same in every table): the
+    # baseline run's correction removes it first
     def sim_biased(effects, magnitude, seed):
         tb = sim(effects, magnitude, seed)
-        return inject(tb, "sensor_time_lag", [1.0], magnitude_kg=10.0)
+        return inject(tb, "sensor_time_lag", [0.0265])
     few = {"candidates": ["inertia_error", "sensor_time_lag", "extra_boom_mass", "stribeck"]}
     biased = run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4,
                            diagnose_kwargs=few)
@@ -395,23 +428,25 @@ SLOW = pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"),
 
 @pytest.fixture(scope="module")
 def plant_run():
-    """``run(effect) -> Diagnosis`` on the MuJoCo plant with IMU noise: two empty and two
+    """``run(effect) -> (Diagnosis, GroundTruth)`` on the MuJoCo plant with the benchmark's
+    background (IMU noise, seal friction, line drop): two empty and two
     1024-kg working cycles with ``effect`` alone at the top of the registry's range, weighed
     by the nominal Weigher, after the baseline correction of two no-effect runs (own seeds),
     diagnosed at 2 Hz (as :func:`plant_benchmark_main`)."""
-    from dynweisys.gap.harness import plant_simulator, plant_weigher
+    from dynweisys.gap.harness import PLANT_BACKGROUND, plant_simulator, plant_weigher
     from dynweisys.sim.scenarios import working_cycle
 
     def scenarios(seed):
         return [working_cycle(payload_mass=0.0, cycles=2, travel_time=3.0, seed=seed),
                 working_cycle(payload_mass=1024.0, cycles=2, travel_time=3.0, seed=seed + 1)]
-    sim, weigh = plant_simulator(scenarios, background=("imu_noise",)), plant_weigher()
+    sim, weigh = plant_simulator(scenarios, background=PLANT_BACKGROUND), plant_weigher()
     kw = {"lowpass_hz": 2.0}
     base = diagnose([weigh(sim((), 0.0, s)) for s in (501, 502)], 2000.0, **kw).correction
 
     def run(effect):
-        tb = weigh(sim((effect,), 1.0, 7))
-        return diagnose(base.apply(tb) if base.terms else tb, 2000.0, **kw)
+        out = sim((effect,), 1.0, 7)
+        tb = weigh(out)
+        return diagnose(base.apply(tb) if base.terms else tb, 2000.0, **kw), out[0][1]
     return run
 
 
@@ -425,7 +460,7 @@ def _top_of_range(effect):
 def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
     """The IMU bus delay alone is named first and the fitted lag (the coefficient of
     Σ L·dF/dt) is the plant's delay to 20 % (measured: 0.055 s for 0.060 s)."""
-    d = plant_run("sensor_time_lag")
+    d, _ = plant_run("sensor_time_lag")
     assert d.selected and d.selected[0] == "sensor_time_lag", (d.selected, d.top[:3])
     lag = d.magnitudes[0]["coefficients"]["sum L*dF/dt"]
     assert lag == pytest.approx(_top_of_range("sensor_time_lag")["imu_delay"], rel=0.2)
@@ -433,19 +468,40 @@ def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: an 80-kg boom mass at 2.6 m is not "
-                   "named first on the plant; imu_scale (TQ_model, m·D) wins with oil_mass, "
-                   "hose_forces, extra_boom_mass, pressure_sensor_errors, imu_bias in one "
-                   "collinear group (held-out gains 0.92, 0.89, 0.89, 0.88, 0.87)")
+@pytest.mark.xfail(strict=False, reason="issue #9 open: on working cycles an 80-kg boom mass at "
+                   "2.6 m is not named first; the gravity-lever family (imu_scale, oil_mass, "
+                   "hose_forces, pressure_sensor_errors) explains it about as well")
 def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     """An extra boom mass alone is named first, and the fitted gravity-lever coefficients
     give its static moment m·|r| about J1 (K3's origin) to 20 %."""
-    d = plant_run("extra_boom_mass")
+    d, _ = plant_run("extra_boom_mass")
     assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
     p = _top_of_range("extra_boom_mass")
     c = d.magnitudes[0]["coefficients"]
     fitted = float(np.hypot(c["g*cos(phi_g)"], c["g*sin(phi_g)"]))
     assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)
+
+
+@pytest.mark.slow
+@SLOW
+@pytest.mark.xfail(strict=False, reason="issue #9 open: on working cycles the mounting errors "
+                   "at the top of the registry's spread come third (measured: imu_scale, "
+                   "pressure_sensor_errors, imu_misalignment by held-out gain; "
+                   "pressure_sensor_errors selected)")
+def test_plant_imu_misalignment_named_first_and_sized(plant_run):
+    """IMUs mounted off (drawn per sensor at the top of the registry's spread) are named first;
+    the fitted angle errors are the drawn mounting angles about y (20 % of the largest): the
+    frame IMU S2 and the boom IMU S3 move φ_BM (+δ2 − δ3), the boom IMU turns the gravity
+    direction (+δ3), signs as found by re-weighing turned recordings
+    (``test_angle_sensitivities_predict_a_mounting_error``)."""
+    d, truth = plant_run("imu_misalignment")
+    assert d.selected and d.selected[0] == "imu_misalignment", (d.selected, d.top[:3])
+    mis = {k: v["misalignment"][1] for k, v in truth.meta["imu_params"].items()}
+    c = d.magnitudes[0]["coefficients"]
+    fitted = np.array([c["d/dphi_bm"], c["d/dgravity"]])
+    expected = np.array([mis["S2"] - mis["S3"], mis["S3"]])
+    sign = np.sign(fitted @ expected)   # the plant's rotation sense against the test's
+    np.testing.assert_allclose(sign * fitted, expected, atol=0.2 * np.max(np.abs(expected)))
 
 
 def test_plant_benchmark_protocol_is_checked():
@@ -478,3 +534,53 @@ def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_on
     assert _parsimonious(scores, gains) == "imu_scale"  # the one-standard-error rule alone
     transfer = {"imu_scale": 3.5, "extra_boom_mass": 2.85, "stribeck": 1.0}
     assert _parsimonious(scores, gains, transfer) == "extra_boom_mass"  # stribeck is not near the best gain
+
+
+def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them(base):
+    """With the Weigher's angle sensitivities in the table the IMU misalignment signature is one
+    column per angle (∂N/∂θ − m·∂D/∂θ); a correction fitted on those columns refuses a table
+    without them with a clear message instead of a shape error."""
+    from dynweisys.gap.signatures import SENSITIVITY_ANGLES, Correction, CorrectionTerm
+
+    rng = np.random.default_rng(5)
+    sens = {f"{k}_{a}": rng.normal(size=len(base)) for k in ("num", "den") for a in SENSITIVITY_ANGLES}
+    tb = replace(base, sensitivity=sens)
+    X, names = signature_columns("imu_misalignment", tb)
+    assert names == ["d/dphi_bm", "d/dphi_4", "d/dgravity"]
+    np.testing.assert_allclose(X[:, 0], sens["num_phi_bm"] - tb.load * sens["den_phi_bm"])
+    corr = Correction((CorrectionTerm("imu_misalignment", {}, np.array([1e-3, 0.0, -2e-3]), tuple(names)),))
+    np.testing.assert_allclose(corr.torque(tb), 1e-3 * X[:, 0] - 2e-3 * X[:, 2])
+    with pytest.raises(ValueError, match="angle sensitivities"):
+        corr.torque(base)
+
+
+def test_plant_simulator_draws_background_effects_stronger_than_their_default(monkeypatch):
+    """An effect that is also in the background (always on at its default) is withheld as a
+    stronger one: each parameter from its default toward the end that strengthens it (a longer,
+    narrower sensor line; more seal friction); other effects across the registry's range. The
+    background's own switches stay on in every run."""
+    import dynweisys.sim.plant as plant_mod
+    from dynweisys.effects import get_effect
+    from dynweisys.gap.harness import PLANT_BACKGROUND, plant_simulator
+
+    seen = []
+
+    class FakePlant:
+        def __init__(self, effects=None, **kw):
+            seen.append(effects)
+
+        def run(self, sc):
+            return ("recording", "truth")
+    monkeypatch.setattr(plant_mod, "Plant", FakePlant)
+    sim = plant_simulator(lambda seed: object(), background=PLANT_BACKGROUND)
+    for u in (0.0, 0.5, 1.0):
+        sim(("line_pressure_drop",), u, 3)
+        ld = seen[-1].line_pressure_drop
+        p_len = get_effect("line_pressure_drop").parameter("sensor_line_length")
+        p_dia = get_effect("line_pressure_drop").parameter("sensor_line_diameter")
+        assert ld.sensor_line_length == pytest.approx(p_len.default + u * (p_len.high - p_len.default))
+        assert ld.sensor_line_diameter == pytest.approx(p_dia.default + u * (p_dia.low - p_dia.default))
+        assert seen[-1].seal_friction.enabled and seen[-1].imu_noise.enabled
+        sim(("extra_boom_mass",), u, 3)
+        mass = get_effect("extra_boom_mass").parameter("mass")
+        assert seen[-1].extra_boom_mass.mass == pytest.approx(mass.low + u * (mass.high - mass.low))

@@ -20,6 +20,15 @@ beyond the known payload.
 Targets (:data:`TARGETS`): top-1 identification ≥ 90 %, held-out shrink ≥ 50 %, both effects of a
 pair among the first two selected ≥ 80 %, no-effect runs blamed on nothing ≥ 90 %.
 
+*Twin runs* (``twins=True``) simulate every run a second time with the same seed and no withheld
+effect: the same machine, operator and noise. Their difference is exactly what the withheld
+effect added to the payload error (:attr:`BenchmarkRun.injected_kg`), and the held-out corrected
+error against the twin's is what the diagnosis's correction left of it
+(:attr:`BenchmarkRun.gap_shrink`: the shrink of *the gap*, which the plain ``shrink`` — of the whole
+held-out error, noise included — understates). A realistic magnitude may add less than any
+diagnosis can see in the noise; ``top1_detectable`` scores the runs whose effect added at least
+``detectable_kg``.
+
 Examples
 --------
 >>> res = run_benchmark(*fake_plant(duration=60.0, n_recordings=3),
@@ -41,6 +50,7 @@ from .residuals import GRAVITY, ResidualTable
 from .signatures import SIGNATURES, signature_columns
 
 __all__ = [
+    "PLANT_BACKGROUND",
     "TARGETS",
     "synthetic_table",
     "inject",
@@ -53,6 +63,10 @@ __all__ = [
     "benchmark_main",
     "plant_benchmark_main",
 ]
+
+#: Effects on in every plant benchmark run at their defaults (:func:`plant_benchmark_main`): IMU
+#: noise, and the seal friction and sensor-line drop every real machine has.
+PLANT_BACKGROUND = ("imu_noise", "seal_friction", "line_pressure_drop")
 
 #: Benchmark targets (fractions).
 TARGETS = {"top1": 0.90, "shrink": 0.50, "pairs_top2": 0.80, "null_clean": 0.90}
@@ -252,7 +266,10 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
     """``simulate(effects, magnitude, seed)`` running the plant (:mod:`dynweisys.sim`).
 
     ``magnitude`` in [0, 1] places every parameter of the switched-on effects in the
-    registry's range (log-uniform parameters on a log scale). Returns ``(Recording,
+    registry's range (log-uniform parameters on a log scale). An effect that is also in
+    ``background`` (always on at its default) is withheld as a *stronger* one: each parameter
+    goes from its default toward its stronger end (:attr:`~dynweisys.effects.PlantParameter.severity`),
+    so that the draw never lands on the background's own value. Returns ``(Recording,
     GroundTruth)``; the ``weigh`` callable given to :func:`run_benchmark` must build the
     residual table with only the known payload from it.
 
@@ -269,7 +286,9 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
         "withheld" misalignment differed between the empty and the loaded recording).
     background : sequence of str
         Effects always on at their default magnitudes (e.g. ``("imu_noise",)``: realistic
-        sensor noise under every run); they are not candidates the run is scored on.
+        sensor noise under every run; ``"seal_friction"``: a real machine always has it, and the
+        Stribeck hump and the asymmetric rod seal act only on top of it); the baseline runs see
+        them too, so a run is scored on what it adds.
     **plant_kwargs
         Passed to :class:`dynweisys.sim.plant.Plant`.
     """
@@ -284,11 +303,13 @@ def plant_simulator(scenario_factory: Callable | None = None, background: Sequen
         for name in effects:
             vals = {}
             for p in get_effect(name).parameters:
+                lo, hi = p.low, p.high
+                if name in background:   # stronger than the background's default
+                    lo, hi = p.default, (p.high if p.severity > 0 else p.low)
                 if p.distribution == "loguniform":
-                    vals[p.field] = float(np.exp(np.log(p.low) + u * (np.log(p.high)
-                                                                     - np.log(p.low))))
+                    vals[p.field] = float(np.exp(np.log(lo) + u * (np.log(hi) - np.log(lo))))
                 else:
-                    vals[p.field] = p.low + u * (p.high - p.low)
+                    vals[p.field] = lo + u * (hi - lo)
             pe = pe.enable(**{name: vals})
         scs = (scenario_factory(seed) if scenario_factory is not None
                else scenarios.working_cycle(seed=seed))
@@ -323,7 +344,7 @@ def plant_weigher(weigher=None) -> Callable:
         if w is None:
             from dynweisys.weigher import Weigher
             w = Weigher()
-        res = w.run(rec)
+        res = w.run(rec, angle_sensitivities=True)
         m = np.asarray(truth.channels["payload_mass"], float)
         sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
         known = np.where(m == 0, 0.0, np.where(sup > 0.5, m, np.nan))
@@ -348,6 +369,13 @@ class BenchmarkRun:
     shrink : float
         1 − RMS_after / RMS_before of the held-out payload error.
     seconds : float
+    injected_kg : float
+        With twin runs: RMS of the payload error the withheld effect(s) added, against the same
+        machine, seed and noise with no withheld effect (low-passed as the diagnosis sees it)
+        [kg]; NaN without twins. The harness may know it; the diagnosis never does.
+    gap_kg_after : float
+        With twin runs: the same RMS after the diagnosis's corrections, held out (its
+        out-of-fold prediction subtracted) [kg].
     """
 
     kind: str
@@ -358,6 +386,17 @@ class BenchmarkRun:
     groups: list
     shrink: float
     seconds: float
+    injected_kg: float = float("nan")
+    gap_kg_after: float = float("nan")
+
+    @property
+    def gap_shrink(self) -> float:
+        """1 − gap after / gap before: how much of the gap the withheld effect opened the
+        held-out correction closes (NaN without twins). Unlike :attr:`shrink` the noise, the
+        same in both twins, does not dilute it."""
+        if not (np.isfinite(self.injected_kg) and self.injected_kg > 0):
+            return float("nan")
+        return 1.0 - self.gap_kg_after / self.injected_kg
 
     @property
     def top1(self) -> bool:
@@ -390,17 +429,34 @@ class BenchmarkResult:
     runs: list = field(default_factory=list)
     names: list = field(default_factory=list)
     baseline: list = field(default_factory=list)
+    detectable_kg: float = 10.0
+
+    def detectable(self, run: BenchmarkRun) -> bool:
+        """The withheld effect added at least :attr:`detectable_kg` RMS to the payload error
+        (twin runs only; without twins every run counts)."""
+        return not np.isfinite(run.injected_kg) or run.injected_kg >= self.detectable_kg
 
     def summary(self) -> dict[str, float]:
         """Fractions: ``top1``, ``top1_group``, ``shrink`` (median), ``pairs_top2``,
-        ``null_clean`` (NaN where no run of that kind)."""
-        def frac(kind, attr):
-            rs = [getattr(r, attr) for r in self.runs if r.kind == kind]
+        ``null_clean`` (NaN where no run of that kind); with twin runs also ``gap_shrink``
+        (median :attr:`BenchmarkRun.gap_shrink` of the single runs named first) and its
+        minimum ``gap_shrink_min``, and ``top1_detectable`` over the single runs whose effect
+        added ≥ ``detectable_kg``, their count ``n_detectable``."""
+        def frac(kind, attr, runs=None):
+            rs = [getattr(r, attr) for r in (self.runs if runs is None else runs) if r.kind == kind]
             return float(np.mean(rs)) if rs else np.nan
         sh = [r.shrink for r in self.runs if r.kind == "single"]
-        return {"top1": frac("single", "top1"), "top1_group": frac("single", "top1_group"),
-                "shrink": float(np.median(sh)) if sh else np.nan,
-                "pairs_top2": frac("pair", "pair_top2"), "null_clean": frac("none", "clean")}
+        out = {"top1": frac("single", "top1"), "top1_group": frac("single", "top1_group"),
+               "shrink": float(np.median(sh)) if sh else np.nan,
+               "pairs_top2": frac("pair", "pair_top2"), "null_clean": frac("none", "clean")}
+        if any(np.isfinite(r.injected_kg) for r in self.runs):
+            named = [r.gap_shrink for r in self.runs if r.kind == "single" and r.top1]
+            out["gap_shrink"] = float(np.median(named)) if named else np.nan
+            out["gap_shrink_min"] = float(np.min(named)) if named else np.nan
+            det = [r for r in self.runs if r.kind == "single" and self.detectable(r)]
+            out["top1_detectable"] = frac("single", "top1", det)
+            out["n_detectable"] = float(len(det))
+        return out
 
     def confusion(self) -> tuple[list[str], np.ndarray]:
         """Confusion matrix of single and no-effect runs: truth (rows) × first selected
@@ -421,11 +477,60 @@ class BenchmarkResult:
         return labels, M
 
 
+_POOL_TASK: Callable | None = None
+
+
+def _pool_task(i):
+    return _POOL_TASK(i)
+
+
+def _map(fn: Callable, n: int, jobs: int) -> list:
+    """``[fn(i) for i in range(n)]``, in ``jobs`` forked processes when > 1 (the callables are
+    closures: a forked worker inherits them; results come back pickled)."""
+    global _POOL_TASK
+    if jobs <= 1 or n <= 1:
+        return [fn(i) for i in range(n)]
+    import multiprocessing as mp
+
+    _POOL_TASK = fn
+    try:
+        with mp.get_context("fork").Pool(min(jobs, n)) as pool:
+            return pool.map(_pool_task, range(n), chunksize=1)
+    finally:
+        _POOL_TASK = None
+
+
+def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
+              lowpass_hz: float | None) -> tuple[float, float]:
+    """RMS of the payload error a withheld effect added, before and after the diagnosis's
+    held-out correction [kg]: ``d``'s fitted and corrected error (low-passed as it fitted it)
+    against its twin's (same seed, no withheld effect), over ``d``'s usable samples (NaN if the
+    tables do not line up)."""
+    from .diagnose import _lowpass_masked
+    from .residuals import stage_residuals
+
+    b = ResidualTable.concat(list(twin)) if isinstance(twin, list | tuple) else twin
+    rows = np.asarray(d.settings["usable_index"], int)
+    if len(b) != len(d.series["e_fit"]) or rows.size == 0:
+        return float("nan"), float("nan")
+    mask = np.zeros(len(b), bool)
+    mask[rows] = True
+    eb = stage_residuals(b)["e"]
+    ok = mask & np.isfinite(eb)
+    if lowpass_hz is not None:
+        eb = _lowpass_masked(b, np.where(ok, eb, 0.0), ok, lowpass_hz)
+    sel = rows[ok[rows]]
+    before = d.series["e_fit"][sel] - eb[sel]
+    after = d.series["e_corrected"][sel] - eb[sel]
+    return float(np.sqrt(np.mean(before ** 2))), float(np.sqrt(np.mean(after ** 2)))
+
+
 def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
                   runs_per_effect: int = 1, pairs: Sequence[tuple[str, str]] = (),
                   n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
                   capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None,
-                  baseline_runs: int = 0) -> BenchmarkResult:
+                  baseline_runs: int = 0, twins: bool = False, detectable_kg: float = 10.0,
+                  jobs: int = 1) -> BenchmarkResult:
     """Withheld-effect benchmark of the diagnosis.
 
     Parameters
@@ -454,6 +559,16 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         has a gap of its own even with every effect off (e.g. a lag of the position observer),
         which a real machine's calibration would have removed. The withheld effect is then
         what is left on top.
+    twins : bool
+        Also simulate every single and pair run with no withheld effect (same seed: the same
+        machine, noise and operator) and record the payload error the effect added
+        (:attr:`BenchmarkRun.injected_kg`): a realistic magnitude may move the payload by less
+        than the noise lets any diagnosis see.
+    detectable_kg : float
+        Injected RMS [kg] from which a run counts as detectable (summary
+        ``top1_detectable``).
+    jobs : int
+        Runs simulated and diagnosed in parallel (forked processes).
 
     Returns
     -------
@@ -462,32 +577,39 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     """
     names = list(effects) if effects is not None else list(SIGNATURES)
     rng = np.random.default_rng(seed)
-    jobs = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
-    jobs += [("pair", tuple(p)) for p in pairs]
-    jobs += [("none", ())] * n_null
-    res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}))
+    jobs_ = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
+    jobs_ += [("pair", tuple(p)) for p in pairs]
+    jobs_ += [("none", ())] * n_null
+    draws = [(float(rng.uniform(*magnitude_range)), int(rng.integers(1 << 31))) for _ in jobs_]
+    res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}),
+                          detectable_kg=detectable_kg)
+    dkw = dict(diagnose_kwargs or {})
     base_corr = None
     if baseline_runs > 0:
-        bt = [weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i))
-              for i in range(baseline_runs)]
-        d0 = diagnose(bt, capacity, seed=seed, **(diagnose_kwargs or {}))
+        bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
+                  baseline_runs, jobs)
+        d0 = diagnose(bt, capacity, seed=seed, **dkw)
         base_corr = d0.correction
         res.baseline = list(d0.selected)
-    for kind, truth in jobs:
-        mag = float(rng.uniform(*magnitude_range))
-        s = int(rng.integers(1 << 31))
+
+    def one(i):
+        (kind, truth), (mag, s) = jobs_[i], draws[i]
         t0 = _time.perf_counter()
-        rec = simulate(truth, mag, s)
-        tb = weigh(rec)
+        tables = [weigh(simulate(truth, mag, s))]
+        if twins and truth:
+            tables.append(weigh(simulate((), mag, s)))
         if base_corr is not None and base_corr.terms:
-            tb = ([base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
-                  else base_corr.apply(tb))
-        d: Diagnosis = diagnose(tb, capacity, seed=s % 1000, **(diagnose_kwargs or {}))
+            tables = [[base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
+                      else base_corr.apply(tb) for tb in tables]
+        d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, **dkw)
         last = d.shrink[-1]
         shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
-        res.runs.append(BenchmarkRun(kind, truth, mag, list(d.selected), d.top,
-                                     [list(g) for g in d.collinear_groups], float(shrink),
-                                     _time.perf_counter() - t0))
+        gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz")) if len(tables) > 1
+               else (float("nan"), float("nan")))
+        return BenchmarkRun(kind, truth, mag, list(d.selected), d.top,
+                            [list(g) for g in d.collinear_groups], float(shrink),
+                            _time.perf_counter() - t0, *gap)
+    res.runs = _map(one, len(jobs_), jobs)
     return res
 
 
@@ -516,6 +638,20 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
         v = s[k]
         print_fn(f"{k:<12} {v:7.2f} {target:7.2f}  {'yes' if v >= target else 'NO'}")
     print_fn(f"{'top1_group':<12} {s['top1_group']:7.2f}   (truth indistinguishable from top-1)")
+    if "top1_detectable" in s:
+        print_fn(f"{'gap_shrink':<12} {s['gap_shrink']:7.2f} {TARGETS['shrink']:7.2f}  "
+                 f"{'yes' if s['gap_shrink_min'] >= TARGETS['shrink'] else 'NO'}  (median over the runs "
+                 f"named first, min {s['gap_shrink_min']:.2f}: share of the gap the effect added that "
+                 "the held-out correction closes)")
+        print_fn(f"{'top1_detect':<12} {s['top1_detectable']:7.2f} {TARGETS['top1']:7.2f}  "
+                 f"{'yes' if s['top1_detectable'] >= TARGETS['top1'] else 'NO'}  (the "
+                 f"{s['n_detectable']:.0f} single runs whose effect added ≥ {res.detectable_kg:g} kg RMS)")
+    print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and left after "
+             "the held-out correction [kg]):")
+    for r in res.runs:
+        print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
+                 f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
+                 f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}")
     labels, M = res.confusion()
     print_fn("confusion (rows truth, columns first selected; nonzero cells):")
     for i, a in enumerate(labels):
@@ -528,20 +664,32 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
                          pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
                          baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
-                         protocol: str = "cycles", print_fn: Callable = print) -> dict[str, float]:
+                         protocol: str = "cycles",
+                         background: Sequence[str] = PLANT_BACKGROUND,
+                         twins: bool = True, jobs: int = 1, print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
     Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
     loader with IMU noise always on and the withheld effect(s) at a magnitude drawn in the
     registry's range (0.3…1 of the way from its low to its high end), weighs them with the
     nominal Weigher, and diagnoses them after the baseline correction of ``baseline_runs``
-    no-effect runs. Two cycles each give ≈ 12 blocks of 10 s: the sign-flip test over B blocks
-    cannot go below p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
+    no-effect runs. Two cycles each give ≈ 14 blocks of 5 s per recording: the sign-flip test
+    over B blocks cannot go below p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
 
     ``lowpass_hz`` (default 2 Hz) is passed to :func:`~dynweisys.gap.diagnose.diagnose`: the
     plant's IMU noise, differentiated into angular accelerations, puts a broadband floor of
     ≈ 60 kg RMS on the instantaneous payload error, of which ≈ 17 kg remain below 1–2 Hz,
     where the effects live (measured on no-effect runs after the baseline correction).
+
+    ``background``: effects on in every run (and in the baseline runs) at their defaults: the
+    IMU noise, and the seal friction and sensor-line drop every real machine has (the Stribeck
+    hump and the asymmetric rod seal act only on top of the seal friction; an oil temperature
+    off the reference shows through the line drop). Withheld effects from this list are drawn
+    stronger than their default (:func:`plant_simulator`).
+
+    ``twins`` (default on) simulates each run a second time without the withheld effect and
+    reports what the effect added to the payload error, and the scores over the runs where
+    that is at least 10 kg RMS; ``jobs`` runs that many simulations in parallel.
 
     ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
     ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
@@ -566,10 +714,10 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
                     diagnosis_protocol(payload_mass=1024.0, seed=seed + k + 1)]
         return out
 
-    simulate = plant_simulator(scenarios, background=("imu_noise",))
+    simulate = plant_simulator(scenarios, background=tuple(background))
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
                           pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
-                          baseline_runs=baseline_runs, print_fn=print_fn,
+                          baseline_runs=baseline_runs, print_fn=print_fn, twins=twins, jobs=jobs,
                           diagnose_kwargs={"lowpass_hz": lowpass_hz})
 
 
