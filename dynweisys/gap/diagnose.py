@@ -36,8 +36,13 @@ independent, so the effective sample size is the number B of blocks, not of samp
 one-sided p-value is a sign-flip randomisation test of mean(g_b) > 0 over the B block gains
 (a t-test was too conservative with gains that differ between recordings of different
 payloads). A candidate is significant if p < ``alpha`` / (number of candidates) (Bonferroni)
-and its EV gain ≥ ``min_gain``. The smallest p is 2^−B, so B should be ≳ 12 (two minutes of
-data at ``block_s`` = 10 s).
+and its EV gain ≥ ``min_gain``. The smallest p is 2^−B, so B should be ≳ 12 (a minute of
+data at the default ``block_s`` = 5 s). On the plant's working cycles (the 18 single-effect
+runs of the plant benchmark) the true effect alone reached significance in 5 runs with 5-s
+blocks and in 3 with 10-s blocks; the three no-effect runs were clean with both.
+
+Weighted least squares (``weight_recordings``): each recording weighs 1/σ² of its own
+white-noise floor; the payload error's noise grows with the load.
 
 Two candidates A, B cannot be told apart when B's columns reproduce A's fitted contribution:
 ``R²(Â | span X_B) ≥ indistinguishable_r2`` (default 0.9) on the table. The report also
@@ -845,7 +850,9 @@ class Diagnosis:
     shrink : list of dict
         Held-out payload errors before/after per effect alone and cumulatively.
     series : dict
-        ``time``, ``recording_id``, ``e``, ``e_corrected`` (held-out), ``usable`` for the plots.
+        ``time``, ``recording_id``, ``e``, ``e_fit`` (the error as fitted: low-passed if
+        ``lowpass_hz``), ``e_corrected`` (``e_fit`` minus the held-out prediction of the
+        selected corrections), ``usable`` for the plots.
     settings : dict
     """
 
@@ -888,12 +895,12 @@ def _white_noise_var(e: np.ndarray, ok: np.ndarray, rid: np.ndarray) -> float:
 
 def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 2000.0, *,
              candidates: Mapping[str, Signature] | Iterable[str] | None = None,
-             block_s: float = 10.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
+             block_s: float = 5.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
              min_gain: float = 0.01, max_effects: int = 3, indistinguishable_r2: float = 0.9,
              unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
              outlier_mad: float | None = None, lowpass_hz: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
-             payload_transfer: bool = True) -> Diagnosis:
+             payload_transfer: bool = True, weight_recordings: bool = True) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -932,6 +939,15 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         refers to the low-passed error.
     cycle_s : float
         Longest working cycle for the per-cycle median [s].
+    weight_recordings : bool
+        Weighted least squares: each recording's samples weigh 1/σ² of its own white-noise floor
+        (first differences of its payload error, :func:`_white_noise_var`; the fits, gains and
+        tests then run on the whitened error, the shrink table stays in kilograms). The payload
+        error's noise grows with the load (IMU noise in D and N: ≈ 10 kg empty against ≈ 40 kg
+        with 1024 kg on the plant's working cycles), so an unweighted fit lets the loaded
+        recordings' noise drown effects that the empty ones show clearly. The weight is one
+        number per recording from its sample-to-sample differences (white noise, not the slow
+        shapes the candidates fit); no fit sees a held-out sample's value.
     payload_transfer : bool
         Tell candidates that fit about equally well apart by whether a fit on one known payload
         predicts the others (:func:`_parsimonious`); only with two or more payload levels.
@@ -975,6 +991,17 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     y = e_all[rows]
     if lowpass_hz is not None:
         y = _lowpass_masked(table, e_all, usable, lowpass_hz)[rows]
+    sw = np.ones(y.size)          # √weights per usable sample
+    if weight_recordings:
+        rid_rows = table.recording_id[rows]
+        for r in np.unique(rid_rows):
+            sel = table.recording_id == r
+            v = _white_noise_var(e_all[sel], usable[sel], table.recording_id[sel])
+            if v > 0:
+                sw[rid_rows == r] = 1.0 / np.sqrt(v)
+        sw /= np.sqrt(np.mean(sw ** 2))
+    y_kg = y
+    y = y * sw
     ss0 = float(np.sum(y ** 2))
     folds_full = block_folds(table, usable, block_s=block_s, n_folds=n_folds, guard_s=guard_s,
                              seed=seed)
@@ -984,6 +1011,9 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     blocks = block_ids(table, block_s)[rows]
     designs = _designs(table, rows, cands,
                        None if lowpass_hz is None else (usable, lowpass_hz))
+    for lst in designs.values():
+        for d in lst:
+            d.X = d.X * sw[:, None]
     cycles = cycle_ids(table, usable, cycle_s)[rows]
     levels = np.round(np.asarray(table.payload_true, float)[rows], 0)  # the known test weights
 
@@ -1049,7 +1079,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         for nm, b in zip(d.names, b_sel, strict=True):
             coef[names_full.index(nm)] = b
         terms.append(CorrectionTerm(d.name, d.params, coef, tuple(names_full)))
-        contrib = d.X @ b_sel
+        contrib = d.X @ b_sel / sw
         magnitudes.append({"effect": d.name, "params": d.params,
                            "coefficients": dict(zip(names_full, coef.tolist(), strict=True)),
                            "rms_kg": float(np.sqrt(np.mean(contrib ** 2))),
@@ -1084,8 +1114,9 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     noise_var = _white_noise_var(e_all, ok_all, table.recording_id)
     if lowpass_hz is not None:   # the part of white noise that passes the filter
         noise_var *= min(1.0, 2.0 * lowpass_hz / _sample_rate(table))
-    remaining = float(np.mean((y - pred_sel) ** 2)) if y.size else 0.0
-    ms0 = ss0 / y.size if y.size else 0.0
+    pred_kg = pred_sel / sw
+    remaining = float(np.mean((y_kg - pred_kg) ** 2)) if y.size else 0.0
+    ms0 = float(np.mean(y_kg ** 2)) if y.size else 0.0
     unexpl = remaining / ms0 if ms0 > 0 else 0.0
     struct = max(0.0, remaining - noise_var) / ms0 if ms0 > 0 else 0.0
     messages = []
@@ -1121,12 +1152,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                             f"{r['rho_0']:.2f} at 0): time misalignment?")
 
     # -- shrink ----------------------------------------------------------------------------
-    before = error_metrics(y, cycles, capacity)
+    before = error_metrics(y_kg, cycles, capacity)
     shrink = [{"step": "before", "effect": "-", "mode": "none", **before,
                "closed_kg": 0.0, "closed_pct": 0.0}]
 
     def row(label, mode, pred):
-        m = error_metrics(y - pred, cycles, capacity)
+        m = error_metrics(y_kg - pred / sw, cycles, capacity)
         return {"step": label, "effect": label, "mode": mode, **m,
                 "closed_kg": before["rms_kg"] - m["rms_kg"],
                 "closed_pct": 100 * (1 - m["rms_kg"] / before["rms_kg"])
@@ -1138,7 +1169,9 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         shrink[-1]["effect"] = name
 
     e_corr = np.full(len(table), np.nan)
-    e_corr[rows] = y - pred_sel
+    e_corr[rows] = y_kg - pred_kg
+    e_fit = np.full(len(table), np.nan)
+    e_fit[rows] = y_kg
     stages = {k: float(np.sqrt(np.nanmean(v[usable] ** 2))) if np.isfinite(v[usable]).any()
               else np.nan for k, v in st.items() if k in ("r_j1", "r_j2", "r_diff", "e",
                                                            "payload_error")}
@@ -1152,7 +1185,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
         messages=messages, shrink=shrink,
         series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
-                "e_corrected": e_corr, "usable": where_mask,
+                "e_fit": e_fit, "e_corrected": e_corr, "usable": where_mask,
                 "recording_names": table.recording_names},
         settings={"block_s": block_s, "n_folds": n_folds, "guard_s": guard_s, "alpha": alpha,
                   "min_gain": min_gain, "max_effects": max_effects, "seed": seed,
@@ -1160,5 +1193,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                   "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
                   "outlier_mad": outlier_mad, "n_outliers": int(outliers.sum()),
                   "lowpass_hz": lowpass_hz, "payload_transfer": payload_transfer,
+                  "weight_recordings": weight_recordings,
                   "folds": folds},
     )
