@@ -287,7 +287,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, default=0)
     s.add_argument("--gap", choices=("fake", "plant"), default=None,
                    help="instead: the withheld-effect benchmark of the gap diagnosis (issue #9) on the fake "
-                        "plant (a minute) or on the real plant (about a minute per run)")
+                        "plant (a minute) or on the real plant (about two minutes per run with its twin)")
     s.add_argument("--jobs", type=int, default=1, help="with --gap: runs in parallel (forked processes)")
     s.add_argument("--no-twins", action="store_true",
                    help="with --gap: skip the twin runs without the withheld effect (half the time; no gap "
