@@ -26,8 +26,11 @@ seal_friction             per fn: th(v)·F_p·L, th(v)·F_r·L, th(v)·L (eq. 4.
 stribeck                  per fn: th(v)·exp(−(v/v_s)²)·L, v_s in a grid
 asymmetric_rod_seal       per fn: [v>0]·th(v)·F_r·L (rod seal stronger in one direction)
 line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A.19–A.26)
-imu_bias                  1 (boom-frame offset torque), m (offset of the denominator)
-imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error)
+imu_bias                  per angle θ: cos θ_s·(∂N/∂θ − m·∂D/∂θ), sin θ_s·(…) with θ_s the pitch of
+                          the IMU behind it (an accelerometer offset turns its inclination by
+                          ≈ b/g, depending on the pitch); without sensitivities 1, m
+imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error); with
+                          sensitivities also sin 2θ_s·(∂N/∂θ − m·∂D/∂θ) per angle (x/z scales)
 imu_misalignment          per angle θ ∈ (φ_BM, φ_4, gravity direction): ∂N/∂θ − m·∂D/∂θ from the
                           estimator's model (:attr:`ResidualTable.sensitivity`); without
                           them the quadrature of the model torque, m·(quadrature of D)
