@@ -577,10 +577,10 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     """
     names = list(effects) if effects is not None else list(SIGNATURES)
     rng = np.random.default_rng(seed)
-    jobs_ = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
-    jobs_ += [("pair", tuple(p)) for p in pairs]
-    jobs_ += [("none", ())] * n_null
-    draws = [(float(rng.uniform(*magnitude_range)), int(rng.integers(1 << 31))) for _ in jobs_]
+    tasks = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
+    tasks += [("pair", tuple(p)) for p in pairs]
+    tasks += [("none", ())] * n_null
+    draws = [(float(rng.uniform(*magnitude_range)), int(rng.integers(1 << 31))) for _ in tasks]
     res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}),
                           detectable_kg=detectable_kg)
     dkw = dict(diagnose_kwargs or {})
@@ -593,7 +593,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         res.baseline = list(d0.selected)
 
     def one(i):
-        (kind, truth), (mag, s) = jobs_[i], draws[i]
+        (kind, truth), (mag, s) = tasks[i], draws[i]
         t0 = _time.perf_counter()
         tables = [weigh(simulate(truth, mag, s))]
         if twins and truth:
@@ -609,7 +609,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         return BenchmarkRun(kind, truth, mag, list(d.selected), d.top,
                             [list(g) for g in d.collinear_groups], float(shrink),
                             _time.perf_counter() - t0, *gap)
-    res.runs = _map(one, len(jobs_), jobs)
+    res.runs = _map(one, len(tasks), jobs)
     return res
 
 
