@@ -486,8 +486,8 @@ def stage_residuals(table: ResidualTable) -> dict[str, np.ndarray]:
             "payload_error": table.payload_est - m}
 
 
-def from_weigh_result(result, payload, recording=None, *, recording_name: str | None = None,
-                      sensitivities: Mapping[str, np.ndarray] | None = None) -> ResidualTable:
+def from_weigh_result(result, payload, recording=None, *, recording_name: str | None = None
+                      ) -> ResidualTable:
     """Residual table from a :class:`dynweisys.weigher.WeighResult` (duck-typed).
 
     Parameters
@@ -501,10 +501,6 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
     recording : Recording, optional
         The weighed recording: its pressures ``p_<fn>_<a|b>`` and IMU channels are copied.
     recording_name : str, optional
-    sensitivities : mapping, optional
-        :meth:`dynweisys.weigher.Weigher.angle_sensitivities` of the same recording (stored as
-        :attr:`ResidualTable.sensitivity`; the IMU signatures use them). A result of
-        ``Weigher.run(..., angle_sensitivities=True)`` carries them already.
 
     Returns
     -------
@@ -515,7 +511,9 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
         ``tq2_model = 0``, so ``r_diff``, ``e`` and every signature are right, while the
         per-joint residuals are not. Seal loads, levers and raw cylinder forces are the static
         model's (``seal_piston_<fn>``, ``seal_rod_<fn>``, ``lever_j1_<fn>``, ``lever_j2_<fn>``,
-        ``f_raw_<fn>`` → :attr:`ResidualTable.force`); for an
+        ``f_raw_<fn>`` → :attr:`ResidualTable.force`); the ``sens_*`` signals of
+        ``Weigher.run(..., angle_sensitivities=True)`` → :attr:`ResidualTable.sensitivity` (the IMU
+        signatures use them); for an
         older result without them the seal loads come from the recording's pressures with
         :data:`NOMINAL_SEAL_AREA` (|p_a − p_b|·A, p_b·A; the fitted coefficients absorb the
         true areas) and force-level columns enter with a constant lever. Rates and
@@ -554,8 +552,6 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
                 # eq. 4.7/4.8 with a nominal seal area: the coefficients absorb the true area
                 d[f"seal_piston_{fn}"] = np.nan_to_num(np.abs(pa - pb)) * NOMINAL_SEAL_AREA
                 d[f"seal_rod_{fn}"] = np.nan_to_num(pb) * NOMINAL_SEAL_AREA
-    for k, v in (sensitivities or {}).items():
-        d["sens_" + k] = np.nan_to_num(np.asarray(v, float))
     for k in ("phi_bm", "phi_4"):
         d[k] = _filled_nan(np.asarray(d[k], float))
     valid = np.asarray(result.valid, bool) & np.isfinite(np.asarray(result.mass, float))
