@@ -181,6 +181,19 @@ def _line_pressure_drop(table):
     return _stack(cols, names, len(table))
 
 
+#: Angles of :attr:`ResidualTable.sensitivity` (Weigher.angle_sensitivities).
+SENSITIVITY_ANGLES = ("phi_bm", "phi_4", "gravity")
+
+
+def _angle_columns(table: ResidualTable) -> list[np.ndarray] | None:
+    """δ-columns ∂N/∂θ − m·∂D/∂θ per angle θ the IMUs give (None without sensitivities)."""
+    sens = table.sensitivity
+    if not all(f"num_{a}" in sens and f"den_{a}" in sens for a in SENSITIVITY_ANGLES):
+        return None
+    m = table.load
+    return [np.nan_to_num(sens[f"num_{a}"] - m * sens[f"den_{a}"]) for a in SENSITIVITY_ANGLES]
+
+
 def _sensor_pitch(table: ResidualTable) -> dict[str, np.ndarray]:
     """Pitch against gravity of the IMU behind each sensitivity angle: the boom IMU for φ_BM and
     for the gravity direction (the base motion comes from the boom IMU, 4.5.2.4), the tool
@@ -227,19 +240,6 @@ def _quadrature(table: ResidualTable, c: np.ndarray) -> np.ndarray:
     A = np.column_stack([np.cos(ph[ok]), np.sin(ph[ok])])
     (a, b), *_ = np.linalg.lstsq(A, c[ok], rcond=None)
     return -a * np.sin(ph) + b * np.cos(ph)
-
-
-#: Angles of :attr:`ResidualTable.sensitivity` (Weigher.angle_sensitivities).
-SENSITIVITY_ANGLES = ("phi_bm", "phi_4", "gravity")
-
-
-def _angle_columns(table: ResidualTable) -> list[np.ndarray] | None:
-    """δ-columns ∂N/∂θ − m·∂D/∂θ per angle θ the IMUs give (None without sensitivities)."""
-    sens = table.sensitivity
-    if not all(f"num_{a}" in sens and f"den_{a}" in sens for a in SENSITIVITY_ANGLES):
-        return None
-    m = table.load
-    return [np.nan_to_num(sens[f"num_{a}"] - m * sens[f"den_{a}"]) for a in SENSITIVITY_ANGLES]
 
 
 def _imu_misalignment(table):
