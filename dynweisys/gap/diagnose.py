@@ -1050,7 +1050,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         if payload_transfer and np.unique(levels).size > 1:
             Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
 
-            def transfer(name, Xf=Xf):
+            def transfer(name, Xf=Xf, preds=preds):
                 return _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
         top = _parsimonious(scores, {k: v[2] for k, v in preds.items()}, transfer)
         pred_sel, best, _ = preds[top]
