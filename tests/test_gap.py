@@ -536,6 +536,67 @@ def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_on
     assert _parsimonious(scores, gains, transfer) == "extra_boom_mass"  # stribeck is not near the best gain
 
 
+def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added():
+    """After a first effect, a candidate that fits the time blocks only by trading its
+    payload-proportional columns against each other (a fit on one payload level mispredicts the
+    other) is not selected, although it is significant: an effect is a physical constant, the
+    same with and without a test weight (:attr:`CandidateScore.transfers`). Without the test it
+    is added second."""
+    from dynweisys.gap.signatures import Signature
+
+    tb = synthetic_table(seed=4, n_recordings=4, duration=60.0, payloads=(0.0, 1024.0))
+    pg = tb.phi_bm + tb.tilt
+    shape = (tb.phi_bm - tb.phi_bm.mean()) ** 2           # a payload-independent left-over
+    y_extra = 300.0 * np.cos(pg) + 120.0 * np.sin(pg) + 2000.0 * shape   # [N m]
+    tb = replace(tb, tq1_meas=tb.tq1_meas + y_extra)
+    m = tb.load
+
+    def mass(table):
+        return np.column_stack([np.cos(pg), np.sin(pg)]), ["cos", "sin"]
+
+    def mixed(table):   # the left-over only as a difference of payload-scaled columns
+        return (np.column_stack([shape * (1.0 + m / 300.0), m / 1024.0 * shape]),
+                ["shape*(1+m/300)", "m*shape"])
+
+    cands = {"mass": Signature("mass", mass), "mixed": Signature("mixed", mixed)}
+    d = diagnose(tb, 2000.0, candidates=cands)
+    assert d.selected == ["mass"]
+    step2 = {c.effect: c for c in d.steps[1]}
+    assert step2["mixed"].significant and not step2["mixed"].transfers
+    assert "mixed" in diagnose(tb, 2000.0, candidates=cands, payload_transfer=False).selected
+
+
+def test_elimination_keeps_the_effect_that_transfers_between_payloads():
+    """_swap_pass: of two selected candidates that each alone fit the time blocks about as well
+    as both, the elimination drops the one whose remaining partner predicts each payload level
+    from a fit on the other; without the payload-transfer test it keeps the payload-scaled
+    surrogate, whose blocks fit a hair better."""
+    import importlib
+
+    dg = importlib.import_module("dynweisys.gap.diagnose")
+    rng = np.random.default_rng(0)
+    n = 600
+    phi = np.concatenate([np.linspace(-0.6, 0.9, n)] * 2)
+    m = np.repeat([0.0, 1024.0], n)
+    g = np.cos(phi)
+    y = 3.0 * g + rng.normal(0.0, 0.05, 2 * n)
+    a = dg._Design("mass", {}, (g + 5e-4 * np.sin(7 * phi))[:, None], ["a"])
+    b = dg._Design("scaled", {}, np.column_stack([g * (1 + m / 300), m / 1024 * g]), ["b1", "b2"])
+    blocks = np.arange(2 * n) // 50
+    ub = np.unique(blocks)
+    folds = [(np.flatnonzero(~np.isin(blocks, ub[k::5])), np.flatnonzero(np.isin(blocks, ub[k::5])))
+             for k in range(5)]
+    cv = dg._CrossValidator(y, folds)
+    designs = {"mass": [a], "scaled": [b]}
+
+    def transfer(ds):
+        return dg._transfer_sse(y, np.column_stack([d.X for d in ds]), m)
+
+    assert transfer([a]) < 1e-3 * transfer([b])
+    assert [d.name for d in dg._swap_pass(cv, y, blocks, [a, b], designs)] == ["scaled"]
+    assert [d.name for d in dg._swap_pass(cv, y, blocks, [a, b], designs, transfer)] == ["mass"]
+
+
 def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them(base):
     """With the Weigher's angle sensitivities in the table the IMU misalignment signature is one
     column per angle (∂N/∂θ − m·∂D/∂θ); a correction fitted on those columns refuses a table

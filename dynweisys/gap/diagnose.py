@@ -58,7 +58,7 @@ its white-noise floor, or if the structured part of the remaining held-out varia
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import signal
@@ -637,6 +637,13 @@ class CandidateScore:
         One-sided block t-test p-value of the gain.
     significant : bool
     n_columns : int
+    transfers : bool
+        With two or more known payloads: the current model with this candidate added predicts
+        each payload level from a fit on the others no worse than without it (within the
+        tolerance of :func:`_parsimonious`; :func:`_transfer_sse`). An effect is a physical
+        constant, the same with and without a test weight; a candidate that only fits by
+        trading columns against the ones already chosen does not transfer. Only candidates that
+        are significant and transfer are selected. True when not tested.
     """
 
     effect: str
@@ -645,6 +652,7 @@ class CandidateScore:
     p_value: float
     significant: bool
     n_columns: int
+    transfers: bool = True
 
 
 def _block_gain(y, pred_old, pred_new, blocks):
@@ -704,15 +712,32 @@ def canonical_correlation(XA: np.ndarray, XB: np.ndarray) -> float:
     return float(min(1.0, np.linalg.svd(M, compute_uv=False)[0]))
 
 
-def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
+def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
+               transfer: Callable[[list], float] | None = None,
+               transfer_tolerance: float = 0.05) -> list:
     """Backward elimination, then swaps: drop a selected effect, or replace it by a candidate
     with fewer columns, when the joint model's held-out block errors are not clearly worse
     (one-standard-error rule).
 
     Greedy selection with an effect still missing can prefer a superset signature that soaks
     up part of the missing effect; with all effects in, the leaner one is as good.
+
+    With ``transfer`` (a set of designs → :func:`_transfer_sse`; two or more known payloads) a
+    drop or swap must also predict each payload level from the others within
+    ``transfer_tolerance`` of the set it replaces, the test the greedy step applied
+    (:func:`_parsimonious`), and of several admissible drops the one leaving the set that
+    transfers best is made. Without it the elimination undid that test: on a withheld extra
+    boom mass the greedy step chose the payload-independent oil mass over the IMU scale error
+    (transfer error 5.0e6 against 4.4e7), added the scale error second for a 2.6 % gain, and the
+    elimination then dropped the oil mass, because the scale error's model-torque column alone
+    fitted the time blocks as well.
     """
     selected = list(selected)
+
+    def transfers(trial, base_set):
+        if transfer is None:
+            return True
+        return transfer(trial) <= (1.0 + transfer_tolerance) * transfer(base_set)
 
     def block_sse(ds):
         p = cv.predict([d.X for d in ds])[0] if ds else np.zeros(y.size)
@@ -728,12 +753,13 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
         base = block_sse(selected)
         drops = []
         for i in range(len(selected)):
-            diff = block_sse(selected[:i] + selected[i + 1:]) - base
-            if not_worse(diff):
-                drops.append((float(diff.mean()), i))
+            trial = selected[:i] + selected[i + 1:]
+            diff = block_sse(trial) - base
+            if not_worse(diff) and transfers(trial, selected):
+                drops.append((transfer(trial) if transfer is not None else 0.0, float(diff.mean()), i))
         if not drops:
             break
-        selected.pop(min(drops)[1])
+        selected.pop(min(drops)[2])
     for i in range(len(selected)):
         base = block_sse(selected)
         others = selected[:i] + selected[i + 1:]
@@ -746,7 +772,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs) -> list:
                 continue
             trial = selected[:i] + [d_new] + selected[i + 1:]
             diff = block_sse(trial) - base
-            if not_worse(diff) and (best is None or diff.sum() < best[1]):
+            if not_worse(diff) and transfers(trial, selected) and (best is None or diff.sum() < best[1]):
                 best = (d_new, float(diff.sum()))
         if best is not None:
             selected[i] = best[0]
@@ -900,7 +926,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              unexplained_threshold: float = 0.25, min_denominator: float = 1.0,
              outlier_mad: float | None = None, lowpass_hz: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
-             payload_transfer: bool = True, weight_recordings: bool = True) -> Diagnosis:
+             payload_transfer: bool = True, transfer_tolerance: float = 0.05,
+             weight_recordings: bool = True) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -950,7 +977,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         shapes the candidates fit); no fit sees a held-out sample's value.
     payload_transfer : bool
         Tell candidates that fit about equally well apart by whether a fit on one known payload
-        predicts the others (:func:`_parsimonious`); only with two or more payload levels.
+        predicts the others (:func:`_parsimonious`), select only candidates whose addition does
+        not make that prediction worse (:attr:`CandidateScore.transfers`), and keep the
+        elimination and swaps after the greedy steps to the same test (:func:`_swap_pass`); only
+        with two or more payload levels.
+    transfer_tolerance : float
+        Relative slack of those payload-transfer comparisons.
     fit_log : list, optional
         If given, every training index set used by a held-out fit is appended (indices into
         the usable samples' order; see ``settings['usable_index']``): the tests prove the
@@ -1043,22 +1075,35 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             if step == 0:
                 single_pred[name] = p
         scores.sort(key=lambda s: -s.gain)
-        steps.append(scores)
-        if not any(c.significant for c in scores) or len(selected) >= max_effects:
-            break
         transfer = None
         if payload_transfer and np.unique(levels).size > 1:
             Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
+            t_fixed = _transfer_sse(y, Xf, levels) if fixed else float(np.sum(y ** 2))
+            t_cache: dict[str, float] = {}
 
-            def transfer(name, Xf=Xf, preds=preds):
-                return _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
-        top = _parsimonious(scores, {k: v[2] for k, v in preds.items()}, transfer)
+            def transfer(name, Xf=Xf, preds=preds, t_cache=t_cache):
+                if name not in t_cache:
+                    t_cache[name] = _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
+                return t_cache[name]
+            if fixed:
+                scores = [replace(c, transfers=bool(transfer(c.effect) <= (1.0 + transfer_tolerance) * t_fixed))
+                          if c.significant else c for c in scores]
+        steps.append(scores)
+        eligible = [c for c in scores if c.significant and c.transfers]
+        if not eligible or len(selected) >= max_effects:
+            break
+        top = _parsimonious(eligible, {k: v[2] for k, v in preds.items()}, transfer,
+                            transfer_tolerance=transfer_tolerance)
         pred_sel, best, _ = preds[top]
         selected.append(best)
         cumulative.append((top, pred_sel.copy()))
     ranking = steps[0] if steps else []
     if len(selected) > 1:
-        selected = _swap_pass(cv, y, blocks, selected, designs)
+        set_transfer = None
+        if payload_transfer and np.unique(levels).size > 1:
+            def set_transfer(ds):
+                return _transfer_sse(y, np.column_stack([d.X for d in ds]), levels)
+        selected = _swap_pass(cv, y, blocks, selected, designs, set_transfer, transfer_tolerance)
         cumulative = []
         for i in range(len(selected)):
             p, _ = cv.predict([d.X for d in selected[:i + 1]])

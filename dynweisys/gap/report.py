@@ -199,6 +199,9 @@ def diagnosis_summary(diagnosis: Diagnosis) -> dict:
         "ranking": [{"effect": c.effect, "params": c.params, "heldout_gain": c.gain,
                      "p_value": c.p_value, "significant": c.significant,
                      "n_columns": c.n_columns} for c in d.ranking],
+        "steps": [[{"effect": c.effect, "heldout_gain": c.gain, "p_value": c.p_value,
+                    "significant": c.significant, "transfers": c.transfers} for c in sc]
+                  for sc in d.steps],
         "magnitudes": d.magnitudes, "collinear_groups": d.collinear_groups,
         "indistinguishable": {k: [[n, r] for n, r in v] for k, v in d.indistinguishable.items()},
         "shrink": d.shrink, "stages": d.stages,
@@ -293,6 +296,15 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
                      f"{100 * c.gain:.2f}", f"{c.p_value:.2g}", "yes" if c.significant else "",
                      c.n_columns] for c in d.ranking])
     L += ["", "![ranking and shrink](ranking.png)", ""]
+    later = [(k, [c for c in sc if c.significant]) for k, sc in enumerate(d.steps) if k > 0]
+    if any(sig for _, sig in later):
+        L += ["Later steps of the forward selection (significant candidates on top of the ones "
+              "before; *transfers*: the model with it still predicts each known payload from a "
+              "fit on the others, else it is not selected):", ""]
+        L += _md_table(["step", "effect", "held-out EV gain [%]", "p", "transfers"],
+                       [[k + 1, c.effect, f"{100 * c.gain:.2f}", f"{c.p_value:.2g}",
+                         "yes" if c.transfers else "no"] for k, sig in later for c in sig])
+        L.append("")
     if d.collinear_groups:
         L += ["Cannot be told apart on these data (the others' columns reproduce the selected "
               f"effect's fitted contribution with R² ≥ {st['indistinguishable_r2']:g}):", ""]
