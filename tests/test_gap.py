@@ -208,7 +208,9 @@ def test_collinear_candidates_reported_indistinguishable(base):
     assert "inertia_error" not in d.collinear_groups[0]
     i, j = d.cca_names.index("extra_boom_mass"), d.cca_names.index("twin")
     assert d.cca[i, j] > 0.999
-    assert any("cannot be told apart" in m for m in d.messages)
+    msg = next(m for m in d.messages if "cannot be told apart" in m)
+    # what to record next: the registry effect's hint (the ad-hoc twin has none)
+    assert SIGNATURES["extra_boom_mass"].separated_by in msg and "twin:" not in msg
 
 
 def test_two_effects_selected_and_unexplained_flag(base):
@@ -287,6 +289,9 @@ def test_report_builds(tmp_path, base):
 
     summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
     assert summary["selected"] == d.selected and summary["ranking"][0]["effect"] == d.top[0]
+    assert [[c["effect"] for c in sc] for sc in summary["steps"]] == [[c.effect for c in sc] for sc in d.steps]
+    assert d.collinear_groups and d.collinear_groups[0][0] == "extra_boom_mass"   # oil_mass ≈ it
+    assert "to single out extra_boom_mass: standstill at several boom angles" in text
     for f in FIGURES:
         p = tmp_path / "rep" / f
         assert p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG"

@@ -1178,8 +1178,11 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                         "(above the white-noise floor) and unexplained by the candidates.")
     for k, v in indist.items():
         if v:
+            hints = [f"{n}: {cands[n].separated_by}" for n in [k] + [n for n, _ in v]
+                     if getattr(cands.get(n), "separated_by", "")]
             messages.append(f"{k} cannot be told apart from " + ", ".join(
-                f"{n} (R²={r:.2f})" for n, r in v) + " on these data.")
+                f"{n} (R²={r:.2f})" for n, r in v) + " on these data."
+                + (" Recordings that would tell them apart: " + "; ".join(hints) + "." if hints else ""))
     xc = cross_correlations(table, e_all, ok_all)
     spec = residual_spectrum(table, e_all, where_mask)
     if outliers.any():

@@ -23,6 +23,7 @@ import numpy as np
 
 from .diagnose import Diagnosis, diagnose
 from .residuals import ResidualTable
+from .signatures import SIGNATURES
 
 __all__ = ["write_report", "diagnosis_summary", "diagnose_main", "FIGURES"]
 
@@ -310,6 +311,9 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
               f"effect's fitted contribution with R² ≥ {st['indistinguishable_r2']:g}):", ""]
         for g in d.collinear_groups:
             L.append(f"- {g[0]} ≈ " + ", ".join(g[1:]))
+            for n in g:
+                if getattr(SIGNATURES.get(n), "separated_by", ""):
+                    L.append(f"  - to single out {n}: {SIGNATURES[n].separated_by}")
         L.append("")
     L += ["## How far", ""]
     for m in d.magnitudes:

@@ -114,12 +114,16 @@ class Signature:
         Values of the non-linear parameters to try (``({},)`` if none).
     description : str
         One line for the report.
+    separated_by : str
+        The recording that tells this effect apart from the ones it is confused with (said
+        when the diagnosis cannot tell them apart on the data it was given).
     """
 
     name: str
     columns: Callable[..., tuple[np.ndarray, list[str]]]
     grid: tuple = ({},)
     description: str = ""
+    separated_by: str = ""
 
 
 def _lever(table: ResidualTable, fn: str) -> np.ndarray:
@@ -386,43 +390,61 @@ def _bearing_friction(table, w_eps=W_EPS):
 #: The diagnosis candidates, one per effect of the registry.
 SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("seal_friction", _seal_friction, description="seal friction coefficients off "
-              "(eq. 4.10): tanh(v)·seal loads per function"),
+              "(eq. 4.10): tanh(v)·seal loads per function",
+              separated_by="lifting and lowering at two or more speeds with two test weights (its level follows the seal load, not the speed)"),
     Signature("stribeck", _stribeck, tuple({"v_s": v} for v in (0.005, 0.01, 0.02, 0.05)),
-              "Stribeck rise at low stroke velocity: tanh(v)·exp(−(v/v_s)²)"),
+              "Stribeck rise at low stroke velocity: tanh(v)·exp(−(v/v_s)²)",
+              separated_by="very slow lifting and lowering (below about 0.02 m/s) against normal speed"),
     Signature("asymmetric_rod_seal", _asymmetric_rod_seal,
-              description="rod seal friction differs with direction: [v>0]·F_sealRod"),
+              description="rod seal friction differs with direction: [v>0]·F_sealRod",
+              separated_by="lifting and lowering at the same speed (it differs between extension and retraction)"),
     Signature("line_pressure_drop", _line_pressure_drop,
-              description="line pressure drop between sensor and cylinder: v, v|v| per function"),
+              description="line pressure drop between sensor and cylinder: v, v|v| per function",
+              separated_by="lifting and lowering at several speeds at one oil temperature (terms in v and v|v|)"),
     Signature("imu_bias", _imu_bias, description="constant specific-force offset: constant "
-              "torque and denominator offset"),
+              "torque and denominator offset",
+              separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
     Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
-              "payload torque scale"),
+              "payload torque scale",
+              separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
     Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: rotated "
-              "gravity (quadrature torques)"),
+              "gravity (quadrature torques)",
+              separated_by="standstill at several poses against a reference inclinometer (the mounting calibration)"),
     Signature("sensor_time_lag", _sensor_time_lag, description="IMU vs pressure time lag: "
-              "d/dt of the torques [coefficient = lag in s]"),
+              "d/dt of the torques [coefficient = lag in s]",
+              separated_by="abrupt starts and stops of the boom (the lag shows on the force derivative)"),
     Signature("extra_boom_mass", _extra_boom_mass, description="unmodelled mass on the boom: "
-              "gravity lever at J1"),
+              "gravity lever at J1",
+              separated_by="standstill at several boom angles with two test weights (it does not scale with the payload)"),
     Signature("inertia_error", _inertia_error, description="moment of inertia error: angular "
-              "accelerations"),
+              "accelerations",
+              separated_by="fast boom accelerations with and without a test weight"),
     Signature("hose_forces", _hose_forces, description="hose bending forces: smooth function "
-              "of the pose"),
+              "of the pose",
+              separated_by="standstill over the whole range of boom and bucket angles, empty"),
     Signature("oil_mass", _oil_mass, description="oil mass in the cylinders: stroke × gravity "
-              "lever"),
+              "lever",
+              separated_by="standstill at one boom angle with different bucket strokes"),
     Signature("elastic_deflection", _elastic_deflection, description="elastic deflection "
-              "under load: load × pose"),
+              "under load: load × pose",
+              separated_by="standstill with several test weights at several boom angles (it grows with the load)"),
     Signature("swinging_payload", _swinging_payload,
               tuple({"length": v} for v in (0.5, 0.8, 1.2, 2.0, 3.0)),
-              "swinging payload: pendulum response at √(g/l) to the boom acceleration"),
+              "swinging payload: pendulum response at √(g/l) to the boom acceleration",
+              separated_by="the same cycles with a rigidly held test weight"),
     Signature("standstill_settling", _standstill_settling,
               tuple({"tau": v} for v in (0.3, 1.0, 3.0)),
-              "settling after stops (A.6): exp(−t/τ)·sign of the last move"),
+              "settling after stops (A.6): exp(−t/τ)·sign of the last move",
+              separated_by="long standstills after moves in both directions"),
     Signature("pressure_sensor_errors", _pressure_sensor_errors, description="pressure "
-              "sensor offset and gain: constant and pressure × lever per function"),
+              "sensor offset and gain: constant and pressure × lever per function",
+              separated_by="a zero and span check of the pressure sensors against a reference gauge"),
     Signature("oil_temperature", _oil_temperature, description="oil temperature off the "
-              "calibration: viscous and Coulomb level per function"),
+              "calibration: viscous and Coulomb level per function",
+              separated_by="the same moves at two oil temperatures"),
     Signature("bearing_friction", _bearing_friction, description="joint bearing friction "
-              "(A.9): tanh(joint rate)·|joint torque|"),
+              "(A.9): tanh(joint rate)·|joint torque|",
+              separated_by="slow boom moves with two test weights (it follows the joint load, not the seal load)"),
 ]}
 
 
