@@ -202,7 +202,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3,
                              pairs=() if args.quick else (("seal_friction", "imu_scale"),
                                                           ("extra_boom_mass", "sensor_time_lag")),
-                             protocol=args.protocol, jobs=args.jobs, twins=not args.no_twins)
+                             protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
+                             twins=not args.no_twins)
         return 0
     from .benchmark import run_benchmark
 
@@ -295,6 +296,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--protocol", choices=("cycles", "sweeps", "both"), default="cycles",
                    help="with --gap plant: the recordings of each run, working cycles or the diagnosis "
                         "protocol (boom sweeps, bucket sweep, drive; 2 min per payload)")
+    s.add_argument("--cycles", type=int, default=2,
+                   help="with --gap plant --protocol cycles|both: working cycles per payload and run (each ≈ 33 s; "
+                        "more cycles, more time blocks for the significance test)")
     s.set_defaults(func=_cmd_benchmark)
     return p
 

@@ -509,6 +509,19 @@ def test_plant_imu_misalignment_named_first_and_sized(plant_run):
     np.testing.assert_allclose(sign * fitted, expected, atol=0.2 * np.max(np.abs(expected)))
 
 
+def test_cli_passes_the_plant_benchmark_options(monkeypatch):
+    """``dynweisys benchmark --gap plant`` hands protocol, cycles, jobs and twins through."""
+    import dynweisys.gap.harness as harness
+    from dynweisys.cli import main
+
+    seen = {}
+    monkeypatch.setattr(harness, "plant_benchmark_main", lambda **kw: seen.update(kw))
+    assert main(["benchmark", "--gap", "plant", "--quick", "--cycles", "4", "--jobs", "2",
+                 "--protocol", "both", "--no-twins"]) == 0
+    assert (seen["cycles"], seen["jobs"], seen["protocol"], seen["twins"]) == (4, 2, "both", False)
+    assert seen["effects"] and seen["n_null"] == 1
+
+
 def test_plant_benchmark_protocol_is_checked():
     """An unknown recording protocol is refused before anything is simulated."""
     from dynweisys.gap.harness import plant_benchmark_main
