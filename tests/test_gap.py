@@ -434,19 +434,23 @@ SLOW = pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"),
 @pytest.fixture(scope="module")
 def plant_run():
     """``run(effect) -> (Diagnosis, GroundTruth)`` on the MuJoCo plant with the benchmark's
-    background (IMU noise, seal friction, line drop): two empty and two
-    1024-kg working cycles with ``effect`` alone at the top of the registry's range, weighed
-    by the nominal Weigher, after the baseline correction of two no-effect runs (own seeds),
-    diagnosed at 2 Hz (as :func:`plant_benchmark_main`)."""
+    background (IMU noise, seal friction, line drop): the diagnosis protocol
+    (:func:`~dynweisys.sim.scenarios.diagnosis_protocol`, 2 min) empty and with 1024 kg with
+    ``effect`` alone at the top of the registry's range, weighed by the nominal Weigher, after
+    the baseline correction of two no-effect runs (own seeds), diagnosed at 2 Hz (as
+    :func:`plant_benchmark_main` with ``protocol="sweeps"``). On working cycles alone the
+    gravity-lever family (extra boom mass, IMU scale, oil mass, hose forces, pressure-sensor
+    gain) stays collinear: an extra boom mass was not named first there."""
     from dynweisys.gap.harness import PLANT_BACKGROUND, plant_simulator, plant_weigher
-    from dynweisys.sim.scenarios import working_cycle
+    from dynweisys.sim.scenarios import diagnosis_protocol
 
     def scenarios(seed):
-        return [working_cycle(payload_mass=0.0, cycles=2, travel_time=3.0, seed=seed),
-                working_cycle(payload_mass=1024.0, cycles=2, travel_time=3.0, seed=seed + 1)]
+        return [diagnosis_protocol(payload_mass=0.0, seed=seed),
+                diagnosis_protocol(payload_mass=1024.0, seed=seed + 1)]
     sim, weigh = plant_simulator(scenarios, background=PLANT_BACKGROUND), plant_weigher()
     kw = {"lowpass_hz": 2.0}
-    base = diagnose([weigh(sim((), 0.0, s)) for s in (501, 502)], 2000.0, **kw).correction
+    base = diagnose([weigh(sim((), 0.0, s)) for s in (501, 502)], 2000.0, transfer_gate=False,
+                    **kw).correction   # as run_benchmark's baseline
 
     def run(effect):
         out = sim((effect,), 1.0, 7)
@@ -464,7 +468,7 @@ def _top_of_range(effect):
 @SLOW
 def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
     """The IMU bus delay alone is named first and the fitted lag (the coefficient of
-    Σ L·dF/dt) is the plant's delay to 20 % (measured: 0.055 s for 0.060 s)."""
+    Σ L·dF/dt) is the plant's delay to 20 % (measured: 0.059 s for 0.060 s)."""
     d, _ = plant_run("sensor_time_lag")
     assert d.selected and d.selected[0] == "sensor_time_lag", (d.selected, d.top[:3])
     lag = d.magnitudes[0]["coefficients"]["sum L*dF/dt"]
@@ -473,12 +477,9 @@ def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: on working cycles an 80-kg boom mass at "
-                   "2.6 m is not named first; the gravity-lever family (imu_scale, oil_mass, "
-                   "hose_forces, pressure_sensor_errors) explains it about as well")
 def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     """An extra boom mass alone is named first, and the fitted gravity-lever coefficients
-    give its static moment m·|r| about J1 (K3's origin) to 20 %."""
+    give its static moment m·|r| about J1 (K3's origin) to 20 % (measured: 216 kg·m for 212)."""
     d, _ = plant_run("extra_boom_mass")
     assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
     p = _top_of_range("extra_boom_mass")
@@ -489,10 +490,10 @@ def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: on working cycles the mounting errors "
-                   "at the top of the registry's spread come third (measured: imu_scale, "
-                   "pressure_sensor_errors, imu_misalignment by held-out gain; "
-                   "pressure_sensor_errors selected)")
+@pytest.mark.xfail(strict=False, reason="issue #9 open: on the diagnosis protocol the mounting "
+                   "errors are named first, but the fitted angles are off (measured: φ_BM "
+                   "0.077 rad for 0.061, gravity direction −0.041 for −0.021; the IMU bias "
+                   "signature explains about as much)")
 def test_plant_imu_misalignment_named_first_and_sized(plant_run):
     """IMUs mounted off (drawn per sensor at the top of the registry's spread) are named first;
     the fitted angle errors are the drawn mounting angles about y (20 % of the largest): the
@@ -558,8 +559,8 @@ def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added():
     """After a first effect, a candidate that fits the time blocks only by trading its
     payload-proportional columns against each other (a fit on one payload level mispredicts the
     other) is not selected, although it is significant: an effect is a physical constant, the
-    same with and without a test weight (:attr:`CandidateScore.transfers`). Without the test it
-    is added second."""
+    same with and without a test weight (:attr:`CandidateScore.transfers`; the default
+    ``transfer_gate``). Without the gate it is added second, flagged."""
     from dynweisys.gap.signatures import Signature
 
     tb = synthetic_table(seed=4, n_recordings=4, duration=60.0, payloads=(0.0, 1024.0))
@@ -581,7 +582,8 @@ def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added():
     assert d.selected == ["mass"]
     step2 = {c.effect: c for c in d.steps[1]}
     assert step2["mixed"].significant and not step2["mixed"].transfers
-    assert "mixed" in diagnose(tb, 2000.0, candidates=cands, payload_transfer=False).selected
+    ungated = diagnose(tb, 2000.0, candidates=cands, transfer_gate=False)
+    assert ungated.selected == ["mass", "mixed"] and not ungated.steps[1][0].transfers
 
 
 def test_elimination_keeps_the_effect_that_transfers_between_payloads():

@@ -638,12 +638,13 @@ class CandidateScore:
     significant : bool
     n_columns : int
     transfers : bool
-        With two or more known payloads: the current model with this candidate added predicts
-        each payload level from a fit on the others no worse than without it (within the
-        tolerance of :func:`_parsimonious`; :func:`_transfer_sse`). An effect is a physical
-        constant, the same with and without a test weight; a candidate that only fits by
-        trading columns against the ones already chosen does not transfer. Only candidates that
-        are significant and transfer are selected. True when not tested.
+        With two or more known payloads, from the second step on: the current model with this
+        candidate added predicts each payload level from a fit on the others no worse than
+        without it (within the tolerance of :func:`_parsimonious`; :func:`_transfer_sse`). An
+        effect is a physical constant, the same with and without a test weight; a candidate
+        that only fits by trading columns against the ones already chosen does not transfer.
+        With ``diagnose(transfer_gate=True)`` only candidates that transfer are selected. True
+        when not tested.
     """
 
     effect: str
@@ -927,7 +928,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              outlier_mad: float | None = None, lowpass_hz: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
              payload_transfer: bool = True, transfer_tolerance: float = 0.05,
-             weight_recordings: bool = True) -> Diagnosis:
+             transfer_gate: bool = True, weight_recordings: bool = True) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -977,12 +978,18 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         shapes the candidates fit); no fit sees a held-out sample's value.
     payload_transfer : bool
         Tell candidates that fit about equally well apart by whether a fit on one known payload
-        predicts the others (:func:`_parsimonious`), select only candidates whose addition does
-        not make that prediction worse (:attr:`CandidateScore.transfers`), and keep the
-        elimination and swaps after the greedy steps to the same test (:func:`_swap_pass`); only
-        with two or more payload levels.
+        predicts the others (:func:`_parsimonious`), keep the elimination and swaps after the
+        greedy steps to the same test (:func:`_swap_pass`), and say for each later step's
+        candidate whether adding it keeps that prediction (:attr:`CandidateScore.transfers`);
+        only with two or more payload levels.
     transfer_tolerance : float
         Relative slack of those payload-transfer comparisons.
+    transfer_gate : bool
+        Select only candidates that transfer (default). On the plant's diagnosis protocol an
+        extra boom mass was named first either way; without the gate the IMU scale error came
+        second and took two thirds of the mass' moment (fitted 66 kg·m for 212, with the gate
+        216). A fit that is to absorb shared structure rather than name it (the benchmark's
+        baseline, :func:`~dynweisys.gap.harness.run_benchmark`) goes without it.
     fit_log : list, optional
         If given, every training index set used by a held-out fit is appended (indices into
         the usable samples' order; see ``settings['usable_index']``): the tests prove the
@@ -1089,7 +1096,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                 scores = [replace(c, transfers=bool(transfer(c.effect) <= (1.0 + transfer_tolerance) * t_fixed))
                           if c.significant else c for c in scores]
         steps.append(scores)
-        eligible = [c for c in scores if c.significant and c.transfers]
+        eligible = [c for c in scores if c.significant and (c.transfers or not transfer_gate)]
         if not eligible or len(selected) >= max_effects:
             break
         top = _parsimonious(eligible, {k: v[2] for k, v in preds.items()}, transfer,

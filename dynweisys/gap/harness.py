@@ -558,7 +558,10 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         is applied to every later table before it is diagnosed: the plant-plus-estimator chain
         has a gap of its own even with every effect off (e.g. a lag of the position observer),
         which a real machine's calibration would have removed. The withheld effect is then
-        what is left on top.
+        what is left on top. The baseline is fitted without the payload-transfer gate
+        (``diagnose(transfer_gate=False)``): it is meant to absorb whatever structure every run
+        shares, not to name it; with the gate the plant's baselines lost their second term
+        and the runs after them were diagnosed worse.
     twins : bool
         Also simulate every single and pair run with no withheld effect (same seed: the same
         machine, noise and operator) and record the payload error the effect added
@@ -588,7 +591,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     if baseline_runs > 0:
         bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
                   baseline_runs, jobs)
-        d0 = diagnose(bt, capacity, seed=seed, **dkw)
+        d0 = diagnose(bt, capacity, seed=seed, **{"transfer_gate": False, **dkw})
         base_corr = d0.correction
         res.baseline = list(d0.selected)
 
