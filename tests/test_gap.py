@@ -555,7 +555,7 @@ def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_on
     assert _parsimonious(scores, gains, transfer) == "extra_boom_mass"  # stribeck is not near the best gain
 
 
-def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added():
+def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added(tmp_path):
     """After a first effect, a candidate that fits the time blocks only by trading its
     payload-proportional columns against each other (a fit on one payload level mispredicts the
     other) is not selected, although it is significant: an effect is a physical constant, the
@@ -584,6 +584,10 @@ def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added():
     assert step2["mixed"].significant and not step2["mixed"].transfers
     ungated = diagnose(tb, 2000.0, candidates=cands, transfer_gate=False)
     assert ungated.selected == ["mass", "mixed"] and not ungated.steps[1][0].transfers
+    text = write_report(d, tmp_path / "rep").read_text()   # the report says why it was left out
+    assert "else it is not selected" in text and "| 2 | mixed |" in text
+    row = next(r for r in text.splitlines() if r.startswith("| 2 | mixed |"))
+    assert row.rstrip(" |").endswith("no")
 
 
 def test_elimination_keeps_the_effect_that_transfers_between_payloads():

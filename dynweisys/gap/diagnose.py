@@ -1085,7 +1085,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         transfer = None
         if payload_transfer and np.unique(levels).size > 1:
             Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
-            t_fixed = _transfer_sse(y, Xf, levels) if fixed else float(np.sum(y ** 2))
             t_cache: dict[str, float] = {}
 
             def transfer(name, Xf=Xf, preds=preds, t_cache=t_cache):
@@ -1093,6 +1092,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                     t_cache[name] = _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
                 return t_cache[name]
             if fixed:
+                t_fixed = _transfer_sse(y, Xf, levels)
                 scores = [replace(c, transfers=bool(transfer(c.effect) <= (1.0 + transfer_tolerance) * t_fixed))
                           if c.significant else c for c in scores]
         steps.append(scores)
@@ -1248,6 +1248,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                   "n_blocks": int(np.unique(blocks).size), "usable_index": rows,
                   "outlier_mad": outlier_mad, "n_outliers": int(outliers.sum()),
                   "lowpass_hz": lowpass_hz, "payload_transfer": payload_transfer,
+                  "transfer_tolerance": transfer_tolerance, "transfer_gate": transfer_gate,
                   "weight_recordings": weight_recordings,
                   "folds": folds},
     )
