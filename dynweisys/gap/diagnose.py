@@ -735,10 +735,8 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     """
     selected = list(selected)
 
-    def transfers(trial, base_set):
-        if transfer is None:
-            return True
-        return transfer(trial) <= (1.0 + transfer_tolerance) * transfer(base_set)
+    def transfers(t_trial, t_base):
+        return t_trial <= (1.0 + transfer_tolerance) * t_base
 
     def block_sse(ds):
         p = cv.predict([d.X for d in ds])[0] if ds else np.zeros(y.size)
@@ -752,17 +750,20 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     # backward elimination: drop an effect the others make redundant
     while len(selected) > 1:
         base = block_sse(selected)
+        t_base = transfer(selected) if transfer is not None else 0.0
         drops = []
         for i in range(len(selected)):
             trial = selected[:i] + selected[i + 1:]
             diff = block_sse(trial) - base
-            if not_worse(diff) and transfers(trial, selected):
-                drops.append((transfer(trial) if transfer is not None else 0.0, float(diff.mean()), i))
+            t_trial = transfer(trial) if transfer is not None else 0.0
+            if not_worse(diff) and transfers(t_trial, t_base):
+                drops.append((t_trial, float(diff.mean()), i))
         if not drops:
             break
         selected.pop(min(drops)[2])
     for i in range(len(selected)):
         base = block_sse(selected)
+        t_base = transfer(selected) if transfer is not None else 0.0
         others = selected[:i] + selected[i + 1:]
         best = None
         for name, cand in designs.items():
@@ -773,7 +774,8 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
                 continue
             trial = selected[:i] + [d_new] + selected[i + 1:]
             diff = block_sse(trial) - base
-            if not_worse(diff) and transfers(trial, selected) and (best is None or diff.sum() < best[1]):
+            if (not_worse(diff) and (transfer is None or transfers(transfer(trial), t_base))
+                    and (best is None or diff.sum() < best[1])):
                 best = (d_new, float(diff.sum()))
         if best is not None:
             selected[i] = best[0]
@@ -1064,6 +1066,10 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     cumulative: list[tuple[str, np.ndarray]] = []
     n_cand = max(1, len(designs))
     cv = _CrossValidator(y, folds, fit_log)
+    set_transfer = None     # a set of designs -> its payload-transfer error (two or more payloads)
+    if payload_transfer and np.unique(levels).size > 1:
+        def set_transfer(ds):
+            return _transfer_sse(y, np.column_stack([d.X for d in ds]), levels)
     for step in range(max(1, max_effects)):
         fixed = [d.X for d in selected]
         scores, preds = [], {}
@@ -1083,16 +1089,15 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                 single_pred[name] = p
         scores.sort(key=lambda s: -s.gain)
         transfer = None
-        if payload_transfer and np.unique(levels).size > 1:
-            Xf = np.column_stack(fixed) if fixed else np.zeros((y.size, 0))
+        if set_transfer is not None:
             t_cache: dict[str, float] = {}
 
-            def transfer(name, Xf=Xf, preds=preds, t_cache=t_cache):
+            def transfer(name, preds=preds, t_cache=t_cache):
                 if name not in t_cache:
-                    t_cache[name] = _transfer_sse(y, np.column_stack([Xf, preds[name][1].X]), levels)
+                    t_cache[name] = set_transfer(selected + [preds[name][1]])
                 return t_cache[name]
-            if fixed:
-                t_fixed = _transfer_sse(y, Xf, levels)
+            if selected:
+                t_fixed = set_transfer(selected)
                 scores = [replace(c, transfers=bool(transfer(c.effect) <= (1.0 + transfer_tolerance) * t_fixed))
                           if c.significant else c for c in scores]
         steps.append(scores)
@@ -1106,10 +1111,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         cumulative.append((top, pred_sel.copy()))
     ranking = steps[0] if steps else []
     if len(selected) > 1:
-        set_transfer = None
-        if payload_transfer and np.unique(levels).size > 1:
-            def set_transfer(ds):
-                return _transfer_sse(y, np.column_stack([d.X for d in ds]), levels)
         selected = _swap_pass(cv, y, blocks, selected, designs, set_transfer, transfer_tolerance)
         cumulative = []
         for i in range(len(selected)):

@@ -401,14 +401,15 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("line_pressure_drop", _line_pressure_drop,
               description="line pressure drop between sensor and cylinder: v, v|v| per function",
               separated_by="lifting and lowering at several speeds at one oil temperature (terms in v and v|v|)"),
-    Signature("imu_bias", _imu_bias, description="constant specific-force offset: constant "
-              "torque and denominator offset",
+    Signature("imu_bias", _imu_bias, description="accelerometer offset: turned inclination "
+              "(cos/sin of the IMU pitch × angle sensitivities; without them a constant torque and "
+              "denominator offset)",
               separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
     Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
-              "payload torque scale",
+              "payload torque scale (and sin 2θ × angle sensitivities)",
               separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
-    Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: rotated "
-              "gravity (quadrature torques)",
+    Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: the angle "
+              "sensitivities (without them rotated gravity, quadrature torques)",
               separated_by="standstill at several poses against a reference inclinometer (the mounting calibration)"),
     Signature("sensor_time_lag", _sensor_time_lag, description="IMU vs pressure time lag: "
               "d/dt of the torques [coefficient = lag in s]",
