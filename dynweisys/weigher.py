@@ -58,6 +58,10 @@ STATUS_NAMES = ("valid", "standstill", "end_stroke", "sensor_fault", "not_determ
 _FAULT = (SampleFlag.PRESSURE_MISSING | SampleFlag.PRESSURE_RANGE | SampleFlag.VELOCITY_INVALID
           | SampleFlag.POSITION_UNKNOWN | SampleFlag.IMU_FAULT)
 
+RATE_SENSITIVITY_STEP = 1e-4
+"""Step of the joint rates in :meth:`Weigher.angle_sensitivities` [rad/s] (project choice: a
+stroke velocity step of ~0.05 mm/s, well inside the tanh transition of eq. 4.11, 1/k_tanh = 2.5 mm/s)."""
+
 DEFAULT_STANDSTILL_SPEED = 2e-3
 """Stroke speed [m/s] below which a function counts as standing still (project choice: 2 mm/s is
 well inside the tanh transition of the friction model, eq. 4.11)."""
@@ -249,7 +253,7 @@ class Weigher:
         """Weigh a whole recording (:class:`~dynweisys.recording.Recording` or mapping with ``t``).
 
         With ``angle_sensitivities`` the signals also hold :meth:`angle_sensitivities`
-        (``sens_num_<angle>``, ``sens_den_<angle>``; three more solver passes), for the gap
+        (``sens_num_<angle>``, ``sens_den_<angle>``; five more solver passes), for the gap
         diagnosis.
 
         Returns a :class:`WeighResult` with one row per input row.
@@ -318,15 +322,20 @@ class Weigher:
         - ``phi_bm``: the boom angle (K3 against K2), with everything that depends on it;
         - ``phi_4``: the tool-carrier angle;
         - ``gravity``: the base motion's specific force turned about the pitch axis (a chassis
-          tilt the IMU sees wrong, or a base IMU mounted off).
+          tilt the IMU sees wrong, or a base IMU mounted off);
+        - ``dphi_bm``, ``dphi_4``: the joint rates (gyro differences, 2.6.5) moved by
+          :data:`RATE_SENSITIVITY_STEP` [rad/s], with the stroke velocities they give (the
+          friction compensation's tanh(k_tanh·v), eq. 4.11, reads them): a gyro bias makes a
+          standing cylinder look as if it crept, and the estimator compensates a friction that
+          is not there.
 
         Same as ``run(recording, angle_sensitivities=True)`` (signals ``sens_*``).
 
         Returns
         -------
         dict
-            ``num_<angle>`` [N m/rad] and ``den_<angle>`` [N m/(kg rad)] per sample, NaN where the
-            estimate is undetermined. Used by the gap diagnosis (the IMU signatures).
+            ``num_<angle>`` [N m/rad] and ``den_<angle>`` [N m/(kg rad)] per sample (per rad/s for
+            the rates), NaN where the estimate is undetermined. Used by the gap diagnosis (the IMU signatures).
         """
         res = self.run(recording, angle_sensitivities=True, sensitivity_step=delta)
         return {k[len("sens_"):]: v for k, v in res.signals.items() if k.startswith("sens_")}
@@ -336,12 +345,21 @@ class Weigher:
         n = len(pos["phi_bm"])
         pb, p4 = np.asarray(pos["phi_bm"], float), np.asarray(pos["phi_4"], float)
 
-        def solve(pb, p4, base, st=None):
+        def solve(pb, p4, base, st=None, rates=(0.0, 0.0), v=sv):
             if st is None:
-                st = self.static.torques_batch(pb, p4, pressures, sv, temp)
-            est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pb, p4, pos["dphi_bm"], pos["dphi_4"],
-                                          pos["ddphi_bm"], pos["ddphi_4"], base)
+                st = self.static.torques_batch(pb, p4, pressures, v, temp)
+            est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pb, p4, pos["dphi_bm"] + rates[0],
+                                          pos["dphi_4"] + rates[1], pos["ddphi_bm"], pos["ddphi_4"], base)
             return np.asarray(est.numerator, float), np.asarray(est.denominator, float)
+
+        def rate_moved(j):
+            # a joint rate off by h moves every stroke velocity by ∂s/∂q_j·h (the levers of the
+            # static model, virtual work: model.stroke_velocities)
+            h = RATE_SENSITIVITY_STEP
+            lev = st0.lever_j1 if j == 0 else st0.lever_j2
+            v = {fn: np.asarray(sv[fn], float) + np.nan_to_num(np.asarray(lev[fn], float)) * h for fn in sv}
+            nn, dd = solve(pb, p4, base0, rates=(h, 0.0) if j == 0 else (0.0, h), v=v)
+            return (nn - n0) / h, (dd - d0) / h
 
         n0, d0 = np.asarray(est0.numerator, float), np.asarray(est0.denominator, float)
         c, s = np.cos(delta), np.sin(delta)
@@ -354,6 +372,8 @@ class Weigher:
                                ("gravity", solve(pb, p4, rot, st0))):
             out[f"sens_num_{name}"] = (nn - n0) / delta
             out[f"sens_den_{name}"] = (dd - d0) / delta
+        for j, name in enumerate(("dphi_bm", "dphi_4")):
+            out[f"sens_num_{name}"], out[f"sens_den_{name}"] = rate_moved(j)
         return out
 
     def _standstill(self, stroke_velocity: Mapping) -> np.ndarray:

@@ -264,7 +264,8 @@ def test_angle_sensitivities_predict_a_mounting_error(weigher, plant_lift):
     m, delta = 1024.0, math.radians(0.5)
     r0 = weigher.run(rec, angle_sensitivities=True)
     sens = weigher.angle_sensitivities(rec)
-    assert set(sens) == {f"{k}_{a}" for k in ("num", "den") for a in ("phi_bm", "phi_4", "gravity")}
+    assert set(sens) == {f"{k}_{a}" for k in ("num", "den")
+                         for a in ("phi_bm", "phi_4", "gravity", "dphi_bm", "dphi_4")}
     np.testing.assert_allclose(sens["num_phi_bm"], r0.signals["sens_num_phi_bm"], equal_nan=True)
     X = np.column_stack([sens[f"num_{a}"] - m * sens[f"den_{a}"] for a in ("phi_bm", "phi_4", "gravity")])
 
@@ -282,3 +283,39 @@ def test_angle_sensitivities_predict_a_mounting_error(weigher, plant_lift):
         assert 1 - res @ res / (dr[ok] @ dr[ok]) > 0.99, imu
         for k, v in coef.items():
             assert b[k] / delta == pytest.approx(v, abs=0.05), (imu, b / delta)
+
+
+def test_rate_sensitivities_predict_a_gyro_offset(weigher, plant_lift):
+    """The rate sensitivities against an independent route: re-weighing the recording with a
+    constant offset on one gyro (through the position observer, the stroke velocities and the
+    friction compensation eq. 4.11). A frame-gyro offset δ makes the boom rate φ̇_BM (gyro S3
+    minus S2, 2.6.5) read −δ: where the boom stands still the friction compensation, tanh(k v)
+    with 1/k = 2.5 mm/s, then takes a few mm/s of creep for real. The change of N − m·D is a
+    combination of the rate and angle sensitivity columns (the observer, eq. 3.18, also turns a
+    rate offset into an angle offset δ/L), with the φ̇_BM coefficient −δ to 5 %."""
+    import dataclasses
+
+    from dynweisys.position import DEFAULT_OBSERVER_GAIN
+
+    rec, _ = plant_lift
+    m, delta = 1024.0, 2.0e-3
+    r0 = weigher.run(rec, angle_sensitivities=True)
+    names = ("phi_bm", "phi_4", "gravity", "dphi_bm", "dphi_4")
+    s = r0.signals
+    X = np.column_stack([s[f"sens_num_{a}"] - m * s[f"sens_den_{a}"] for a in names])
+    ch = dict(rec.channels)
+    ch["s2_gy"] = np.asarray(ch["s2_gy"], float) + delta
+    r1 = weigher.run(dataclasses.replace(rec, channels=ch))
+
+    def numerator(r):
+        s = r.signals
+        return s["tq1_meas"] - s["tq2_meas"] - s["model_difference"]
+    dr = numerator(r1) - numerator(r0) - m * (r1.signals["denominator"] - r0.signals["denominator"])
+    ok = np.isfinite(dr) & r0.valid & r1.valid & np.all(np.isfinite(X), axis=1)
+    assert ok.sum() > 500
+    assert np.sqrt(np.mean(dr[ok] ** 2)) > 100.0          # the offset matters: > 100 N m RMS
+    b, *_ = np.linalg.lstsq(X[ok], dr[ok], rcond=None)
+    res = dr[ok] - X[ok] @ b
+    assert 1 - res @ res / (dr[ok] @ dr[ok]) > 0.95
+    assert b[3] / delta == pytest.approx(-1.0, abs=0.05), b / delta
+    assert b[0] / delta == pytest.approx(-1.0 / DEFAULT_OBSERVER_GAIN, abs=0.1), b / delta

@@ -187,6 +187,8 @@ def _line_pressure_drop(table):
 
 #: Angles of :attr:`ResidualTable.sensitivity` (Weigher.angle_sensitivities).
 SENSITIVITY_ANGLES = ("phi_bm", "phi_4", "gravity")
+#: Joint rates of :attr:`ResidualTable.sensitivity` [rad/s] (the gyro differences).
+SENSITIVITY_RATES = ("dphi_bm", "dphi_4")
 
 
 def _angle_columns(table: ResidualTable) -> list[np.ndarray] | None:
@@ -206,10 +208,22 @@ def _sensor_pitch(table: ResidualTable) -> dict[str, np.ndarray]:
     return {"phi_bm": pg, "phi_4": pg + table.phi_4, "gravity": pg}
 
 
+def _rate_columns(table: ResidualTable) -> tuple[list[np.ndarray], list[str]]:
+    """δ-columns ∂N/∂q̇ − m·∂D/∂q̇ per joint rate (φ̇_BM, φ̇_4) and their names; empty without them."""
+    sens, m = table.sensitivity, table.load
+    have = [r for r in SENSITIVITY_RATES if f"num_{r}" in sens and f"den_{r}" in sens]
+    return ([np.nan_to_num(sens[f"num_{r}"] - m * sens[f"den_{r}"]) for r in have],
+            [f"d/d{r}" for r in have])
+
+
 def _imu_bias(table):
     # An accelerometer bias b turns the inclination an IMU gives by δ ≈ (b_x cos θ − b_z sin θ)/g
     # at pitch θ: per angle θ of the sensitivities, cos θ and sin θ times ∂N/∂θ − m·∂D/∂θ.
-    # Without sensitivities: a constant torque and m (offset of the denominator).
+    # A gyro bias shifts the joint rates (gyro differences) by a constant ω_b, and with them the
+    # stroke velocities the friction compensation reads (tanh(k_tanh·v), eq. 4.11): a standing
+    # cylinder looks as if it crept. One column per rate, ∂N/∂q̇ − m·∂D/∂q̇ (coefficient = the
+    # rate's bias [rad/s]). Without sensitivities: a constant torque and m (offset of the
+    # denominator).
     cols = _angle_columns(table)
     if cols is None:
         return np.column_stack([np.ones(len(table)), table.load]), ["1", "m"]
@@ -218,7 +232,8 @@ def _imu_bias(table):
     for a, c in zip(SENSITIVITY_ANGLES, cols, strict=True):
         out += [c * np.cos(pitch[a]), c * np.sin(pitch[a])]
         names += [f"cos*d/d{a}", f"sin*d/d{a}"]
-    return np.column_stack(out), names
+    rates, rate_names = _rate_columns(table)
+    return np.column_stack(out + rates), names + rate_names
 
 
 def _imu_scale(table):
@@ -401,9 +416,10 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("line_pressure_drop", _line_pressure_drop,
               description="line pressure drop between sensor and cylinder: v, v|v| per function",
               separated_by="lifting and lowering at several speeds at one oil temperature (terms in v and v|v|)"),
-    Signature("imu_bias", _imu_bias, description="accelerometer offset: turned inclination "
-              "(cos/sin of the IMU pitch × angle sensitivities; without them a constant torque and "
-              "denominator offset)",
+    Signature("imu_bias", _imu_bias, description="accelerometer and gyro offsets: turned "
+              "inclination (cos/sin of the IMU pitch × angle sensitivities) and joint rates off by "
+              "a constant (rate sensitivities: the friction compensation sees a creeping cylinder); "
+              "without them a constant torque and denominator offset",
               separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
     Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
               "payload torque scale (and sin 2θ × angle sensitivities)",
