@@ -639,6 +639,38 @@ def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them
         corr.torque(base)
 
 
+def test_imu_bias_signature_explains_a_gyro_offset(plant_lift):
+    """End to end: a constant offset on the frame gyro (re-weighed through the position
+    observer, the stroke velocities and the friction compensation) changes the difference-torque
+    residual, and the imu_bias signature from the table of the undisturbed recording explains the
+    change (R² > 0.95, measured 0.98); its angle columns alone explain much less (measured 0.3):
+    the rate columns carry the creep the friction compensation takes for real."""
+    from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.gap.signatures import SENSITIVITY_ANGLES
+    from dynweisys.weigher import Weigher
+
+    rec, _ = plant_lift
+    w = Weigher()
+    ch = dict(rec.channels)
+    ch["s2_gy"] = np.asarray(ch["s2_gy"], float) + 2.0e-3
+    t0 = from_weigh_result(w.run(rec, angle_sensitivities=True), 1024.0, rec)
+    t1 = from_weigh_result(w.run(replace(rec, channels=ch)), 1024.0, rec)
+    dr = stage_residuals(t1)["r_diff"] - stage_residuals(t0)["r_diff"]
+    X, names = signature_columns("imu_bias", t0)
+    assert names[-2:] == ["d/ddphi_bm", "d/ddphi_4"] and X.shape[1] == 2 * len(SENSITIVITY_ANGLES) + 2
+    ok = np.isfinite(dr) & t0.valid & t1.valid
+    assert ok.sum() > 500 and np.sqrt(np.mean(dr[ok] ** 2)) > 100.0
+
+    def r2(A):
+        b, *_ = np.linalg.lstsq(A[ok], dr[ok], rcond=None)
+        res = dr[ok] - A[ok] @ b
+        return 1 - res @ res / (dr[ok] @ dr[ok])
+    full, angles_only = r2(X), r2(X[:, :-2])
+    assert full > 0.95 and angles_only < 0.8 * full, (full, angles_only)
+    without = replace(t0, sensitivity={k: v for k, v in t0.sensitivity.items() if "dphi" not in k})
+    assert signature_columns("imu_bias", without)[1] == names[:-2]
+
+
 def test_plant_simulator_draws_background_effects_stronger_than_their_default(monkeypatch):
     """An effect that is also in the background (always on at its default) is withheld as a
     stronger one: each parameter from its default toward the end that strengthens it (a longer,

@@ -420,7 +420,8 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "inclination (cos/sin of the IMU pitch × angle sensitivities) and joint rates off by "
               "a constant (rate sensitivities: the friction compensation sees a creeping cylinder); "
               "without them a constant torque and denominator offset",
-              separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
+              separated_by="a minute at standstill (the gyro zeros) and the IMU output calibration "
+              "on a dividing head (thesis 3.6)"),
     Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
               "payload torque scale (and sin 2θ × angle sensitivities)",
               separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
