@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -189,11 +190,22 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
+    if args.replay is not None:
+        from .gap.harness import print_benchmark, replay_benchmark
+
+        t0 = time.perf_counter()
+        try:
+            res = replay_benchmark(args.replay, jobs=args.jobs)
+        except FileNotFoundError as exc:
+            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+            return 2
+        print_benchmark(res, time.perf_counter() - t0)
+        return 0
     if args.gap == "fake":
         from .gap.harness import benchmark_main
 
         benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
-                       twins=not args.no_twins, jobs=args.jobs)
+                       twins=not args.no_twins, jobs=args.jobs, save_dir=args.save)
         return 0
     if args.gap == "plant":
         from .gap.harness import plant_benchmark_main
@@ -203,7 +215,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                              pairs=() if args.quick else (("seal_friction", "imu_scale"),
                                                           ("extra_boom_mass", "sensor_time_lag")),
                              protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
-                             twins=not args.no_twins)
+                             twins=not args.no_twins, save_dir=args.save)
         return 0
     from .benchmark import run_benchmark
 
@@ -299,6 +311,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cycles", type=int, default=2,
                    help="with --gap plant --protocol cycles|both: working cycles per payload and run (each ≈ 33 s; "
                         "more cycles, more time blocks for the significance test)")
+    s.add_argument("--save", type=Path, default=None, metavar="DIR",
+                   help="with --gap: keep every run's residual tables in DIR (for --replay)")
+    s.add_argument("--replay", type=Path, default=None, metavar="DIR",
+                   help="instead: re-diagnose and score the runs a --gap --save DIR kept (minutes, no "
+                        "simulation)")
     s.set_defaults(func=_cmd_benchmark)
     return p
 

@@ -23,6 +23,7 @@ from dynweisys.gap.harness import (
     benchmark_main,
     fake_plant,
     inject,
+    replay_benchmark,
     run_benchmark,
     synthetic_table,
 )
@@ -315,7 +316,7 @@ def test_diagnose_main_with_a_table_callable(tmp_path, base):
 
 
 # ------------------------------------------------------------------------------ harness
-def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing():
+def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path):
     """Twin runs (same seed, no withheld effect) measure what the effect added: on the fake plant
     exactly the RMS payload contribution it was told to inject (the magnitude draw); a pair adds
     two such contributions (√2·magnitude for uncorrelated ones, within their correlation). A
@@ -339,15 +340,25 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing():
     assert s["top1"] == 1.0 and s["gap_shrink_min"] > 0.8
     n_det = sum(r.kind == "single" and r.injected_kg >= 12.0 for r in res.runs)
     assert s["n_detectable"] == n_det
-    par = run_benchmark(sim, weigh, jobs=2, **kw)
+    par = run_benchmark(sim, weigh, jobs=2, save_dir=tmp_path / "runs", **kw)
 
     def key(runs):
         return [(r.truth, r.selected, None if np.isnan(r.injected_kg) else round(r.injected_kg, 9))
                 for r in runs]
     assert key(par.runs) == key(res.runs)
+    # the tables the forked workers kept replay to the same runs; other settings reach diagnose
+    assert key(replay_benchmark(tmp_path / "runs").runs) == key(res.runs)
+    only = replay_benchmark(tmp_path / "runs", diagnose_kwargs={"candidates": ["sensor_time_lag"]})
+    assert all(r.selected in ([], ["sensor_time_lag"]) for r in only.runs)
+    assert [r.selected for r in only.runs if r.truth == ("extra_boom_mass",)] == [[]]
+    (tmp_path / "runs" / "run001.pkl").unlink()
+    with pytest.raises(FileNotFoundError, match="run001.pkl"):
+        replay_benchmark(tmp_path / "runs")
 
 
-def test_harness_with_fake_plant():
+def test_harness_with_fake_plant(tmp_path, capsys):
+    from dynweisys.cli import main
+
     sim, weigh = fake_plant(duration=60.0, n_recordings=2)
     res = run_benchmark(sim, weigh, effects=["extra_boom_mass", "inertia_error",
                                              "sensor_time_lag"],
@@ -374,6 +385,15 @@ def test_harness_with_fake_plant():
                         baseline_runs=1, diagnose_kwargs=few)
     assert cal.baseline == ["sensor_time_lag"]
     assert cal.summary()["top1"] == 1.0 and cal.summary()["null_clean"] == 1.0
+    # kept and replayed (through the CLI): the baseline is fitted again from its own tables
+    run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4, baseline_runs=1,
+                  diagnose_kwargs=few, save_dir=tmp_path / "cal")
+    again = replay_benchmark(tmp_path / "cal")
+    assert again.baseline == cal.baseline and [r.selected for r in again.runs] == [r.selected for r in cal.runs]
+    assert main(["benchmark", "--replay", str(tmp_path / "cal")]) == 0
+    assert "top1" in capsys.readouterr().out
+    assert main(["benchmark", "--replay", str(tmp_path / "nowhere")]) == 2
+    assert "index.json" in capsys.readouterr().err
     out = []
     summary = benchmark_main(sim, weigh, effects=["imu_misalignment"], runs_per_effect=1,
                              pairs=(), n_null=1, seed=2, print_fn=out.append,

@@ -39,9 +39,11 @@ Examples
 
 from __future__ import annotations
 
+import json
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -60,7 +62,9 @@ __all__ = [
     "BenchmarkRun",
     "BenchmarkResult",
     "run_benchmark",
+    "replay_benchmark",
     "benchmark_main",
+    "print_benchmark",
     "plant_benchmark_main",
 ]
 
@@ -530,7 +534,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
                   n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
                   capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None,
                   baseline_runs: int = 0, twins: bool = False, detectable_kg: float = 10.0,
-                  jobs: int = 1) -> BenchmarkResult:
+                  jobs: int = 1, save_dir: str | Path | None = None) -> BenchmarkResult:
     """Withheld-effect benchmark of the diagnosis.
 
     Parameters
@@ -572,6 +576,11 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         ``top1_detectable``).
     jobs : int
         Runs simulated and diagnosed in parallel (forked processes).
+    save_dir : str or Path, optional
+        Keep every run's residual tables (before the baseline correction) in this folder, with
+        an ``index.json`` of the runs: :func:`replay_benchmark` re-diagnoses them with other
+        settings in minutes instead of re-simulating for an hour. The tables are pickles: read
+        only folders you wrote yourself.
 
     Returns
     -------
@@ -587,13 +596,20 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}),
                           detectable_kg=detectable_kg)
     dkw = dict(diagnose_kwargs or {})
+    save = Path(save_dir) if save_dir is not None else None
+    if save is not None:
+        save.mkdir(parents=True, exist_ok=True)
+        (save / _INDEX).write_text(json.dumps({
+            "tasks": [[k, list(t)] for k, t in tasks], "draws": [list(d) for d in draws],
+            "names": res.names, "capacity": capacity, "seed": seed, "detectable_kg": detectable_kg,
+            "baseline_runs": baseline_runs, "diagnose_kwargs": dkw}, indent=1))
     base_corr = None
     if baseline_runs > 0:
         bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
                   baseline_runs, jobs)
-        d0 = diagnose(bt, capacity, seed=seed, **{"transfer_gate": False, **dkw})
-        base_corr = d0.correction
-        res.baseline = list(d0.selected)
+        if save is not None:
+            _dump(save / "baseline.pkl", bt)
+        base_corr = _baseline(bt, capacity, seed, dkw, res)
 
     def one(i):
         (kind, truth), (mag, s) = tasks[i], draws[i]
@@ -601,18 +617,86 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         tables = [weigh(simulate(truth, mag, s))]
         if twins and truth:
             tables.append(weigh(simulate((), mag, s)))
-        if base_corr is not None and base_corr.terms:
-            tables = [[base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
-                      else base_corr.apply(tb) for tb in tables]
-        d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, **dkw)
-        last = d.shrink[-1]
-        shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
-        gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz")) if len(tables) > 1
-               else (float("nan"), float("nan")))
-        return BenchmarkRun(kind, truth, mag, list(d.selected), d.top,
-                            [list(g) for g in d.collinear_groups], float(shrink),
-                            _time.perf_counter() - t0, *gap)
+        if save is not None:
+            _dump(save / f"run{i:03d}.pkl", tables)
+        return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0)
     res.runs = _map(one, len(tasks), jobs)
+    return res
+
+
+_INDEX = "index.json"
+
+
+def _dump(path: Path, obj) -> None:
+    import pickle
+
+    with open(path, "wb") as fh:
+        pickle.dump(obj, fh, protocol=pickle.HIGHEST_PROTOCOL)
+
+
+def _load(path: Path):
+    import pickle
+
+    with open(path, "rb") as fh:
+        return pickle.load(fh)
+
+
+def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResult):
+    """The baseline correction of :func:`run_benchmark` (fitted without the transfer gate)."""
+    d0 = diagnose(tables, capacity, seed=seed, **{"transfer_gate": False, **dkw})
+    res.baseline = list(d0.selected)
+    return d0.correction
+
+
+def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> BenchmarkRun:
+    """Diagnose one run's first table (after the baseline correction) and score it; a second
+    table is its twin."""
+    if base_corr is not None and base_corr.terms:
+        tables = [[base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
+                  else base_corr.apply(tb) for tb in tables]
+    d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, **dkw)
+    last = d.shrink[-1]
+    shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
+    gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz")) if len(tables) > 1
+           else (float("nan"), float("nan")))
+    return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
+                        [list(g) for g in d.collinear_groups], float(shrink),
+                        _time.perf_counter() - t0, *gap)
+
+
+def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = None,
+                     jobs: int = 1) -> BenchmarkResult:
+    """Re-diagnose the runs :func:`run_benchmark` kept in ``save_dir`` (its ``save_dir``).
+
+    The same draws, tables, twins and scores as the run that wrote them; the baseline correction
+    is fitted again. ``diagnose_kwargs`` updates the saved ones (e.g. ``{"block_s": 10.0}``), so
+    a change of the diagnosis can be scored on an hour of plant runs in minutes.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``save_dir`` holds no ``index.json`` or misses a run's tables.
+    """
+    save = Path(save_dir)
+    if not (save / _INDEX).is_file():
+        raise FileNotFoundError(f"{save} holds no {_INDEX}: not a folder run_benchmark(save_dir=...) wrote")
+    idx = json.loads((save / _INDEX).read_text())
+    missing = [f"run{i:03d}.pkl" for i in range(len(idx["tasks"])) if not (save / f"run{i:03d}.pkl").is_file()]
+    if idx["baseline_runs"] > 0 and not (save / "baseline.pkl").is_file():
+        missing.insert(0, "baseline.pkl")
+    if missing:
+        raise FileNotFoundError(f"{save} misses {', '.join(missing[:5])}"
+                                + (" …" if len(missing) > 5 else "") + " (an interrupted run?)")
+    dkw = {**idx["diagnose_kwargs"], **(diagnose_kwargs or {})}
+    res = BenchmarkResult(names=list(idx["names"]), detectable_kg=float(idx["detectable_kg"]))
+    base_corr = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], dkw, res)
+                 if idx["baseline_runs"] > 0 else None)
+
+    def one(i):
+        (kind, truth), (mag, s) = idx["tasks"][i], idx["draws"][i]
+        return _score(kind, tuple(truth), float(mag), int(s), _load(save / f"run{i:03d}.pkl"),
+                      base_corr, idx["capacity"], dkw, _time.perf_counter())
+    res.runs = _map(one, len(idx["tasks"]), jobs)
     return res
 
 
@@ -633,8 +717,15 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
     t0 = _time.perf_counter()
     res = run_benchmark(simulate, weigh, effects=effects, runs_per_effect=runs_per_effect,
                         pairs=pairs, n_null=n_null, seed=seed, **kwargs)
+    return print_benchmark(res, _time.perf_counter() - t0, print_fn)
+
+
+def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
+                    print_fn: Callable = print) -> dict[str, float]:
+    """Print a :class:`BenchmarkResult` (scores against :data:`TARGETS`, the runs, the
+    confusion cells) as :func:`benchmark_main` does; returns its summary."""
     s = res.summary()
-    print_fn(f"{len(res.runs)} runs in {_time.perf_counter() - t0:.0f} s"
+    print_fn(f"{len(res.runs)} runs" + (f" in {seconds:.0f} s" if seconds is not None else "")
              + (f"; baseline correction: {', '.join(res.baseline)}" if res.baseline else ""))
     print_fn(f"{'metric':<12} {'value':>7} {'target':>7}  ok")
     for k, target in TARGETS.items():
@@ -669,7 +760,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
                          baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
                          protocol: str = "cycles",
                          background: Sequence[str] = PLANT_BACKGROUND,
-                         twins: bool = True, jobs: int = 1, print_fn: Callable = print) -> dict[str, float]:
+                         twins: bool = True, jobs: int = 1, save_dir: str | Path | None = None,
+                         print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
     Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
@@ -692,7 +784,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
 
     ``twins`` (default on) simulates each run a second time without the withheld effect and
     reports what the effect added to the payload error, and the scores over the runs where
-    that is at least 10 kg RMS; ``jobs`` runs that many simulations in parallel.
+    that is at least 10 kg RMS; ``jobs`` runs that many simulations in parallel; ``save_dir``
+    keeps the runs' tables for :func:`replay_benchmark`.
 
     ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
     ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
@@ -721,7 +814,7 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
                           pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
                           baseline_runs=baseline_runs, print_fn=print_fn, twins=twins, jobs=jobs,
-                          diagnose_kwargs={"lowpass_hz": lowpass_hz})
+                          save_dir=save_dir, diagnose_kwargs={"lowpass_hz": lowpass_hz})
 
 
 if __name__ == "__main__":  # pragma: no cover
