@@ -351,6 +351,9 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
     only = replay_benchmark(tmp_path / "runs", diagnose_kwargs={"candidates": ["sensor_time_lag"]})
     assert all(r.selected in ([], ["sensor_time_lag"]) for r in only.runs)
     assert [r.selected for r in only.runs if r.truth == ("extra_boom_mass",)] == [[]]
+    with pytest.raises(ValueError, match="plain values"):
+        run_benchmark(sim, weigh, effects=[], n_null=1, save_dir=tmp_path / "x",
+                      diagnose_kwargs={"candidates": {"odd": object()}})
     (tmp_path / "runs" / "run001.pkl").unlink()
     with pytest.raises(FileNotFoundError, match="run001.pkl"):
         replay_benchmark(tmp_path / "runs")

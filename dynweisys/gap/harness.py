@@ -598,11 +598,16 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     dkw = dict(diagnose_kwargs or {})
     save = Path(save_dir) if save_dir is not None else None
     if save is not None:
+        try:
+            index = json.dumps({
+                "tasks": [[k, list(t)] for k, t in tasks], "draws": [list(d) for d in draws],
+                "names": res.names, "capacity": capacity, "seed": seed, "detectable_kg": detectable_kg,
+                "baseline_runs": baseline_runs, "diagnose_kwargs": dkw}, indent=1)
+        except TypeError as exc:   # before anything is simulated
+            raise ValueError("save_dir: diagnose_kwargs must be plain values (names, numbers, lists) "
+                             f"to be replayed: {exc}") from None
         save.mkdir(parents=True, exist_ok=True)
-        (save / _INDEX).write_text(json.dumps({
-            "tasks": [[k, list(t)] for k, t in tasks], "draws": [list(d) for d in draws],
-            "names": res.names, "capacity": capacity, "seed": seed, "detectable_kg": detectable_kg,
-            "baseline_runs": baseline_runs, "diagnose_kwargs": dkw}, indent=1))
+        (save / _INDEX).write_text(index)
     base_corr = None
     if baseline_runs > 0:
         bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
