@@ -253,6 +253,14 @@ def _rotated_imu(rec, imu: str, delta: float):
     return dataclasses.replace(rec, channels=ch)
 
 
+def _residual_change(r0, r1, m):
+    """Change of the difference-torque residual N − m·D from weigh result r0 to r1 (eq. 4.48)."""
+    def numerator(r):
+        s = r.signals
+        return s["tq1_meas"] - s["tq2_meas"] - s["model_difference"]
+    return numerator(r1) - numerator(r0) - m * (r1.signals["denominator"] - r0.signals["denominator"])
+
+
 def test_angle_sensitivities_predict_a_mounting_error(weigher, plant_lift):
     """Weigher.angle_sensitivities against an independent route: re-weighing the recording with
     one IMU's accelerometer turned by 0.5° (through the position detector and the base motion,
@@ -268,14 +276,10 @@ def test_angle_sensitivities_predict_a_mounting_error(weigher, plant_lift):
                          for a in ("phi_bm", "phi_4", "gravity", "dphi_bm", "dphi_4")}
     np.testing.assert_allclose(sens["num_phi_bm"], r0.signals["sens_num_phi_bm"], equal_nan=True)
     X = np.column_stack([sens[f"num_{a}"] - m * sens[f"den_{a}"] for a in ("phi_bm", "phi_4", "gravity")])
-
-    def numerator(r):
-        s = r.signals
-        return s["tq1_meas"] - s["tq2_meas"] - s["model_difference"]
     expected = {"s2": {0: 1.0}, "s4": {1: -1.0}, "s3": {0: -1.0, 2: 1.0}}
     for imu, coef in expected.items():
         r1 = weigher.run(_rotated_imu(rec, imu, delta))
-        dr = numerator(r1) - numerator(r0) - m * (r1.signals["denominator"] - r0.signals["denominator"])
+        dr = _residual_change(r0, r1, m)
         ok = np.isfinite(dr) & r0.valid & r1.valid & np.all(np.isfinite(X), axis=1)
         assert ok.sum() > 500
         b, *_ = np.linalg.lstsq(X[ok], dr[ok], rcond=None)
@@ -306,11 +310,7 @@ def test_rate_sensitivities_predict_a_gyro_offset(weigher, plant_lift):
     ch = dict(rec.channels)
     ch["s2_gy"] = np.asarray(ch["s2_gy"], float) + delta
     r1 = weigher.run(dataclasses.replace(rec, channels=ch))
-
-    def numerator(r):
-        s = r.signals
-        return s["tq1_meas"] - s["tq2_meas"] - s["model_difference"]
-    dr = numerator(r1) - numerator(r0) - m * (r1.signals["denominator"] - r0.signals["denominator"])
+    dr = _residual_change(r0, r1, m)
     ok = np.isfinite(dr) & r0.valid & r1.valid & np.all(np.isfinite(X), axis=1)
     assert ok.sum() > 500
     assert np.sqrt(np.mean(dr[ok] ** 2)) > 100.0          # the offset matters: > 100 N m RMS

@@ -734,6 +734,9 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     fitted the time blocks as well.
     """
     selected = list(selected)
+    if transfer is None:        # no payload levels to compare: every trial transfers
+        def transfer(ds):
+            return 0.0
 
     def transfers(t_trial, t_base):
         return t_trial <= (1.0 + transfer_tolerance) * t_base
@@ -750,12 +753,12 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     # backward elimination: drop an effect the others make redundant
     while len(selected) > 1:
         base = block_sse(selected)
-        t_base = transfer(selected) if transfer is not None else 0.0
+        t_base = transfer(selected)
         drops = []
         for i in range(len(selected)):
             trial = selected[:i] + selected[i + 1:]
             diff = block_sse(trial) - base
-            t_trial = transfer(trial) if transfer is not None else 0.0
+            t_trial = transfer(trial)
             if not_worse(diff) and transfers(t_trial, t_base):
                 drops.append((t_trial, float(diff.mean()), i))
         if not drops:
@@ -763,7 +766,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
         selected.pop(min(drops)[2])
     for i in range(len(selected)):
         base = block_sse(selected)
-        t_base = transfer(selected) if transfer is not None else 0.0
+        t_base = transfer(selected)
         others = selected[:i] + selected[i + 1:]
         best = None
         for name, cand in designs.items():
@@ -774,8 +777,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
                 continue
             trial = selected[:i] + [d_new] + selected[i + 1:]
             diff = block_sse(trial) - base
-            if (not_worse(diff) and (transfer is None or transfers(transfer(trial), t_base))
-                    and (best is None or diff.sum() < best[1])):
+            if not_worse(diff) and transfers(transfer(trial), t_base) and (best is None or diff.sum() < best[1]):
                 best = (d_new, float(diff.sum()))
         if best is not None:
             selected[i] = best[0]

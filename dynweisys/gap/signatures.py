@@ -191,13 +191,21 @@ SENSITIVITY_ANGLES = ("phi_bm", "phi_4", "gravity")
 SENSITIVITY_RATES = ("dphi_bm", "dphi_4")
 
 
+def _has_sensitivity(table: ResidualTable, x: str) -> bool:
+    return f"num_{x}" in table.sensitivity and f"den_{x}" in table.sensitivity
+
+
+def _delta_column(table: ResidualTable, x: str) -> np.ndarray:
+    """∂N/∂x − m·∂D/∂x: how the difference-torque residual moves with x (Weigher.angle_sensitivities)."""
+    sens = table.sensitivity
+    return np.nan_to_num(sens[f"num_{x}"] - table.load * sens[f"den_{x}"])
+
+
 def _angle_columns(table: ResidualTable) -> list[np.ndarray] | None:
     """δ-columns ∂N/∂θ − m·∂D/∂θ per angle θ the IMUs give (None without sensitivities)."""
-    sens = table.sensitivity
-    if not all(f"num_{a}" in sens and f"den_{a}" in sens for a in SENSITIVITY_ANGLES):
+    if not all(_has_sensitivity(table, a) for a in SENSITIVITY_ANGLES):
         return None
-    m = table.load
-    return [np.nan_to_num(sens[f"num_{a}"] - m * sens[f"den_{a}"]) for a in SENSITIVITY_ANGLES]
+    return [_delta_column(table, a) for a in SENSITIVITY_ANGLES]
 
 
 def _sensor_pitch(table: ResidualTable) -> dict[str, np.ndarray]:
@@ -210,10 +218,8 @@ def _sensor_pitch(table: ResidualTable) -> dict[str, np.ndarray]:
 
 def _rate_columns(table: ResidualTable) -> tuple[list[np.ndarray], list[str]]:
     """δ-columns ∂N/∂q̇ − m·∂D/∂q̇ per joint rate (φ̇_BM, φ̇_4) and their names; empty without them."""
-    sens, m = table.sensitivity, table.load
-    have = [r for r in SENSITIVITY_RATES if f"num_{r}" in sens and f"den_{r}" in sens]
-    return ([np.nan_to_num(sens[f"num_{r}"] - m * sens[f"den_{r}"]) for r in have],
-            [f"d/d{r}" for r in have])
+    have = [r for r in SENSITIVITY_RATES if _has_sensitivity(table, r)]
+    return [_delta_column(table, r) for r in have], [f"d/d{r}" for r in have]
 
 
 def _imu_bias(table):
