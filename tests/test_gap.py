@@ -405,6 +405,40 @@ def test_harness_with_fake_plant(tmp_path, capsys):
     assert summary["top1"] == 1.0 and any(line.startswith("top1") for line in out)
 
 
+def test_stribeck_signature_follows_the_seal_load(base):
+    """The plant's hump rises on the Coulomb level (eq. 2.35), and that level follows the seal
+    loads (eq. 4.8 with the thesis fit, eq. 4.10): a stiction ratio raised from 1.15 to 1.7 at
+    ẋ_s = 0.01 m/s, from the plant's friction law over the table's velocities and seal loads, is
+    explained by the signature to R² > 0.98; a hump of one constant level per function (the
+    former columns) explains much less."""
+    from dynweisys.gap.signatures import _lever
+    from dynweisys.sim.friction import THESIS_FRICTION_FIT, stribeck_level
+
+    fit = THESIS_FRICTION_FIT
+    y = np.zeros(len(base))
+    level_only = []
+    for fn in base.functions:
+        v = base.stroke_velocity[fn]
+        f_c = (fit["k_piston"] * base.seal_load_piston[fn] + fit["k_rod"] * base.seal_load_rod[fn]
+               + fit["preload"])
+        hump = stribeck_level(v, f_c, 1.7 * f_c, 0.01) - stribeck_level(v, f_c, 1.15 * f_c, 0.01)
+        y += np.tanh(v / 0.001) * hump * _lever(base, fn)     # the signature's sign(v) (eq. 4.11)
+        level_only.append(np.tanh(v / 0.001) * np.exp(-(v / 0.01) ** 2) * _lever(base, fn))
+    X, names = signature_columns("stribeck", base, {"v_s": 0.01})
+    assert len(names) == 2 * len(base.functions)
+
+    def r2(A):
+        b, *_ = np.linalg.lstsq(A, y, rcond=None)
+        return 1 - np.sum((y - A @ b) ** 2) / np.sum(y ** 2)
+    assert np.sqrt(np.mean(y ** 2)) > 20.0
+    full, old = r2(X), r2(np.column_stack(level_only))
+    assert full > 0.98 and old < 0.9, (full, old)       # measured 0.990 and 0.874
+    bare = replace(base, seal_load_piston={}, seal_load_rod={})    # no seal loads: the level
+    Xb, names_b = signature_columns("stribeck", bare, {"v_s": 0.01})
+    np.testing.assert_allclose(Xb, np.column_stack(level_only))
+    assert names_b == [f"{fn}:th*exp(-(v/vs)^2)*L" for fn in base.functions]
+
+
 # ------------------------------------------------------------------------------ wall, registry
 def test_diagnosis_never_imports_the_plant():
     def imported(node):

@@ -23,7 +23,8 @@ gravity.
 effect                    columns (contribution to r_diff)
 ========================  ===================================================================
 seal_friction             per fn: th(v)·F_p·L, th(v)·F_r·L, th(v)·L (eq. 4.10/4.11 error)
-stribeck                  per fn: th(v)·exp(−(v/v_s)²)·L, v_s in a grid
+stribeck                  per fn: th(v)·exp(−(v/v_s)²)·F_p·L, …·F_r·L (without seal loads …·L), v_s
+                          in a grid
 asymmetric_rod_seal       per fn: [v>0]·th(v)·F_r·L (rod seal stronger in one direction)
 line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A.19–A.26)
 imu_bias                  per angle θ: cos θ_s·(∂N/∂θ − m·∂D/∂θ), sin θ_s·(…) with θ_s the pitch of
@@ -158,11 +159,25 @@ def _seal_friction(table, v_eps=V_EPS):
 
 
 def _stribeck(table, v_s=0.01, v_eps=0.001):
+    # The hump rises on the Coulomb level, F_C (1 + (F_S/F_C − 1) exp(−(v/v_s)²)) (eq. 2.35),
+    # and F_C follows the seal loads (eq. 4.8): the hump's columns carry them like the seal
+    # friction's. On the plant's seed-3 Stribeck run (working cycles, the difference to its
+    # twin, 2 Hz) they explain R² 0.21 at v_s = 0.01 against 0.13 with one constant level per
+    # function (the bearing friction's tanh(joint rate)·|joint torque| still explains 0.53 of
+    # it: the stronger hump also changes how the loaded boom moves). A third column for the
+    # preload's share adds 0.00–0.05 and makes the columns collinear where the seal loads vary
+    # little. A table without seal loads gets the constant level.
     cols, names = [], []
     for fn in table.functions:
         v = table.stroke_velocity[fn]
-        cols.append(np.tanh(v / v_eps) * np.exp(-(v / v_s) ** 2) * _lever(table, fn))
-        names.append(f"{fn}:th*exp(-(v/vs)^2)*L")
+        h = np.tanh(v / v_eps) * np.exp(-(v / v_s) ** 2) * _lever(table, fn)
+        fp, fr = _seal(table, fn)
+        if np.any(fp) or np.any(fr):
+            cols += [h * fp, h * fr]
+            names += [f"{fn}:th*exp(-(v/vs)^2)*F_p*L", f"{fn}:th*exp(-(v/vs)^2)*F_r*L"]
+        else:
+            cols.append(h)
+            names.append(f"{fn}:th*exp(-(v/vs)^2)*L")
     return _stack(cols, names, len(table))
 
 
