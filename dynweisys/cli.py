@@ -190,12 +190,21 @@ def _cmd_import(args: argparse.Namespace) -> int:
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
+    baseline_kwargs = None
+    if args.baseline is not None:
+        import inspect
+
+        from .gap.diagnose import diagnose
+        from .gap.harness import RICH_BASELINE
+
+        greedy = {k: inspect.signature(diagnose).parameters[k].default for k in RICH_BASELINE}
+        baseline_kwargs = dict(RICH_BASELINE) if args.baseline == "rich" else greedy
     if args.replay is not None:
         from .gap.harness import print_benchmark, replay_benchmark
 
         t0 = time.perf_counter()
         try:
-            res = replay_benchmark(args.replay, jobs=args.jobs)
+            res = replay_benchmark(args.replay, jobs=args.jobs, baseline_kwargs=baseline_kwargs)
         except FileNotFoundError as exc:
             print(f"dynweisys benchmark: {exc}", file=sys.stderr)
             return 2
@@ -215,7 +224,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                              pairs=() if args.quick else (("seal_friction", "imu_scale"),
                                                           ("extra_boom_mass", "sensor_time_lag")),
                              protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
-                             twins=not args.no_twins, save_dir=args.save)
+                             twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs)
         return 0
     from .benchmark import run_benchmark
 
@@ -313,6 +322,11 @@ def build_parser() -> argparse.ArgumentParser:
                         "more cycles, more time blocks for the significance test)")
     s.add_argument("--save", type=Path, default=None, metavar="DIR",
                    help="with --gap: keep every run's residual tables in DIR (for --replay)")
+    s.add_argument("--baseline", choices=("greedy", "rich"), default=None,
+                   help="with --gap plant or --replay: the baseline correction fitted on the no-effect runs, "
+                        "as a diagnosis (greedy: significance-tested; the default) or rich (forward selection "
+                        "while the held-out gain is positive, up to eight effects: absorbs more of the "
+                        "chain's own gap); --replay keeps the saved runs' setting unless given")
     s.add_argument("--replay", type=Path, default=None, metavar="DIR",
                    help="instead: re-diagnose and score the runs a --gap --save DIR kept (minutes, no "
                         "simulation)")

@@ -20,6 +20,7 @@ import pytest
 from dynweisys.gap.diagnose import block_folds, diagnose, torque_lag
 from dynweisys.gap.harness import (
     TARGETS,
+    background_and_noise,
     benchmark_main,
     fake_plant,
     inject,
@@ -388,13 +389,24 @@ def test_harness_with_fake_plant(tmp_path, capsys):
                         baseline_runs=1, diagnose_kwargs=few)
     assert cal.baseline == ["sensor_time_lag"]
     assert cal.summary()["top1"] == 1.0 and cal.summary()["null_clean"] == 1.0
+    assert cal.background == []          # one baseline run: nothing to split
+    # the baseline's own settings: without the lag among its candidates it cannot remove it,
+    # and the no-effect run is blamed again
+    blind = run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4,
+                          baseline_runs=1, diagnose_kwargs=few,
+                          baseline_kwargs={"candidates": ["inertia_error", "stribeck"]})
+    assert "sensor_time_lag" not in blind.baseline and blind.runs[-1].selected[:1] == ["sensor_time_lag"]
     # kept and replayed (through the CLI): the baseline is fitted again from its own tables
     run_benchmark(sim_biased, weigh, effects=["inertia_error"], n_null=1, seed=4, baseline_runs=1,
                   diagnose_kwargs=few, save_dir=tmp_path / "cal")
     again = replay_benchmark(tmp_path / "cal")
     assert again.baseline == cal.baseline and [r.selected for r in again.runs] == [r.selected for r in cal.runs]
+    blind_again = replay_benchmark(tmp_path / "cal", baseline_kwargs={"candidates": ["inertia_error", "stribeck"]})
+    assert blind_again.baseline == blind.baseline and blind_again.runs[-1].selected == blind.runs[-1].selected
     assert main(["benchmark", "--replay", str(tmp_path / "cal")]) == 0
     assert "top1" in capsys.readouterr().out
+    assert main(["benchmark", "--replay", str(tmp_path / "cal"), "--baseline", "rich"]) == 0
+    assert "baseline correction: sensor_time_lag" in capsys.readouterr().out
     assert main(["benchmark", "--replay", str(tmp_path / "nowhere")]) == 2
     assert "index.json" in capsys.readouterr().err
     out = []
@@ -437,6 +449,29 @@ def test_stribeck_signature_follows_the_seal_load(base):
     Xb, names_b = signature_columns("stribeck", bare, {"v_s": 0.01})
     np.testing.assert_allclose(Xb, np.column_stack(level_only))
     assert names_b == [f"{fn}:th*exp(-(v/vs)^2)*L" for fn in base.functions]
+
+
+def test_background_and_noise_split_repeated_runs(base):
+    """Runs of the same recordings with other noise: their mean is the error they share (here the
+    base table's own payload error, known sample by sample, plus an injected extra boom mass), the
+    deviations are the noise (white, 5 kg, drawn per run); both recovered within 5 %, per
+    recording. Runs that do not line up sample for sample give nothing."""
+    shared = inject(base, "extra_boom_mass", [1.0, -0.4], magnitude_kg=15.0, seed=2)
+    rng = np.random.default_rng(0)
+    runs = [replace(shared, tq1_meas=shared.tq1_meas + 5.0 * rng.standard_normal(len(base)) * base.denominator)
+            for _ in range(3)]
+    e = stage_residuals(shared)["e"]
+    split = background_and_noise(runs)
+    assert [round(b["payload_kg"]) for b in split] == [0, 1024, 306]
+    for r, b in enumerate(split):
+        sel = base.recording_id == r
+        assert b["noise_kg"] == pytest.approx(5.0, rel=0.05)
+        assert b["background_kg"] == pytest.approx(np.sqrt(np.mean(e[sel] ** 2)), rel=0.05)
+        assert b["n_samples"] == sel.sum()
+    low = background_and_noise(runs, lowpass_hz=2.0)     # white noise: 2 Hz of 50 Hz pass
+    assert all(lo["noise_kg"] < 0.4 * b["noise_kg"] for lo, b in zip(low, split, strict=True))
+    assert background_and_noise(runs[:1]) == []
+    assert background_and_noise([runs[0], runs[1].subset(np.arange(len(base) - 5))]) == []
 
 
 # ------------------------------------------------------------------------------ wall, registry

@@ -53,6 +53,7 @@ from .signatures import SIGNATURES, signature_columns
 
 __all__ = [
     "PLANT_BACKGROUND",
+    "RICH_BASELINE",
     "TARGETS",
     "synthetic_table",
     "inject",
@@ -66,11 +67,19 @@ __all__ = [
     "benchmark_main",
     "print_benchmark",
     "plant_benchmark_main",
+    "background_and_noise",
 ]
 
 #: Effects on in every plant benchmark run at their defaults (:func:`plant_benchmark_main`): IMU
 #: noise, and the seal friction and sensor-line drop every real machine has.
 PLANT_BACKGROUND = ("imu_noise", "seal_friction", "line_pressure_drop")
+
+#: Settings of a *rich* baseline fit (:func:`run_benchmark`'s ``baseline_kwargs``): forward
+#: selection goes on while a candidate's held-out gain is positive (no significance test, up
+#: to eight effects), so the correction takes up as much of the chain's shared gap as any
+#: candidate can. On the plant's working cycles the greedy baseline (significance-tested, as a
+#: diagnosis) took one effect, the rich one four.
+RICH_BASELINE = {"max_effects": 8, "alpha": 1.0, "min_gain": 0.002}
 
 #: Benchmark targets (fractions).
 TARGETS = {"top1": 0.90, "shrink": 0.50, "pairs_top2": 0.80, "null_clean": 0.90}
@@ -428,12 +437,17 @@ class BenchmarkRun:
 
 @dataclass
 class BenchmarkResult:
-    """All runs of :func:`run_benchmark` and their scores."""
+    """All runs of :func:`run_benchmark` and their scores.
+
+    ``background`` (with two or more baseline runs): :func:`background_and_noise` of the
+    baseline runs, before their correction and after it.
+    """
 
     runs: list = field(default_factory=list)
     names: list = field(default_factory=list)
     baseline: list = field(default_factory=list)
     detectable_kg: float = 10.0
+    background: list = field(default_factory=list)
 
     def detectable(self, run: BenchmarkRun) -> bool:
         """The withheld effect added at least :attr:`detectable_kg` RMS to the payload error
@@ -534,7 +548,8 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
                   n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
                   capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None,
                   baseline_runs: int = 0, twins: bool = False, detectable_kg: float = 10.0,
-                  jobs: int = 1, save_dir: str | Path | None = None) -> BenchmarkResult:
+                  jobs: int = 1, save_dir: str | Path | None = None,
+                  baseline_kwargs: dict | None = None) -> BenchmarkResult:
     """Withheld-effect benchmark of the diagnosis.
 
     Parameters
@@ -566,6 +581,11 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         (``diagnose(transfer_gate=False)``): it is meant to absorb whatever structure every run
         shares, not to name it; with the gate the plant's baselines lost their second term
         and the runs after them were diagnosed worse.
+    baseline_kwargs : dict, optional
+        Diagnose settings of the baseline fit only, on top of ``diagnose_kwargs`` (e.g.
+        ``{"max_effects": 8, "alpha": 1.0, "min_gain": 0.002}``: a richer correction that
+        absorbs more of the shared gap; it is fitted on the baseline runs alone, so it cannot
+        take up a withheld effect).
     twins : bool
         Also simulate every single and pair run with no withheld effect (same seed: the same
         machine, noise and operator) and record the payload error the effect added
@@ -602,7 +622,8 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
             index = json.dumps({
                 "tasks": [[k, list(t)] for k, t in tasks], "draws": [list(d) for d in draws],
                 "names": res.names, "capacity": capacity, "seed": seed, "detectable_kg": detectable_kg,
-                "baseline_runs": baseline_runs, "diagnose_kwargs": dkw}, indent=1)
+                "baseline_runs": baseline_runs, "diagnose_kwargs": dkw,
+                "baseline_kwargs": dict(baseline_kwargs or {})}, indent=1)
         except TypeError as exc:   # before anything is simulated
             raise ValueError("save_dir: diagnose_kwargs must be plain values (names, numbers, lists) "
                              f"to be replayed: {exc}") from None
@@ -614,7 +635,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
                   baseline_runs, jobs)
         if save is not None:
             _dump(save / "baseline.pkl", bt)
-        base_corr = _baseline(bt, capacity, seed, dkw, res)
+        base_corr = _baseline(bt, capacity, seed, {**dkw, **(baseline_kwargs or {})}, res)
 
     def one(i):
         (kind, truth), (mag, s) = tasks[i], draws[i]
@@ -646,10 +667,76 @@ def _load(path: Path):
         return pickle.load(fh)
 
 
+def background_and_noise(tables: Sequence[ResidualTable], lowpass_hz: float | None = None,
+                         min_denominator: float = 1.0) -> list[dict]:
+    """Split the payload error of repeated runs into what they share and what they do not.
+
+    The runs must be the same recordings of the same machine and operator with other noise
+    (the benchmark's baseline runs: one scenario, other plant seeds), sample for sample. Their
+    mean is the *shared background*, the chain's own deterministic gap (the same in every run,
+    so a diagnosis has to explain it or be misled by it); the deviations from the mean are the
+    *noise* (sensor noise through the estimator). Both as RMS over the samples every run can
+    use, low-passed as the diagnosis sees them (zero phase, per recording).
+
+    Parameters
+    ----------
+    tables : sequence of ResidualTable
+        Two or more runs (each the concatenation of the same recordings).
+    lowpass_hz : float or None
+        Low-pass of the payload error before the split (as ``diagnose(lowpass_hz=...)``) [Hz].
+    min_denominator : float
+        As :func:`~dynweisys.gap.diagnose.diagnose` [N m/kg].
+
+    Returns
+    -------
+    list of dict
+        Per recording: ``recording`` (name of the first run's), ``payload_kg``,
+        ``background_kg`` (RMS of the mean, its noise share 1/n removed), ``noise_kg`` (RMS
+        of one run's deviation, n/(n − 1) corrected), ``n_samples``. Empty if the runs do not
+        line up (other lengths or sample times) or fewer than two are given.
+    """
+    from .diagnose import _lowpass_masked, _usable
+    from .residuals import stage_residuals
+
+    tabs = list(tables)
+    if len(tabs) < 2 or any(len(t) != len(tabs[0]) or not np.allclose(t.time, tabs[0].time)
+                            or not np.array_equal(t.recording_id, tabs[0].recording_id)
+                            for t in tabs[1:]):
+        return []
+    es = [stage_residuals(t)["e"] for t in tabs]
+    ok = np.logical_and.reduce([_usable(t, e, min_denominator) for t, e in zip(tabs, es, strict=True)])
+    if lowpass_hz is not None:
+        es = [_lowpass_masked(t, np.where(ok, e, 0.0), ok, lowpass_hz) for t, e in zip(tabs, es, strict=True)]
+    E = np.vstack([np.where(ok, e, 0.0) for e in es])
+    n = len(tabs)
+    mean = E.mean(axis=0)
+    dev = E - mean
+    out = []
+    t0 = tabs[0]
+    for r in np.unique(t0.recording_id):
+        sel = ok & (t0.recording_id == r)
+        if not sel.any():
+            continue
+        noise_ms = float(np.mean(dev[:, sel] ** 2)) * n / (n - 1)
+        bg_ms = max(0.0, float(np.mean(mean[sel] ** 2)) - noise_ms / n)
+        out.append({"recording": t0.recording_names[int(r)] if int(r) < len(t0.recording_names) else str(r),
+                    "payload_kg": float(np.nanmedian(t0.payload_true[sel])),
+                    "background_kg": float(np.sqrt(bg_ms)), "noise_kg": float(np.sqrt(noise_ms)),
+                    "n_samples": int(sel.sum())})
+    return out
+
+
 def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResult):
-    """The baseline correction of :func:`run_benchmark` (fitted without the transfer gate)."""
+    """The baseline correction of :func:`run_benchmark` (fitted without the transfer gate),
+    and the split of the baseline runs into shared background and noise before and after it
+    (:attr:`BenchmarkResult.background`)."""
     d0 = diagnose(tables, capacity, seed=seed, **{"transfer_gate": False, **dkw})
     res.baseline = list(d0.selected)
+    lp, md = dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)
+    before = background_and_noise(tables, lp, md)
+    after = background_and_noise([d0.correction.apply(t) for t in tables], lp, md)
+    res.background = [{**b, "background_after_kg": a["background_kg"], "noise_after_kg": a["noise_kg"]}
+                      for b, a in zip(before, after, strict=False)]
     return d0.correction
 
 
@@ -670,12 +757,13 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
 
 
 def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = None,
-                     jobs: int = 1) -> BenchmarkResult:
+                     baseline_kwargs: dict | None = None, jobs: int = 1) -> BenchmarkResult:
     """Re-diagnose the runs :func:`run_benchmark` kept in ``save_dir`` (its ``save_dir``).
 
     The same draws, tables, twins and scores as the run that wrote them; the baseline correction
     is fitted again. ``diagnose_kwargs`` updates the saved ones (e.g. ``{"block_s": 10.0}``), so
-    a change of the diagnosis can be scored on an hour of plant runs in minutes.
+    a change of the diagnosis can be scored on an hour of plant runs in minutes;
+    ``baseline_kwargs`` likewise updates the baseline fit's own settings.
 
     Raises
     ------
@@ -694,7 +782,8 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
                                 + (" …" if len(missing) > 5 else "") + " (an interrupted run?)")
     dkw = {**idx["diagnose_kwargs"], **(diagnose_kwargs or {})}
     res = BenchmarkResult(names=list(idx["names"]), detectable_kg=float(idx["detectable_kg"]))
-    base_corr = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], dkw, res)
+    bkw = {**dkw, **idx.get("baseline_kwargs", {}), **(baseline_kwargs or {})}
+    base_corr = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], bkw, res)
                  if idx["baseline_runs"] > 0 else None)
 
     def one(i):
@@ -751,6 +840,12 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
         print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
                  f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
                  f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}")
+    if res.background:
+        print_fn("baseline runs (same recordings, other noise): the payload error they share and "
+                 "their noise, RMS [kg], before / after the baseline correction:")
+        for k, b in enumerate(res.background):
+            print_fn(f"  #{k} {b['recording']:<24} {b['payload_kg']:6.0f} kg  shared {b['background_kg']:6.1f} / "
+                     f"{b['background_after_kg']:6.1f}   noise {b['noise_kg']:5.1f} / {b['noise_after_kg']:5.1f}")
     labels, M = res.confusion()
     print_fn("confusion (rows truth, columns first selected; nonzero cells):")
     for i, a in enumerate(labels):
@@ -766,6 +861,7 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
                          protocol: str = "cycles",
                          background: Sequence[str] = PLANT_BACKGROUND,
                          twins: bool = True, jobs: int = 1, save_dir: str | Path | None = None,
+                         baseline_kwargs: dict | None = None,
                          print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about a minute per run).
 
@@ -790,7 +886,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     ``twins`` (default on) simulates each run a second time without the withheld effect and
     reports what the effect added to the payload error, and the scores over the runs where
     that is at least 10 kg RMS; ``jobs`` runs that many simulations in parallel; ``save_dir``
-    keeps the runs' tables for :func:`replay_benchmark`.
+    keeps the runs' tables for :func:`replay_benchmark`; ``baseline_kwargs`` are the baseline
+    fit's own settings (e.g. :data:`RICH_BASELINE`).
 
     ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
     ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
@@ -819,7 +916,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     return benchmark_main(simulate, plant_weigher(), effects=effects, runs_per_effect=runs_per_effect,
                           pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
                           baseline_runs=baseline_runs, print_fn=print_fn, twins=twins, jobs=jobs,
-                          save_dir=save_dir, diagnose_kwargs={"lowpass_hz": lowpass_hz})
+                          save_dir=save_dir, diagnose_kwargs={"lowpass_hz": lowpass_hz},
+                          baseline_kwargs=baseline_kwargs)
 
 
 if __name__ == "__main__":  # pragma: no cover
