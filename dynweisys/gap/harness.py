@@ -875,7 +875,10 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     ``lowpass_hz`` (default 2 Hz) is passed to :func:`~dynweisys.gap.diagnose.diagnose`: the
     plant's IMU noise, differentiated into angular accelerations, puts a broadband floor of
     ≈ 60 kg RMS on the instantaneous payload error, of which ≈ 17 kg remain below 1–2 Hz,
-    where the effects live (measured on no-effect runs after the baseline correction).
+    where the effects live (measured on no-effect runs after the baseline correction). Most of
+    what remains there is not noise but shared by every run (:func:`background_and_noise` of the
+    baseline runs, printed with the scores: 9.3 / 42.8 kg shared against 2.0 / 5.5 kg noise, empty
+    / 1024 kg).
 
     ``background``: effects on in every run (and in the baseline runs) at their defaults: the
     IMU noise, and the seal friction and sensor-line drop every real machine has (the Stribeck
