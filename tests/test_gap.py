@@ -463,6 +463,7 @@ def test_background_and_noise_split_repeated_runs(base):
     e = stage_residuals(shared)["e"]
     split = background_and_noise(runs)
     assert [round(b["payload_kg"]) for b in split] == [0, 1024, 306]
+    assert [b["recording_id"] for b in split] == [0, 1, 2]
     for r, b in enumerate(split):
         sel = base.recording_id == r
         assert b["noise_kg"] == pytest.approx(5.0, rel=0.05)

@@ -690,7 +690,7 @@ def background_and_noise(tables: Sequence[ResidualTable], lowpass_hz: float | No
     Returns
     -------
     list of dict
-        Per recording: ``recording`` (name of the first run's), ``payload_kg``,
+        Per recording: ``recording_id``, ``recording`` (name of the first run's), ``payload_kg``,
         ``background_kg`` (RMS of the mean, its noise share 1/n removed), ``noise_kg`` (RMS
         of one run's deviation, n/(n − 1) corrected), ``n_samples``. Empty if the runs do not
         line up (other lengths or sample times) or fewer than two are given.
@@ -719,7 +719,8 @@ def background_and_noise(tables: Sequence[ResidualTable], lowpass_hz: float | No
             continue
         noise_ms = float(np.mean(dev[:, sel] ** 2)) * n / (n - 1)
         bg_ms = max(0.0, float(np.mean(mean[sel] ** 2)) - noise_ms / n)
-        out.append({"recording": t0.recording_names[int(r)] if int(r) < len(t0.recording_names) else str(r),
+        out.append({"recording_id": int(r),
+                    "recording": t0.recording_names[int(r)] if int(r) < len(t0.recording_names) else str(r),
                     "payload_kg": float(np.nanmedian(t0.payload_true[sel])),
                     "background_kg": float(np.sqrt(bg_ms)), "noise_kg": float(np.sqrt(noise_ms)),
                     "n_samples": int(sel.sum())})
@@ -735,8 +736,10 @@ def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResul
     lp, md = dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)
     before = background_and_noise(tables, lp, md)
     after = background_and_noise([d0.correction.apply(t) for t in tables], lp, md)
-    res.background = [{**b, "background_after_kg": a["background_kg"], "noise_after_kg": a["noise_kg"]}
-                      for b, a in zip(before, after, strict=False)]
+    after = {a["recording_id"]: a for a in after}
+    nan = {"background_kg": float("nan"), "noise_kg": float("nan")}
+    res.background = [{**b, "background_after_kg": after.get(b["recording_id"], nan)["background_kg"],
+                       "noise_after_kg": after.get(b["recording_id"], nan)["noise_kg"]} for b in before]
     return d0.correction
 
 
@@ -843,8 +846,8 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
     if res.background:
         print_fn("baseline runs (same recordings, other noise): the payload error they share and "
                  "their noise, RMS [kg], before / after the baseline correction:")
-        for k, b in enumerate(res.background):
-            print_fn(f"  #{k} {b['recording']:<24} {b['payload_kg']:6.0f} kg  shared {b['background_kg']:6.1f} / "
+        for b in res.background:
+            print_fn(f"  #{b['recording_id']} {b['recording']:<24} {b['payload_kg']:6.0f} kg  shared {b['background_kg']:6.1f} / "
                      f"{b['background_after_kg']:6.1f}   noise {b['noise_kg']:5.1f} / {b['noise_after_kg']:5.1f}")
     labels, M = res.confusion()
     print_fn("confusion (rows truth, columns first selected; nonzero cells):")
