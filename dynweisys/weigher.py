@@ -123,7 +123,9 @@ class WeighResult:
     signals : dict of str -> ndarray (n,)
         Intermediate signals: ``phi_bm``, ``phi_4`` [rad], ``stroke_<fn>`` [m],
         ``stroke_velocity_<fn>`` [m/s], ``tq1_meas``, ``tq2_meas`` [N m], ``model_difference``
-        [N m] (the empty loader's TQ1 − TQ2), ``denominator`` [r_N × f_L]_y, ``f_raw_<fn>`` [N],
+        [N m] (the empty loader's TQ1 − TQ2), ``denominator`` [r_N × f_L]_y,
+        ``specific_force_x``, ``specific_force_z`` (f_L at the assumed payload point in boom axes
+        K3, eq. 4.25) [m/s²], ``f_raw_<fn>`` [N],
         ``common`` (the common system of A.7, NaN outside its window) [kg].
     """
 
@@ -271,6 +273,9 @@ class Weigher:
         signals = {"phi_bm": pos["phi_bm"], "phi_4": pos["phi_4"], "tilt": pos["tilt"],
                    "tq1_meas": np.asarray(st.tq1_meas), "tq2_meas": np.asarray(st.tq2_meas),
                    "denominator": np.asarray(est.denominator),
+                   # f_L at the assumed payload point in boom axes K3 (eq. 4.25) [m/s²]
+                   "specific_force_x": np.asarray(est.f_l, float)[:, 0],
+                   "specific_force_z": np.asarray(est.f_l, float)[:, 2],
                    "model_difference": np.asarray(st.tq1_meas) - np.asarray(st.tq2_meas) - np.asarray(est.numerator)}
         for fn in self.functions:
             signals[f"stroke_{fn}"] = pos[f"stroke_{fn}"]

@@ -451,6 +451,41 @@ def test_stribeck_signature_follows_the_seal_load(base):
     assert names_b == [f"{fn}:th*exp(-(v/vs)^2)*L" for fn in base.functions]
 
 
+def test_swinging_payload_signature_explains_the_plants_hanging_load():
+    """The plant's hanging load (MuJoCo: a hinge at the payload point, the CoG 0.8 m below) against
+    the same load held rigidly, same noise (seed): the payload residual the swing adds, below 2 Hz,
+    is explained by the signature driven by the estimator's own f_L (the direction the load hangs,
+    turned into the gravity frame) to R² > 0.3 at its best grid value, where the former signature
+    (the pendulum driven by φ̈_BM alone) explains < 0.1; measured 0.38 and 0.03."""
+    from dynweisys.gap.diagnose import _lowpass_masked
+    from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.sim import scenarios
+    from dynweisys.sim.plant import Plant
+    from dynweisys.weigher import Weigher
+
+    tabs = []
+    for rope in (0.8, 0.0):
+        sc = scenarios.swinging_load(payload_mass=800.0, rope_length=rope, seed=1)
+        rec, _ = Plant(payload=sc.payload, seed=1).run(sc)
+        tabs.append(from_weigh_result(Weigher().run(rec), 800.0, rec))
+    swing, rigid = tabs
+    assert swing.specific_force_x is not None and np.isfinite(swing.specific_force_z).mean() > 0.95
+    y = np.nan_to_num(stage_residuals(swing)["r_diff"] - stage_residuals(rigid)["r_diff"])
+    ok = swing.valid & rigid.valid & (np.abs(swing.denominator) > 1.0)
+    assert np.sqrt(np.mean((y / swing.denominator)[ok] ** 2)) > 40.0      # the swing matters (80 kg)
+    yf = _lowpass_masked(swing, y, ok, 2.0)
+
+    def r2(X):
+        Xf = _lowpass_masked(swing, X, ok, 2.0)
+        b, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
+        return 1 - np.sum((yf[ok] - Xf[ok] @ b) ** 2) / np.sum(yf[ok] ** 2)
+    new = max(r2(signature_columns("swinging_payload", swing, p)[0])
+              for p in SIGNATURES["swinging_payload"].grid)
+    bare = replace(swing, specific_force_x=None, specific_force_z=None)
+    old = max(r2(signature_columns("swinging_payload", bare, {"length": v})[0]) for v in (0.5, 0.8, 1.2))
+    assert new > 0.3 and old < 0.1, (new, old)
+
+
 def test_background_and_noise_split_repeated_runs(base):
     """Runs of the same recordings with other noise: their mean is the error they share (here the
     base table's own payload error, known sample by sample, plus an injected extra boom mass), the

@@ -69,7 +69,7 @@ _SCALARS = (
     "time", "payload_true", "payload_est", "tq1_meas", "tq2_meas", "tq1_model", "tq2_model",
     "denominator", "phi_bm", "phi_4", "dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4", "tilt",
 )
-_OPTIONAL_SCALARS = ("payload_torque_j1", "payload_torque_j2")
+_OPTIONAL_SCALARS = ("payload_torque_j1", "payload_torque_j2", "specific_force_x", "specific_force_z")
 _DICTS = {
     # from_dict prefix -> attribute
     "stroke_": "stroke",
@@ -145,6 +145,10 @@ class ResidualTable:
         Name of each recording id.
     payload_torque_j1, payload_torque_j2 : ndarray (n,) or None
         Payload torque per kilogram at J1 / J2 [N m/kg], if the estimator provides it.
+    specific_force_x, specific_force_z : ndarray (n,) or None
+        The estimator's specific force f_L at the assumed payload point in boom axes K3
+        (eq. 4.25; x along the boom, z up) [m/s²], if it provides it (the swinging-payload
+        signature reads the direction a hanging load would take from it).
     """
 
     time: np.ndarray
@@ -177,6 +181,8 @@ class ResidualTable:
     recording_names: tuple = ()
     payload_torque_j1: np.ndarray | None = None
     payload_torque_j2: np.ndarray | None = None
+    specific_force_x: np.ndarray | None = None
+    specific_force_z: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.asarray(self.time).shape[0]
@@ -215,7 +221,7 @@ class ResidualTable:
             ``lever_j1_fn``, ``lever_j2_fn`` [m], ``force_fn`` [N], ``p_fn_a``, ``p_fn_b``
             [Pa]; ``sens_num_<angle>``, ``sens_den_<angle>`` (:attr:`sensitivity`). IMU channels
             ``s2_ax`` … ``s4_gy`` [m/s², rad/s]. ``valid`` (bool), ``payload_torque_j1``,
-            ``payload_torque_j2`` [N m/kg].
+            ``payload_torque_j2`` [N m/kg], ``specific_force_x``, ``specific_force_z`` [m/s²].
         recording_id : int or array_like, optional
             Recording index per sample (default: ``data["recording_id"]`` or 0).
         recording_name : str, optional
@@ -542,6 +548,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d["force_" + k[len("f_raw_"):]] = np.asarray(v, float)
         elif k.startswith("sens_"):    # Weigher.run(..., angle_sensitivities=True)
             d[k] = np.nan_to_num(np.asarray(v, float))
+        elif k in ("specific_force_x", "specific_force_z"):   # f_L in K3 (eq. 4.25)
+            d[k] = np.asarray(v, float)
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:

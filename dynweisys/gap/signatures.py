@@ -41,8 +41,9 @@ inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
 oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
-swinging_payload          m·ω²·θ, m·ω·θ̇ with θ the response of a pendulum (ω = √(g/l),
-                          ζ = 0.05) to the boom's angular acceleration, l in a grid
+swinging_payload          m·g·(θ_eq − θ)·cos φ_g, …·sin φ_g: θ_eq the direction of the specific
+                          force f_L in the gravity frame, θ a pendulum's lag behind it (ω = √(g/l),
+                          l and ζ in a grid); without f_L the pendulum response to φ̈_BM
 standstill_settling       per fn: exp(−t_since_stop/τ)·sign(last move)·L at standstill, τ in a grid
 bearing_friction          tanh(φ̇_BM/ω_eps)·|TQ1_meas|, tanh(φ̇_4/ω_eps)·|TQ2_meas|
 pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the measured torque)
@@ -384,13 +385,65 @@ def _pendulum_response(t: np.ndarray, u: np.ndarray, omega: float, zeta: float) 
     return np.column_stack([signal.lfilter(b0, a0, u), signal.lfilter(b1, a1, u)])
 
 
+SWING_MAX_ANGLE = 0.6
+"""Bound of the direction a hanging load is driven to, |θ_eq| [rad] (project choice: beyond it a
+sample's f_L is noise or a shock, not a direction a load on a rope follows)."""
+
+
+def _known_segments(known: np.ndarray):
+    """(start, stop) of the runs of True; the whole slice if there is none."""
+    if not known.any():
+        return [(0, known.size)]
+    k = np.concatenate([[False], known, [False]]).astype(int)
+    d = np.diff(k)
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
+
+
+def _swing_lag(t, theta_eq, known, omega, zeta):
+    """θ_eq − θ for a pendulum θ̈ + 2ζωθ̇ + ω²θ = ω²θ_eq that hangs at rest at θ_eq whenever a
+    run of known payload starts (the load was just lifted off) [rad]."""
+    out = np.zeros(t.size)
+    if t.size < 3:
+        return out
+    dt = float(np.median(np.diff(t)))
+    b, a = signal.bilinear([omega ** 2], [1.0, 2 * zeta * omega, omega ** 2], fs=1.0 / dt)
+    zi = signal.lfilter_zi(b, a)
+    for i, j in _known_segments(np.asarray(known, bool)):
+        u = theta_eq[i:j]
+        out[i:j] = u - signal.lfilter(b, a, u, zi=zi * u[0])[0]
+    return out
+
+
 def _swinging_payload(table, length=1.0, zeta=0.05):
     omega = float(np.sqrt(GRAVITY / length))
-    resp = per_recording(table, lambda t, u: _pendulum_response(t, u, omega, zeta),
-                         table.ddphi_bm)
-    m = table.load
-    return (np.column_stack([m * omega ** 2 * resp[:, 0], m * omega * resp[:, 1]]),
-            ["m*w^2*theta", "m*w*dtheta"])
+    m, ph = table.load, table.phi_gravity
+    if table.specific_force_x is None or table.specific_force_z is None:
+        # older tables without f_L: the pendulum driven by the boom's angular acceleration
+        resp = per_recording(table, lambda t, u: _pendulum_response(t, u, omega, zeta),
+                             table.ddphi_bm)
+        return (np.column_stack([m * omega ** 2 * resp[:, 0], m * omega * resp[:, 1]]),
+                ["m*w^2*theta", "m*w*dtheta"])
+    # A load on a hinge hangs along the specific force at the hinge, f_L (eq. 4.25) turned from
+    # boom axes K3 into the gravity frame by φ_g; it lags behind that direction as a pendulum
+    # does. The hinge then carries m·f_L plus m·g·(θ_eq − θ) across it, which the estimator
+    # (rigid payload) does not expect; that force's lever in TQ1 − TQ2 is the vertical
+    # component of r_N, a combination of cos φ_g and sin φ_g.
+    fx, fz = table.specific_force_x, table.specific_force_z
+    fxw = fx * np.cos(ph) + fz * np.sin(ph)
+    fzw = -fx * np.sin(ph) + fz * np.cos(ph)
+    ok = np.isfinite(fxw) & np.isfinite(fzw) & (fzw > 0)
+    theta_eq = np.zeros(len(table))
+    theta_eq[ok] = np.clip(np.arctan2(fxw[ok], fzw[ok]), -SWING_MAX_ANGLE, SWING_MAX_ANGLE)
+
+    def lag(t, th, good, known):
+        if good.any():
+            idx = np.arange(t.size)
+            th = np.interp(idx, idx[good], th[good])
+        return _swing_lag(t, th, known, omega, zeta)
+
+    e = per_recording(table, lag, theta_eq, ok, np.isfinite(table.payload_true))
+    return (np.column_stack([m * GRAVITY * e * np.cos(ph), m * GRAVITY * e * np.sin(ph)]),
+            ["m*g*(theta_eq-theta)*cos", "m*g*(theta_eq-theta)*sin"])
 
 
 def _since_stop(t: np.ndarray, v: np.ndarray, v_still: float) -> tuple[np.ndarray, np.ndarray]:
@@ -468,7 +521,7 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "under load: load × pose",
               separated_by="standstill with several test weights at several boom angles (it grows with the load)"),
     Signature("swinging_payload", _swinging_payload,
-              tuple({"length": v} for v in (0.5, 0.8, 1.2, 2.0, 3.0)),
+              tuple({"length": v, "zeta": z} for v in (0.4, 0.6, 0.8, 1.2, 2.0) for z in (0.05, 0.2)),
               "swinging payload: pendulum response at √(g/l) to the boom acceleration",
               separated_by="the same cycles with a rigidly held test weight"),
     Signature("standstill_settling", _standstill_settling,
