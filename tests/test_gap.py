@@ -486,6 +486,28 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
     assert new > 0.3 and old < 0.1, (new, old)
 
 
+def test_a_large_effect_in_two_blocks_is_named_as_the_near_miss(base):
+    """An effect that shows in two 5-s windows only (60 kg per unit of its column) explains most
+    of the held-out residual, but the sign-flip test over two informative blocks cannot fall below
+    1/4: nothing is selected, and the messages name it as coming closest, with the count of its
+    blocks. The same candidates on the table without it: no such message."""
+    def burst(table):
+        w = (table.time % 30.0 >= 20.0) & (table.time % 30.0 < 25.0) & (table.recording_id == 1)
+        col = np.where(w, np.sin(2 * np.pi * 0.5 * table.time), 0.0) * table.denominator
+        return col[:, None], ["burst"]
+    cands = {"burst": Signature("burst", burst, description="a burst in two 5-s windows"),
+             **{k: SIGNATURES[k] for k in ("extra_boom_mass", "imu_bias", "sensor_time_lag")}}
+    X, _ = burst(base)
+    tb = replace(base, tq1_meas=base.tq1_meas + 60.0 * X[:, 0],
+                 payload_est=base.payload_est + 60.0 * X[:, 0] / base.denominator)
+    d = diagnose(tb, 2000.0, seed=0, candidates=cands)
+    assert d.selected == [] and d.ranking[0].effect == "burst" and d.ranking[0].gain > 0.5
+    near = [m for m in d.messages if "comes closest" in m]
+    assert len(near) == 1 and near[0].startswith("burst comes closest") and "2 of the 2 time blocks" in near[0]
+    clean = diagnose(base, 2000.0, seed=0, candidates=cands)
+    assert not any("comes closest" in m for m in clean.messages)
+
+
 def test_background_and_noise_split_repeated_runs(base):
     """Runs of the same recordings with other noise: their mean is the error they share (here the
     base table's own payload error, known sample by sample, plus an injected extra boom mass), the

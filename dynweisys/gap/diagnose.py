@@ -684,6 +684,26 @@ def _p_value(g: np.ndarray, n_draws: int = 20000, seed: int = 12345) -> float:
     return float((1 + np.count_nonzero(null >= obs - 1e-12 * abs(obs))) / (n_draws + 1))
 
 
+def _near_miss(scores, block_gains: Mapping[str, np.ndarray], threshold: float, min_gain: float):
+    """The best single candidate that is not significant but explains ≥ ``min_gain`` of the
+    held-out residual: (score, blocks carrying 90 % of its positive gain, blocks with any), or
+    None.
+
+    The sign-flip test cannot fall below 2^-B with B blocks whose gain is not zero; a gain
+    concentrated in a few blocks stays insignificant however large it is.
+    """
+    best = max((sc for sc in scores if not sc.significant and sc.gain >= min_gain
+                and sc.p_value >= threshold), key=lambda sc: sc.gain, default=None)
+    if best is None or best.effect not in block_gains:
+        return None
+    g = np.asarray(block_gains[best.effect], float)
+    pos = np.sort(g[g > 0])[::-1]
+    if pos.size == 0:
+        return None
+    n_inf = int(np.searchsorted(np.cumsum(pos), 0.9 * pos.sum()) + 1)
+    return best, n_inf, int(np.count_nonzero(g))
+
+
 def _r2_in_span(c: np.ndarray, X: np.ndarray) -> float:
     ss = float(np.dot(c, c))
     if ss == 0 or X.shape[1] == 0:
@@ -932,7 +952,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              outlier_mad: float | None = None, lowpass_hz: float | None = None,
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
              payload_transfer: bool = True, transfer_tolerance: float = 0.05,
-             transfer_gate: bool = True, weight_recordings: bool = True) -> Diagnosis:
+             transfer_gate: bool = True, weight_recordings: bool = True,
+             near_miss_gain: float = 0.2) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -988,6 +1009,11 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         only with two or more payload levels.
     transfer_tolerance : float
         Relative slack of those payload-transfer comparisons.
+    near_miss_gain : float
+        When nothing is significant, the best single candidate is still named in the messages
+        if it explains at least this fraction of the held-out residual (a large effect seen in
+        a few time blocks only, e.g. a swinging load in two lifts, has a held-out gain but
+        too few blocks for the sign-flip test; :func:`_near_miss`).
     transfer_gate : bool
         Select only candidates that transfer (default). On the plant's diagnosis protocol an
         extra boom mass was named first either way; without the gate the IMU scale error came
@@ -1065,6 +1091,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     pred_sel = np.zeros(y.size)
     steps: list[list[CandidateScore]] = []
     single_pred: dict[str, np.ndarray] = {}
+    single_blocks: dict[str, np.ndarray] = {}    # step 0: each candidate's held-out block gains
     cumulative: list[tuple[str, np.ndarray]] = []
     n_cand = max(1, len(designs))
     cv = _CrossValidator(y, folds, fit_log)
@@ -1089,6 +1116,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             preds[name] = (p, best, g)
             if step == 0:
                 single_pred[name] = p
+                single_blocks[name] = g
         scores.sort(key=lambda s: -s.gain)
         transfer = None
         if set_transfer is not None:
@@ -1182,6 +1210,18 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                         "shorten block_s.")
     if not selected:
         messages.append("No candidate explains a significant part of the held-out residual.")
+        near = _near_miss(steps[0] if steps else [], single_blocks, alpha / n_cand, near_miss_gain)
+        if near is not None:
+            sc, n_inf, n_all = near
+            hint = getattr(cands.get(sc.effect), "separated_by", "")
+            few = 2.0 ** -n_inf >= alpha / n_cand
+            messages.append(
+                f"{sc.effect} comes closest: it explains {100 * sc.gain:.0f} % of the held-out "
+                f"residual, but {n_inf} of the {n_all} time blocks it touches carry 90 % of that "
+                f"gain (p = {sc.p_value:.2g}, α/k = {alpha / n_cand:.2g}"
+                + ("; with so few blocks no test of them can reach it)" if few else ")")
+                + ". Record more of what shows it to confirm or rule it out"
+                + (f" ({hint})." if hint else "."))
     left = struct > unexplained_threshold
     if left:
         messages.append(f"{100 * struct:.0f} % of the residual's mean square is structured "
