@@ -522,7 +522,8 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               separated_by="standstill with several test weights at several boom angles (it grows with the load)"),
     Signature("swinging_payload", _swinging_payload,
               tuple({"length": v, "zeta": z} for v in (0.4, 0.6, 0.8, 1.2, 2.0) for z in (0.05, 0.2)),
-              "swinging payload: pendulum response at √(g/l) to the boom acceleration",
+              "swinging payload: a pendulum's (√(g/l)) lag behind the direction of the specific "
+              "force f_L",
               separated_by="the same cycles with a rigidly held test weight"),
     Signature("standstill_settling", _standstill_settling,
               tuple({"tau": v} for v in (0.3, 1.0, 3.0)),
