@@ -189,7 +189,30 @@ def _cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
+_GAP_PAIRS = (("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag"))
+
+
+def _gap_effects(text: str | None):
+    """``--effects a,b`` → (names, pairs among them), or None if not given; ValueError if a name
+    is not a candidate of the diagnosis."""
+    if text is None:
+        return None
+    from .gap.signatures import SIGNATURES
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    unknown = [n for n in names if n not in SIGNATURES]
+    if unknown or not names:
+        raise ValueError(f"unknown effect(s) {', '.join(unknown) or '(none given)'}; one of: "
+                         + ", ".join(SIGNATURES))
+    return names, tuple(p for p in _GAP_PAIRS if set(p) <= set(names))
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
+    try:
+        chosen = _gap_effects(args.effects)
+    except ValueError as exc:
+        print(f"dynweisys benchmark --effects: {exc}", file=sys.stderr)
+        return 2
     baseline_kwargs = None
     if args.baseline is not None:
         import inspect
@@ -213,16 +236,18 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.gap == "fake":
         from .gap.harness import benchmark_main
 
+        kw = {} if chosen is None else {"effects": chosen[0], "pairs": chosen[1]}
         benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
-                       twins=not args.no_twins, jobs=args.jobs, save_dir=args.save)
+                       twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, **kw)
         return 0
     if args.gap == "plant":
         from .gap.harness import plant_benchmark_main
 
         effects = ["seal_friction", "imu_misalignment", "extra_boom_mass", "sensor_time_lag"] if args.quick else None
-        plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3,
-                             pairs=() if args.quick else (("seal_friction", "imu_scale"),
-                                                          ("extra_boom_mass", "sensor_time_lag")),
+        pairs = () if args.quick else _GAP_PAIRS
+        if chosen is not None:
+            effects, pairs = chosen
+        plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,
                              protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
                              twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs)
         return 0
@@ -320,6 +345,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--cycles", type=int, default=2,
                    help="with --gap plant --protocol cycles|both: working cycles per payload and run (each ≈ 33 s; "
                         "more cycles, more time blocks for the significance test)")
+    s.add_argument("--effects", default=None, metavar="NAME,…",
+                   help="with --gap: withhold only these effects of the registry (comma list; the pairs "
+                        "only where both are in it), e.g. --effects swinging_payload --cycles 4")
     s.add_argument("--save", type=Path, default=None, metavar="DIR",
                    help="with --gap: keep every run's residual tables in DIR (for --replay)")
     s.add_argument("--baseline", choices=("greedy", "rich"), default=None,

@@ -409,6 +409,12 @@ def test_harness_with_fake_plant(tmp_path, capsys):
     assert "baseline correction: sensor_time_lag" in capsys.readouterr().out
     assert main(["benchmark", "--replay", str(tmp_path / "nowhere")]) == 2
     assert "index.json" in capsys.readouterr().err
+    # --effects: only those are withheld (the fake plant); a name the diagnosis does not know is refused
+    assert main(["benchmark", "--gap", "fake", "--quick", "--effects", "extra_boom_mass"]) == 0
+    runs = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines() if ln.startswith("  single")]
+    assert runs == [["single", "extra_boom_mass"]]
+    assert main(["benchmark", "--gap", "fake", "--effects", "extra_boom_mass,no_such_effect"]) == 2
+    assert "no_such_effect" in capsys.readouterr().err
     out = []
     summary = benchmark_main(sim, weigh, effects=["imu_misalignment"], runs_per_effect=1,
                              pairs=(), n_null=1, seed=2, print_fn=out.append,
