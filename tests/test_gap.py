@@ -493,7 +493,7 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
 
 
 def test_a_large_effect_in_two_blocks_is_named_as_the_near_miss(base):
-    """An effect that shows in two 5-s windows only (60 kg per unit of its column) explains most
+    """An effect that shows in two 5-s windows only (a 0.5-Hz oscillation of 60 kg) explains most
     of the held-out residual, but the sign-flip test over two informative blocks cannot fall below
     1/4: nothing is selected, and the messages name it as coming closest, with the count of its
     blocks. The same candidates on the table without it: no such message."""
