@@ -189,14 +189,9 @@ def _cmd_import(args: argparse.Namespace) -> int:
     return 0
 
 
-_GAP_PAIRS = (("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag"))
-
-
-def _gap_effects(text: str | None):
-    """``--effects a,b`` → (names, pairs among them), or None if not given; ValueError if a name
-    is not a candidate of the diagnosis."""
-    if text is None:
-        return None
+def _gap_effects(text: str, pairs):
+    """``--effects a,b`` → (names, those of ``pairs`` with both members among them); ValueError if
+    a name is not a candidate of the diagnosis."""
     from .gap.signatures import SIGNATURES
 
     names = [n.strip() for n in text.split(",") if n.strip()]
@@ -204,15 +199,19 @@ def _gap_effects(text: str | None):
     if unknown or not names:
         raise ValueError(f"unknown effect(s) {', '.join(unknown) or '(none given)'}; one of: "
                          + ", ".join(SIGNATURES))
-    return names, tuple(p for p in _GAP_PAIRS if set(p) <= set(names))
+    return names, tuple(p for p in pairs if set(p) <= set(names))
 
 
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    try:
-        chosen = _gap_effects(args.effects)
-    except ValueError as exc:
-        print(f"dynweisys benchmark --effects: {exc}", file=sys.stderr)
-        return 2
+    chosen = None
+    if args.effects is not None:
+        from .gap.harness import BENCHMARK_PAIRS, PLANT_PAIRS
+
+        try:
+            chosen = _gap_effects(args.effects, BENCHMARK_PAIRS if args.gap == "fake" else PLANT_PAIRS)
+        except ValueError as exc:
+            print(f"dynweisys benchmark --effects: {exc}", file=sys.stderr)
+            return 2
     baseline_kwargs = None
     if args.baseline is not None:
         import inspect
@@ -241,10 +240,10 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                        twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, **kw)
         return 0
     if args.gap == "plant":
-        from .gap.harness import plant_benchmark_main
+        from .gap.harness import PLANT_PAIRS, plant_benchmark_main
 
         effects = ["seal_friction", "imu_misalignment", "extra_boom_mass", "sensor_time_lag"] if args.quick else None
-        pairs = () if args.quick else _GAP_PAIRS
+        pairs = () if args.quick else PLANT_PAIRS
         if chosen is not None:
             effects, pairs = chosen
         plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,

@@ -54,6 +54,8 @@ from .signatures import SIGNATURES, signature_columns
 __all__ = [
     "PLANT_BACKGROUND",
     "RICH_BASELINE",
+    "BENCHMARK_PAIRS",
+    "PLANT_PAIRS",
     "TARGETS",
     "synthetic_table",
     "inject",
@@ -80,6 +82,12 @@ PLANT_BACKGROUND = ("imu_noise", "seal_friction", "line_pressure_drop")
 #: candidate can. On the plant's working cycles the greedy baseline (significance-tested, as a
 #: diagnosis) took one effect, the rich one four.
 RICH_BASELINE = {"max_effects": 8, "alpha": 1.0, "min_gain": 0.002}
+
+#: Pairs withheld together by :func:`benchmark_main` (the fake plant) and by
+#: :func:`plant_benchmark_main` by default.
+BENCHMARK_PAIRS = (("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag"),
+                   ("hose_forces", "inertia_error"))
+PLANT_PAIRS = BENCHMARK_PAIRS[:2]
 
 #: Benchmark targets (fractions).
 TARGETS = {"top1": 0.90, "shrink": 0.50, "pairs_top2": 0.80, "null_clean": 0.90}
@@ -799,9 +807,7 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
 
 def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = None, *,
                    effects: Iterable[str] | None = None, runs_per_effect: int = 2,
-                   pairs: Sequence[tuple[str, str]] = (("seal_friction", "imu_scale"),
-                                                        ("extra_boom_mass", "sensor_time_lag"),
-                                                        ("hose_forces", "inertia_error")),
+                   pairs: Sequence[tuple[str, str]] = BENCHMARK_PAIRS,
                    n_null: int = 10, seed: int = 0, print_fn: Callable = print,
                    **kwargs) -> dict[str, float]:
     """Run the benchmark and print the scores against :data:`TARGETS`.
@@ -859,7 +865,7 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
 
 
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
-                         pairs=(("seal_friction", "imu_scale"), ("extra_boom_mass", "sensor_time_lag")),
+                         pairs=PLANT_PAIRS,
                          baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
                          protocol: str = "cycles",
                          background: Sequence[str] = PLANT_BACKGROUND,
