@@ -1087,8 +1087,15 @@ class PositionDetector:
         return phi
 
     # -- observer per joint -----------------------------------------------------------------
-    def _step_joint(self, j: _Joint, h: float, meas_fn, r1, r2, coast_bit, held_bit, unknown_bit):
-        """Observer for one joint. Returns (phi_out, phi_meas, rate, drate, status bits)."""
+    def _step_joint(self, j: _Joint, h: float, meas_fn, r1, r2, coast_bit, held_bit, unknown_bit,
+                    phi_start: float):
+        """Observer for one joint. Returns (phi_out, phi_meas, rate, drate, status bits).
+
+        The estimate is kept in the measurement's range [φ_start, φ_start + 2π) (3.4): the
+        innovation takes the short way across the 2π seam, so an estimate started in the gap
+        outside the joint's range (a restart on a jolted reading) would otherwise settle on the
+        measurement + 2π, an angle the loader cannot have, and stay there for the whole run.
+        """
         status = 0
         if j.ready and h - self.dt > self.max_rate_hold + 1e-12:
             j.reset()  # frames dropped for longer than a rate hold may bridge: start afresh
@@ -1127,7 +1134,8 @@ class PositionDetector:
                 j.reset()
                 return (*nan4, unknown_bit)
         # over a long step (bridged gap) the correction weight h L is capped at 1
-        j.phi = observer_correct(phi_pred, phi_m, h, min(self.observer_gain, 1.0 / h))
+        j.phi = float(continuous_angle(observer_correct(phi_pred, phi_m, h, min(self.observer_gain, 1.0 / h)),
+                                       phi_start))
         return j.phi, phi_m, j.rate, j.drate, status
 
     # -- public -----------------------------------------------------------------------------
@@ -1159,12 +1167,14 @@ class PositionDetector:
         rc, rb, rt = rd["chassis"], rd["boom"], rd["tool_carrier"]
         S = PositionStatus
         p_bm, m_bm, w_bm, dw_bm, s1 = self._step_joint(self._joints["bm"], h, self._meas_bm, rc, rb,
-                                                       S.COASTING_BM, S.RATE_HELD_BM, S.UNKNOWN_BM)
+                                                       S.COASTING_BM, S.RATE_HELD_BM, S.UNKNOWN_BM,
+                                                       self.start_angles[0])
         if (self.boom_rates_from_chassis and not rb.xz_rates_measured and rb.w is not None
                 and rc.w is not None and math.isfinite(p_bm)):
             rb = self._boom_rates_from_chassis(rc, rb, p_bm)
         p_4, m_4, w_4, dw_4, s2 = self._step_joint(self._joints["4"], h, self._meas_4, rb, rt,
-                                                   S.COASTING_4, S.RATE_HELD_4, S.UNKNOWN_4)
+                                                   S.COASTING_4, S.RATE_HELD_4, S.UNKNOWN_4,
+                                                   self.start_angles[1])
         status |= s1 | s2
         st = PositionState(t=t, phi_bm=p_bm, phi_4=p_4, phi_bu=p_bm + p_4, phi_bm_meas=m_bm,
                            phi_4_meas=m_4, dphi_bm=w_bm, dphi_4=w_4, dphi_bu=w_bm + w_4,

@@ -762,6 +762,28 @@ def test_unreachable_pose_flags_strokes_and_out_of_range(lm, geom):
     assert math.isnan(st.strokes["bucket"]) and any("strokes unknown" in r for r in st.reasons)
 
 
+def test_restart_in_the_gap_settles_on_the_loaders_branch_not_2pi_above(lm, geom):
+    """A jolt at start-up (seen on the plant: a swinging load dropping onto the ground) gives a
+    first tool-carrier reading in the gap outside J2's range; the following readings are right.
+    The observer must settle on the true angle, not on the true angle + 2π, which is the short
+    way round from the gap and which no pose of the loader has (every later sample unusable)."""
+    lo, hi = geom.limits_4
+    start = start_angle_from_limits(lo, hi)
+    phi_gap = hi + 0.3 * (start + 2 * math.pi - hi)   # in the gap, nearer the upper limit
+    phi_true = lo + 0.1
+    # the short way from phi_gap to phi_true crosses the seam: the old observer went to phi_true + 2π
+    assert abs(math.remainder(phi_true - phi_gap, 2 * math.pi)) < abs(phi_true - phi_gap)
+    det = PositionDetector(lm)
+    first = det.update(static_sample(geom, -0.3, phi_gap))
+    assert first.phi_4 == pytest.approx(phi_gap, abs=1e-9) and first.status & PositionStatus.OUT_OF_RANGE
+    good = static_sample(geom, -0.3, phi_true)
+    states = [det.update(good) for _ in range(int(5.0 / DT))]   # 5 s = 12.5 / L
+    p4 = np.array([s.phi_4 for s in states])
+    assert np.all((p4 >= start) & (p4 < start + 2 * math.pi))   # never outside the branch of 3.4
+    assert p4[-1] == pytest.approx(phi_true, abs=1e-4)
+    assert states[-1].flags == 0 and states[-1].strokes["bucket"] == pytest.approx(
+        lm.strokes(-0.3, phi_true)["bucket"], abs=1e-4)
+
 def test_run_accepts_a_recording(lm, exact_rec):
     from dynweisys.recording import Recording
 
