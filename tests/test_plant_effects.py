@@ -248,9 +248,10 @@ def test_imu_standstill_error_is_a_few_percent():
 # -------------------------------------------------------- 4. S4 chatter (the 16° φ_4 observation)
 @pytest.mark.parametrize("effects, mass", [
     (("seal_friction",), 0.0),
+    (("seal_friction", "bearing_friction"), 0.0),
     (("seal_friction", "elastic_deflection"), 1024.0),
     ("realistic", 1024.0),
-], ids=["empty_seal_friction", "elastic_seal_friction", "realistic"])
+], ids=["empty_seal_friction", "empty_bearing_friction", "elastic_seal_friction", "realistic"])
 def test_no_step_to_step_chatter_at_the_imus(effects, mass):
     """The true specific force at every IMU is smooth from one 1-ms step to the next while the
     boom moves slowly: its second difference stays < 0.05 m/s² (the ideal plant shows ≈0.004
@@ -258,7 +259,10 @@ def test_no_step_to_step_chatter_at_the_imus(effects, mass):
     With the seal's former bristle damping σ1 = 1e5 N s/m the explicit coupling made the bucket
     stroke chatter with a 2-step period: second differences of ≈5 m/s² (empty) and ≈12 m/s²
     (elastic deflection) at S4, aliased by the 2-step true-signal buffer into a slowly varying
-    S4 offset and up to 16° of φ_4 error in the position detection."""
+    S4 offset and up to 16° of φ_4 error in the position detection. The bearings' bristle
+    damping σ1 = 2e3 N m s/rad did the same on the empty loader (second differences of ≈4 m/s² at
+    S4; in a benchmark run 0.16 rad of φ_4 error with the bucket rolled back, half the recording
+    unusable): σ1 is now 2e2 and capped there by the plant."""
     fx = PlantEffects.realistic() if effects == "realistic" else PlantEffects().enable(*effects)
     p = Plant(effects=fx, payload=known_weight(mass), seed=0)
     p.reset(phi_bm=-0.3, phi_4=-0.38, settle_time=0.2)

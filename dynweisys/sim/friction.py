@@ -387,7 +387,8 @@ class BearingFrictionParams:
     bristle_stiffness : float
         Rotational σ0 [N m/rad] (pre-sliding angle TQ/σ0 ≈ 1e-4 rad at a 40 N m level).
     bristle_damping : float
-        Rotational σ1 [N m s/rad].
+        Rotational σ1 [N m s/rad] (2e2: at 2e3 the explicit coupling made the bucket linkage
+        chatter at dt = 1 ms; :class:`~dynweisys.sim.plant.Plant` caps it there).
     min_level : float
         Floor of the level [N m] (keeps g > 0 when the bearing is unloaded).
     """
@@ -396,7 +397,7 @@ class BearingFrictionParams:
     diameter: float = BEARING_DIAMETER
     scale: float = 1.0
     bristle_stiffness: float = 4.0e5
-    bristle_damping: float = 2.0e3
+    bristle_damping: float = 2.0e2
     min_level: float = 1.0e-3
 
 

@@ -170,9 +170,12 @@ class Plant:
     load_sensing_interval : int
         Update interval of the supply pressure [steps] (≈ the pump's response time scale).
     bearing_damping_limit : float
-        Upper limit of the bearings' LuGre bristle damping σ1 when ``elastic_deflection`` is on
-        [N m s/rad]: the explicit coupling with the light compliant-hinge bodies is unstable at
-        σ1 = 2e3 and dt = 1 ms (the effective value is in the truth's ``effects_used``).
+        Upper limit of the bearings' LuGre bristle damping σ1 [N m s/rad]: applied explicitly
+        at dt = 1 ms, σ1 = 2e3 made the light bodies of the bucket linkage chatter at the step
+        rate (period two steps), with elastic deflection and also without it, with the bucket
+        rolled back against its stop; the accelerometer sampled every second step then read a
+        biased direction (0.16 rad on the tool carrier at μ = 0.12). None at 2e2 (the effective
+        value is in the truth's ``effects_used``).
 
     Examples
     --------
@@ -238,9 +241,9 @@ class Plant:
         sp = st.get("seal_friction")
         self.seal = {f: SealFriction.from_cylinders(self.machine.cylinders_of(f), sp) for f in self.functions} if sp else {}
         bp = st.get("bearing_friction")
-        if bp and st.get("elastic_deflection") and bp.bristle_damping > bearing_damping_limit:
-            # explicit bristle damping on the pins next to the light compliant-hinge bodies is
-            # unstable at dt = 1 ms (measured: chatter of the bucket linkage at 2e3, none at 2e2)
+        if bp and bp.bristle_damping > bearing_damping_limit:
+            # explicit bristle damping on the light bodies of the bucket linkage is unstable at
+            # dt = 1 ms (measured: chatter at 2e3, none at 2e2; see bearing_damping_limit)
             bp = replace(bp, bristle_damping=float(bearing_damping_limit))
         self.bearing = BearingFriction(bp) if bp else None
         # ---- controller
