@@ -514,6 +514,29 @@ def test_a_large_effect_in_two_blocks_is_named_as_the_near_miss(base):
     assert not any("comes closest" in m for m in clean.messages)
 
 
+def test_a_recording_the_weigher_mostly_flagged_is_named(base):
+    """A recording with a known payload of which the weigher flagged 80 % (as the plant's
+    swinging load once did to a whole loaded recording) is named with the reason; the diagnosis
+    would otherwise just not see it. The other recordings, and the clean table, get no message."""
+    valid = base.valid.copy()
+    sel = np.flatnonzero(base.recording_id == 1)
+    valid[sel[: int(0.8 * sel.size)]] = False
+    d = diagnose(replace(base, valid=valid), 2000.0, seed=0, candidates=["extra_boom_mass"])
+    msg = [m for m in d.messages if m.startswith("Recording")]
+    assert len(msg) == 1 and base.recording_names[1] in msg[0]
+    assert "only 20 % of its" in msg[0] and "80 % flagged by the weigher" in msg[0]
+    assert not any(m.startswith("Recording") for m in
+                   diagnose(base, 2000.0, seed=0, candidates=["extra_boom_mass"]).messages)
+    # the benchmark keeps the message with the run and prints it under the run's line
+    from dynweisys.gap.harness import BenchmarkResult, _score, print_benchmark
+    run = _score("none", (), 0.5, 0, [replace(base, valid=valid)], None, 2000.0,
+                 {"candidates": ["extra_boom_mass"]}, 0.0)
+    assert run.warnings == msg
+    lines = []
+    print_benchmark(BenchmarkResult(runs=[run], names=["extra_boom_mass"]), print_fn=lines.append)
+    assert f"      ! {msg[0]}" in lines
+
+
 def test_background_and_noise_split_repeated_runs(base):
     """Runs of the same recordings with other noise: their mean is the error they share (here the
     base table's own payload error, known sample by sample, plus an injected extra boom mass), the

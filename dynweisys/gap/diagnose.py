@@ -97,6 +97,29 @@ def _usable(table: ResidualTable, e: np.ndarray, min_denominator: float) -> np.n
             & (np.abs(table.denominator) > min_denominator) & np.isfinite(table.payload_true))
 
 
+def _unusable_recordings(table: ResidualTable, e: np.ndarray, usable: np.ndarray,
+                         min_denominator: float, min_share: float) -> list[str]:
+    """Messages for the recordings of which less than ``min_share`` of the samples with a
+    known payload are ``usable``, with the share of each reason."""
+    out = []
+    known = np.isfinite(table.payload_true)
+    big = np.isfinite(table.denominator) & (np.abs(table.denominator) > min_denominator)
+    for r in np.unique(table.recording_id):
+        sel = known & (table.recording_id == r)
+        n = int(sel.sum())
+        if n == 0 or usable[sel].mean() >= min_share:
+            continue
+        name = table.recording_names[int(r)] if int(r) < len(table.recording_names) else f"#{int(r)}"
+        why = [(f"{100 * np.mean(~table.valid[sel]):.0f} % flagged by the weigher", np.mean(~table.valid[sel])),
+               (f"{100 * np.mean(~np.isfinite(e[sel])):.0f} % without a residual", np.mean(~np.isfinite(e[sel]))),
+               (f"{100 * np.mean(~big[sel]):.0f} % with |denominator| ≤ {min_denominator:g} N m/kg",
+                np.mean(~big[sel]))]
+        out.append(f"Recording {name}: only {100 * usable[sel].mean():.0f} % of its {n} samples with a "
+                   "known payload are usable (" + ", ".join(w for w, f in why if f > 0)
+                   + "); the diagnosis sees little of it. Look at the weigher's flags on it.")
+    return out
+
+
 @dataclass(frozen=True)
 class Fold:
     """One cross-validation fold (indices into the table).
@@ -953,7 +976,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
              payload_transfer: bool = True, transfer_tolerance: float = 0.05,
              transfer_gate: bool = True, weight_recordings: bool = True,
-             near_miss_gain: float = 0.2) -> Diagnosis:
+             near_miss_gain: float = 0.2, min_usable_share: float = 0.5) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -1014,6 +1037,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         if it explains at least this fraction of the held-out residual (a large effect seen in
         a few time blocks only, e.g. a swinging load in two lifts, has a held-out gain but
         too few blocks for the sign-flip test; :func:`_near_miss`).
+    min_usable_share : float
+        A recording of which less than this share of the samples with a known payload is
+        usable (weigher flags, no residual, a denominator below ``min_denominator``) is named
+        in the messages with the reasons: the diagnosis would otherwise just not see it (on
+        the plant a swinging load that dropped onto the ground at start-up once left the
+        position detection on a wrong branch for a whole recording).
     transfer_gate : bool
         Select only candidates that transfer (default). On the plant's diagnosis protocol an
         extra boom mass was named first either way; without the gate the IMU scale error came
@@ -1202,7 +1231,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     ms0 = float(np.mean(y_kg ** 2)) if y.size else 0.0
     unexpl = remaining / ms0 if ms0 > 0 else 0.0
     struct = max(0.0, remaining - noise_var) / ms0 if ms0 > 0 else 0.0
-    messages = []
+    messages = _unusable_recordings(table, e_all, where_mask, min_denominator, min_usable_share)
     n_blocks = int(np.unique(blocks).size)
     if 2.0 ** -n_blocks >= alpha / n_cand:
         messages.append(f"Only {n_blocks} time blocks: no candidate can reach significance "

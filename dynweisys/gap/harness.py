@@ -397,6 +397,9 @@ class BenchmarkRun:
     gap_kg_after : float
         With twin runs: the same RMS after the diagnosis's corrections, held out (its
         out-of-fold prediction subtracted) [kg].
+    warnings : list of str
+        The diagnosis's messages on recordings it could hardly use (``min_usable_share``):
+        the added and left figures cover only the samples it used.
     """
 
     kind: str
@@ -409,6 +412,7 @@ class BenchmarkRun:
     seconds: float
     injected_kg: float = float("nan")
     gap_kg_after: float = float("nan")
+    warnings: list = field(default_factory=list)
 
     @property
     def gap_shrink(self) -> float:
@@ -764,7 +768,8 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
            else (float("nan"), float("nan")))
     return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
                         [list(g) for g in d.collinear_groups], float(shrink),
-                        _time.perf_counter() - t0, *gap)
+                        _time.perf_counter() - t0, *gap,
+                        warnings=[m for m in d.messages if m.startswith("Recording ")])
 
 
 def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = None,
@@ -849,6 +854,8 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
         print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
                  f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
                  f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}")
+        for w in r.warnings:
+            print_fn(f"      ! {w}")
     if res.background:
         print_fn("baseline runs (same recordings, other noise): the payload error they share and "
                  "their noise, RMS [kg], before / after the baseline correction:")
