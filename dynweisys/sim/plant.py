@@ -172,10 +172,10 @@ class Plant:
     bearing_damping_limit : float
         Upper limit of the bearings' LuGre bristle damping σ1 [N m s/rad]: applied explicitly
         at dt = 1 ms, σ1 = 2e3 made the light bodies of the bucket linkage chatter at the step
-        rate (period two steps), with elastic deflection and also without it, with the bucket
-        rolled back against its stop; the accelerometer sampled every second step then read a
-        biased direction (0.16 rad on the tool carrier at μ = 0.12). None at 2e2 (the effective
-        value is in the truth's ``effects_used``).
+        rate (period two steps), with elastic deflection and also without it on the empty
+        loader, in every pose tried (the most with the bucket rolled back); the accelerometer
+        sampled every second step then read a biased direction (0.16 rad on the tool carrier at
+        μ = 0.12). None at 2e2 (the effective value is in the truth's ``effects_used``).
 
     Examples
     --------
