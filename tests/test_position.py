@@ -784,6 +784,7 @@ def test_restart_in_the_gap_settles_on_the_loaders_branch_not_2pi_above(lm, geom
     assert states[-1].flags == 0 and states[-1].strokes["bucket"] == pytest.approx(
         lm.strokes(-0.3, phi_true)["bucket"], abs=1e-4)
 
+
 def test_run_accepts_a_recording(lm, exact_rec):
     from dynweisys.recording import Recording
 
