@@ -110,12 +110,11 @@ def _unusable_recordings(table: ResidualTable, e: np.ndarray, usable: np.ndarray
         if n == 0 or usable[sel].mean() >= min_share:
             continue
         name = table.recording_names[int(r)] if int(r) < len(table.recording_names) else f"#{int(r)}"
-        why = [(f"{100 * np.mean(~table.valid[sel]):.0f} % flagged by the weigher", np.mean(~table.valid[sel])),
-               (f"{100 * np.mean(~np.isfinite(e[sel])):.0f} % without a residual", np.mean(~np.isfinite(e[sel]))),
-               (f"{100 * np.mean(~big[sel]):.0f} % with |denominator| ≤ {min_denominator:g} N m/kg",
-                np.mean(~big[sel]))]
+        why = {"flagged by the weigher": ~table.valid[sel], "without a residual": ~np.isfinite(e[sel]),
+               f"with |denominator| ≤ {min_denominator:g} N m/kg": ~big[sel]}
         out.append(f"Recording {name}: only {100 * usable[sel].mean():.0f} % of its {n} samples with a "
-                   "known payload are usable (" + ", ".join(w for w, f in why if f > 0)
+                   "known payload are usable ("
+                   + ", ".join(f"{100 * f.mean():.0f} % {w}" for w, f in why.items() if f.any())
                    + "); the diagnosis sees little of it. Look at the weigher's flags on it.")
     return out
 
