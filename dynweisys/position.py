@@ -523,7 +523,7 @@ def observer_step(phi_prev: float, rate_prev: float, rate: float, phi_meas: floa
 
 
 def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_GAIN,
-                      phi0: float | None = None) -> np.ndarray:
+                      phi0: float | None = None, phi_start: float | None = None) -> np.ndarray:
     """Run :func:`observer_step` over arrays (eq. 3.12); NaN measurements coast on the rate.
 
     Parameters
@@ -539,6 +539,13 @@ def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_
     phi0 : float, optional
         Prediction φ̂⁻_0 for the first sample (it is corrected with ``phi_meas[0]``); default
         ``phi_meas[0]``.
+    phi_start : float, optional
+        Start angle of 3.4 (outside the joint's range, e.g. :func:`start_angle_from_limits`):
+        every estimate is kept in [φ_start, φ_start + 2π), the branch of the measurement
+        (:func:`continuous_angle`). The innovation takes the short way across the 2π seam, so
+        without it an estimate started in the gap outside the range (``phi0`` or a jolted first
+        reading) can settle on the measurement + 2π, as :class:`PositionDetector` does not.
+        Default: no branch, angles as they come (as for a joint turning without limits).
 
     Returns
     -------
@@ -562,10 +569,16 @@ def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_
         if not math.isfinite(pm[0]):
             raise ValueError("phi_meas[0] is not finite and no phi0 is given")
         phi0 = float(pm[0])
+    if phi_start is not None and not math.isfinite(phi_start):
+        raise ValueError(f"phi_start must be finite, got {phi_start!r}")
+
+    def branch(phi):
+        return phi if phi_start is None else float(continuous_angle(phi, phi_start))
+
     out = np.empty_like(pm)
-    out[0] = observer_correct(float(phi0), float(pm[0]), dt, gain)
+    out[0] = branch(observer_correct(float(phi0), float(pm[0]), dt, gain))
     for k in range(1, pm.size):
-        out[k] = observer_step(out[k - 1], float(w[k - 1]), float(w[k]), float(pm[k]), dt, gain)
+        out[k] = branch(observer_step(out[k - 1], float(w[k - 1]), float(w[k]), float(pm[k]), dt, gain))
     return out
 
 

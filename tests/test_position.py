@@ -466,6 +466,30 @@ def test_observer_settling_time():
     assert k1 * DT == pytest.approx(math.log(100) / L, rel=0.02)
 
 
+def test_luenberger_filter_started_in_the_gap_keeps_the_joints_branch():
+    """The standalone filter's twin of the detector's restart test: a start ``phi0`` in the gap
+    outside the range, readings of an angle in it, the short way round across the seam. Without
+    a branch the estimate settles on the reading + 2π; with ``phi_start`` on the reading, and it
+    never leaves [φ_start, φ_start + 2π)."""
+    lo, hi = -2.0, 1.0
+    start = start_angle_from_limits(lo, hi)
+    phi_true, phi0 = lo + 0.83, hi + 1.0          # phi0 in the gap, above the upper limit
+    n = int(6.0 / DT)                             # 15 / L
+    meas = np.full(n, phi_true)
+    meas[: n // 2] += 0.002 * np.sin(np.arange(n // 2))   # noise does not matter
+    free = luenberger_filter(meas, np.zeros(n), DT, L, phi0=phi0)
+    assert free[-1] == pytest.approx(phi_true + 2 * math.pi, abs=1e-4)   # the weakness
+    out = luenberger_filter(meas, np.zeros(n), DT, L, phi0=phi0, phi_start=start)
+    assert np.all((out >= start) & (out < start + 2 * math.pi))
+    assert out[-1] == pytest.approx(phi_true, abs=1e-4)
+    # inside the range the branch changes nothing
+    inside = luenberger_filter(meas, np.zeros(n), DT, L, phi0=phi_true + 0.2, phi_start=start)
+    np.testing.assert_allclose(inside, luenberger_filter(meas, np.zeros(n), DT, L, phi0=phi_true + 0.2),
+                               rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="phi_start must be finite"):
+        luenberger_filter(meas, np.zeros(n), DT, L, phi_start=math.nan)
+
+
 def test_observer_step_coasts_on_nan_and_wraps_innovation():
     # coasting: trapezoidal integration of the rate only
     assert observer_step(1.0, 0.4, 0.6, math.nan, 0.01) == pytest.approx(1.005, abs=1e-15)
