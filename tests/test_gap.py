@@ -317,6 +317,30 @@ def test_diagnose_main_with_a_table_callable(tmp_path, base):
 
 
 # ------------------------------------------------------------------------------ harness
+def test_twin_gap_leaves_out_samples_the_twin_cannot_use():
+    """The gap is the run's error against its twin's over samples usable in *both*. A withheld
+    effect moves poses and accelerations, so a sample the run can use may have a denominator
+    near zero in its twin (on the plant: e = 2.5e5 kg at one sample, 653 kg RMS of gap after
+    the low-pass instead of 36 kg). One such twin sample must not change the gap."""
+    from dynweisys.gap.harness import _twin_gap
+
+    clean = synthetic_table(seed=8, n_recordings=2, duration=60.0, payloads=(0.0, 1024.0))
+    run = inject(clean, "extra_boom_mass", [40.0, 15.0], seed=1)
+    d = diagnose(run, lowpass_hz=2.0, candidates=["extra_boom_mass", "inertia_error"])
+    k = int(np.asarray(d.settings["usable_index"])[4321])
+    den = clean.denominator.copy()
+    den[k] = 1e-3 * np.sign(den[k])       # the twin's payload error there: r_diff / 1e-3
+    spoiled = replace(clean, denominator=den)
+    assert abs(stage_residuals(spoiled)["e"][k]) > 1e4
+    ref = _twin_gap(d, clean, 2.0)
+    got = _twin_gap(d, spoiled, 2.0)
+    assert ref[0] > 10.0 and ref[1] < 0.5 * ref[0]     # the effect is there and mostly corrected
+    np.testing.assert_allclose(got, ref, rtol=0.02)
+    # a twin whose sample is not valid is left out alike
+    invalid = replace(clean, valid=np.where(np.arange(len(clean)) == k, False, clean.valid))
+    np.testing.assert_allclose(_twin_gap(d, invalid, 2.0), ref, rtol=0.02)
+
+
 def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path):
     """Twin runs (same seed, no withheld effect) measure what the effect added: on the fake plant
     exactly the RMS payload contribution it was told to inject (the magnitude draw); a pair adds

@@ -531,12 +531,18 @@ def _map(fn: Callable, n: int, jobs: int) -> list:
 
 
 def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
-              lowpass_hz: float | None) -> tuple[float, float]:
+              lowpass_hz: float | None, min_denominator: float = 1.0) -> tuple[float, float]:
     """RMS of the payload error a withheld effect added, before and after the diagnosis's
     held-out correction [kg]: ``d``'s fitted and corrected error (low-passed as it fitted it)
-    against its twin's (same seed, no withheld effect), over ``d``'s usable samples (NaN if the
-    tables do not line up)."""
-    from .diagnose import _lowpass_masked
+    against its twin's (same seed, no withheld effect), over the samples usable in both (NaN if
+    the tables do not line up).
+
+    The twin's own usability counts too (valid, |D| > ``min_denominator``): the effect moves
+    the poses and accelerations, so a sample usable in the run can have a denominator near
+    zero in its twin. On a withheld IMU delay over the diagnosis protocol one such twin sample
+    (e = 2.5e5 kg), spread by the low-pass, made the gap 653 kg RMS instead of 36 kg.
+    """
+    from .diagnose import _lowpass_masked, _usable
     from .residuals import stage_residuals
 
     b = ResidualTable.concat(list(twin)) if isinstance(twin, list | tuple) else twin
@@ -546,7 +552,7 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     mask = np.zeros(len(b), bool)
     mask[rows] = True
     eb = stage_residuals(b)["e"]
-    ok = mask & np.isfinite(eb)
+    ok = mask & _usable(b, eb, min_denominator)
     if lowpass_hz is not None:
         eb = _lowpass_masked(b, np.where(ok, eb, 0.0), ok, lowpass_hz)
     sel = rows[ok[rows]]
@@ -764,7 +770,7 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
     d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, **dkw)
     last = d.shrink[-1]
     shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
-    gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz")) if len(tables) > 1
+    gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)) if len(tables) > 1
            else (float("nan"), float("nan")))
     return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
                         [list(g) for g in d.collinear_groups], float(shrink),
