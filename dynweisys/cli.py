@@ -338,9 +338,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--no-twins", action="store_true",
                    help="with --gap: skip the twin runs without the withheld effect (half the time; no gap "
                         "shrink, no detectability)")
-    s.add_argument("--protocol", choices=("cycles", "sweeps", "both"), default="cycles",
-                   help="with --gap plant: the recordings of each run, working cycles or the diagnosis "
-                        "protocol (boom sweeps, bucket sweep, drive; 2 min per payload)")
+    s.add_argument("--protocol", choices=("cycles", "sweeps", "both"), default="sweeps",
+                   help="with --gap plant: the recordings of each run, the diagnosis protocol (sweeps: boom "
+                        "sweeps, bucket sweep, drive; 2 min per payload; the default) or working cycles")
     s.add_argument("--cycles", type=int, default=2,
                    help="with --gap plant --protocol cycles|both: working cycles per payload and run (each ≈ 33 s; "
                         "more cycles, more time blocks for the significance test)")

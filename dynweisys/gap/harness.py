@@ -880,27 +880,28 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
 def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 0, effects=None,
                          pairs=PLANT_PAIRS,
                          baseline_runs: int = 2, cycles: int = 2, lowpass_hz: float | None = 2.0,
-                         protocol: str = "cycles",
+                         protocol: str = "sweeps",
                          background: Sequence[str] = PLANT_BACKGROUND,
                          twins: bool = True, jobs: int = 1, save_dir: str | Path | None = None,
                          baseline_kwargs: dict | None = None,
                          print_fn: Callable = print) -> dict[str, float]:
-    """The withheld-effect benchmark on the real plant (long: about a minute per run).
+    """The withheld-effect benchmark on the real plant (long: about four minutes per run with its twin).
 
-    Each run simulates ``cycles`` empty and ``cycles`` 1024-kg working cycles of the reference
-    loader with IMU noise always on and the withheld effect(s) at a magnitude drawn in the
-    registry's range (0.3…1 of the way from its low to its high end), weighs them with the
-    nominal Weigher, and diagnoses them after the baseline correction of ``baseline_runs``
-    no-effect runs. Two cycles each give ≈ 14 blocks of 5 s per recording: the sign-flip test
-    over B blocks cannot go below p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
+    Each run records the reference loader's diagnosis protocol (``protocol``) empty and with
+    1024 kg, with the background effects always on and the withheld effect(s) at a magnitude
+    drawn in the registry's range (0.3…1 of the way from its low to its high end), weighs the
+    recordings with the nominal Weigher, and diagnoses them after the baseline correction of
+    ``baseline_runs`` no-effect runs. The protocol's 2 minutes give ≈ 24 blocks of 5 s per
+    recording (two working cycles ≈ 14): the sign-flip test over B blocks cannot go below
+    p = 2^-B, and Bonferroni over the registry asks for p < 0.01/18.
 
     ``lowpass_hz`` (default 2 Hz) is passed to :func:`~dynweisys.gap.diagnose.diagnose`: the
     plant's IMU noise, differentiated into angular accelerations, puts a broadband floor of
     ≈ 60 kg RMS on the instantaneous payload error, of which ≈ 17 kg remain below 1–2 Hz,
     where the effects live (measured on no-effect runs after the baseline correction). Most of
     what remains there is not noise but shared by every run (:func:`background_and_noise` of the
-    baseline runs, printed with the scores: 9.3 / 42.8 kg shared against 2.0 / 5.5 kg noise, empty
-    / 1024 kg).
+    baseline runs, printed with the scores: on the diagnosis protocol 8.4 / 29.5 kg shared against
+    1.8 / 5.1 kg noise, empty / 1024 kg; on working cycles 9.3 / 42.8 against 2.0 / 5.5 kg).
 
     ``background``: effects on in every run (and in the baseline runs) at their defaults: the
     IMU noise, and the seal friction and sensor-line drop every real machine has (the Stribeck
@@ -914,12 +915,14 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     keeps the runs' tables for :func:`replay_benchmark`; ``baseline_kwargs`` are the baseline
     fit's own settings (e.g. :data:`RICH_BASELINE`).
 
-    ``protocol``: ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg;
-    ``"sweeps"`` records :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two
-    speeds and two bucket poses, a bucket sweep, a drive over bumps; 2 minutes) empty and with
-    1024 kg, whose pose variety was meant to decorrelate the gravity-lever signatures that
-    working cycles leave collinear (extra boom mass, IMU scale, oil mass, hose forces, sensor
-    gain); ``"both"`` records both.
+    ``protocol``: ``"sweeps"`` (the default) records
+    :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two speeds and two bucket
+    poses, a bucket sweep, a drive over bumps; 2 minutes) empty and with 1024 kg: what a user
+    records for a diagnosis, whose pose variety tells apart more of the gravity-lever signatures
+    that working cycles leave collinear (extra boom mass, IMU scale, oil mass, hose forces,
+    sensor gain); ``"cycles"`` records ``cycles`` working cycles empty and with 1024 kg (the
+    default until December 2026; on seed 7 it named fewer effects first, 0.22 against 0.39);
+    ``"both"`` records both.
     """
     from dynweisys.sim.scenarios import diagnosis_protocol, working_cycle
 
