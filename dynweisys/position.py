@@ -544,8 +544,9 @@ def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_
         every estimate is kept in [φ_start, φ_start + 2π), the branch of the measurement
         (:func:`continuous_angle`). The innovation takes the short way across the 2π seam, so
         without it an estimate started in the gap outside the range (``phi0`` or a jolted first
-        reading) can settle on the measurement + 2π, as :class:`PositionDetector` does not.
-        Default: no branch, angles as they come (as for a joint turning without limits).
+        reading) can settle on the measurement + 2π (:class:`PositionDetector` always keeps its
+        estimates on the branch). Default: no branch, angles as they come (as for a joint
+        turning without limits).
 
     Returns
     -------
