@@ -481,14 +481,104 @@ def test_stribeck_signature_follows_the_seal_load(base):
     assert names_b == [f"{fn}:th*exp(-(v/vs)^2)*L" for fn in base.functions]
 
 
+def _hanging_load_table(t, acc, m, pitch=0.0, gyro=None):
+    """A table whose specific force f_L is that of a hinge accelerating by ``acc`` (n, 2)
+    (gravity frame, x forward, z up) [m/s²], boom axes turned by ``pitch`` against gravity."""
+    n = t.size
+    c, s = np.cos(pitch), np.sin(pitch)
+    fw = acc + np.array([0.0, 9.80665])                    # accelerometer sense: up at rest
+    d = {"time": t, "payload_true": np.full(n, m), "payload_est": np.full(n, m),
+         "tq1_meas": np.zeros(n), "tq2_meas": np.zeros(n), "tq1_model": np.zeros(n),
+         "tq2_model": np.zeros(n), "denominator": np.full(n, 20.0),
+         "phi_bm": np.full(n, pitch) if np.ndim(pitch) == 0 else pitch, "phi_4": np.zeros(n),
+         "specific_force_x": fw[:, 0] * c - fw[:, 1] * s,
+         "specific_force_z": fw[:, 0] * s + fw[:, 1] * c}
+    if gyro is not None:
+        d["s3_gy"] = gyro
+    return ResidualTable.from_dict(d)
+
+
+def test_swinging_payload_columns_are_the_hinge_force_of_an_independent_pendulum():
+    """A 900-kg load on a 1.1 m rope under a hinge that shakes forward near the swing's own
+    rate and bounces (0.45 and 0.8 Hz, ±0.8 m/s² and ±1.5 m/s²: a swing of ±0.5 rad).
+    Independent: scipy's solve_ivp (RK45, tolerance 1e-10) for the load's angle, and the hinge
+    force from Newton for the load, m·(g − p̈) with p̈ the second finite difference of its CoG
+    position. The signature's columns at the true length and
+    damping are that force minus the rigid load's −m·f_L, in boom axes, to 0.5 % of their RMS
+    (measured 0.06–0.11 %), boom level and pitched 0.4 rad (the columns turn with it)."""
+    from scipy.integrate import solve_ivp
+
+    L, zeta, m, g = 1.1, 0.05, 900.0, 9.80665
+    t = np.arange(0.0, 20.0, 0.01)
+    A, B = 0.8 / (2 * np.pi * 0.45) ** 2, 1.5 / (2 * np.pi * 0.8) ** 2
+
+    def hinge_acc(tt):
+        return np.array([-A * (2 * np.pi * 0.45) ** 2 * np.sin(2 * np.pi * 0.45 * tt),
+                         -B * (2 * np.pi * 0.8) ** 2 * np.sin(2 * np.pi * 0.8 * tt)])
+    hinge = np.column_stack([A * np.sin(2 * np.pi * 0.45 * t), B * np.sin(2 * np.pi * 0.8 * t)])
+    omega = np.sqrt(g / L)
+
+    def rhs(tt, y):
+        ax, az = hinge_acc(tt)
+        gx, gz = -ax, -g - az
+        return [y[1], (gx * np.cos(y[0]) + gz * np.sin(y[0])) / L - 2 * zeta * omega * y[1]]
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.0, 0.0], t_eval=t, rtol=1e-10, atol=1e-12,
+                    method="RK45")
+    th = sol.y[0]
+    cog = hinge + L * np.column_stack([np.sin(th), -np.cos(th)])
+    acc_cog = np.gradient(np.gradient(cog, 0.01, axis=0), 0.01, axis=0)
+    acc_h = np.array([hinge_acc(tt) for tt in t])
+    dF = m * (acc_h - acc_cog)             # m(g − p̈) − m(g − a_hinge)
+    inner = slice(10, -10)
+    for pitch in (0.0, 0.4):
+        tb = _hanging_load_table(t, acc_h, m, pitch)
+        c, s = np.cos(pitch), np.sin(pitch)
+        X, names = signature_columns("swinging_payload", tb, {"length": L, "zeta": zeta})
+        want = np.column_stack([dF[:, 0] * c - dF[:, 1] * s, dF[:, 0] * s + dF[:, 1] * c])
+        assert names == ["m*dF_x(K3)", "m*dF_z(K3)"]
+        err = np.sqrt(np.mean((X[inner] - want[inner]) ** 2, axis=0))
+        rms = np.sqrt(np.mean(want[inner] ** 2, axis=0))
+        assert np.all(rms > 1000.0) and np.all(err < 0.005 * rms), (pitch, err, rms)
+
+
+def test_swinging_payload_turns_f_L_with_the_boom_gyro_not_the_apparent_tilt():
+    """A chassis rocking on its tyres: the tilt the estimator takes from the chassis IMU's
+    specific force (eq. A.14) swings ±0.25 rad at 1.2 Hz, the true pitch of the boom only
+    ±0.02 rad, which the boom gyro (s3_gy) sees. The pitch the signature turns f_L with starts on
+    φ_BM + tilt and then follows the true one within 0.015 rad (a first-order low-pass of 3 s
+    passes 1/23 of the 1.2-Hz rocking) where φ_BM + tilt is 0.25 rad off; without the gyro it
+    is φ_BM + tilt."""
+    from dynweisys.gap.signatures import _boom_pitch
+
+    t = np.arange(0.0, 30.0, 0.01)
+    true = 0.3 + 0.02 * np.sin(2 * np.pi * 0.5 * t) + 0.002 * t         # boom against gravity
+    apparent_tilt = 0.25 * np.sin(2 * np.pi * 1.2 * t)
+    gyro = np.gradient(true, t)
+    tb = _hanging_load_table(t, np.zeros((t.size, 2)), 500.0, true, gyro=gyro)
+    tb = replace(tb, tilt=apparent_tilt)      # φ_BM right (the chassis level), the tilt apparent
+    psi = _boom_pitch(tb)
+    settled = t > 10.0
+    assert np.abs(tb.phi_gravity - true)[settled].max() > 0.24
+    assert abs(psi[0] - tb.phi_gravity[0]) < 1e-12
+    assert np.abs(psi - true)[settled].max() < 0.015
+    bare = replace(tb, imu={})
+    np.testing.assert_array_equal(_boom_pitch(bare), bare.phi_gravity)
+
+
 def test_swinging_payload_signature_explains_the_plants_hanging_load():
     """The plant's hanging load (MuJoCo: a hinge at the payload point, the CoG 0.8 m below) against
     the same load held rigidly, same noise (seed): the payload residual the swing adds, below 2 Hz,
-    is explained by the signature driven by the estimator's own f_L (the direction the load hangs,
-    turned into the gravity frame) to R² > 0.3 at its best grid value, where the former signature
-    (the pendulum driven by φ̈_BM alone) explains < 0.1; measured 0.38 and 0.03."""
+    is explained by the signature (the hinge force of a pendulum driven by the estimator's own
+    f_L) to R² > 0.5 at its best grid value, where the pendulum driven by φ̈_BM alone explains
+    < 0.1; measured 0.57 and 0.03 (the tangential pull m·g·(θ_eq − θ) alone, turned by φ_g, the
+    signature before December 20, explained 0.38). Its coefficients are the hinge force's lever,
+    the machine's r_N: within 30 % of the reference loader's (2.95, 0) m; measured (−0.12, 3.64)
+    here, (0.10, 2.98) and (−0.10, 2.58) on the diagnosis protocol's 1024 kg, seeds 7 and 3."""
+    from dynweisys.dynamics import ChainGeometry
     from dynweisys.gap.diagnose import _lowpass_masked
     from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.machine import reference_urdf
+    from dynweisys.model import LoaderModel
     from dynweisys.sim import scenarios
     from dynweisys.sim.plant import Plant
     from dynweisys.weigher import Weigher
@@ -508,12 +598,16 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
     def r2(X):
         Xf = _lowpass_masked(swing, X, ok, 2.0)
         b, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
-        return 1 - np.sum((yf[ok] - Xf[ok] @ b) ** 2) / np.sum(yf[ok] ** 2)
-    new = max(r2(signature_columns("swinging_payload", swing, p)[0])
-              for p in SIGNATURES["swinging_payload"].grid)
+        return 1 - np.sum((yf[ok] - Xf[ok] @ b) ** 2) / np.sum(yf[ok] ** 2), b
+    new, lever = max((r2(signature_columns("swinging_payload", swing, p)[0])
+                      for p in SIGNATURES["swinging_payload"].grid), key=lambda x: x[0])
     bare = replace(swing, specific_force_x=None, specific_force_z=None)
-    old = max(r2(signature_columns("swinging_payload", bare, {"length": v})[0]) for v in (0.5, 0.8, 1.2))
-    assert new > 0.3 and old < 0.1, (new, old)
+    old = max(r2(signature_columns("swinging_payload", bare, {"length": v})[0])[0]
+              for v in (0.5, 0.8, 1.2))
+    assert new > 0.5 and old < 0.1, (new, old)
+    # the coefficients are the lever of the hinge force, r_N in K3 (the machine's J1 → J2)
+    r_n = ChainGeometry.from_loader(LoaderModel(reference_urdf())).r_n
+    assert abs(abs(lever[1]) - abs(r_n[0])) < 0.3 * abs(r_n[0]) and abs(lever[0]) < 0.5, (lever, r_n)
 
 
 def test_a_large_effect_in_two_blocks_is_named_as_the_near_miss(base):

@@ -41,9 +41,10 @@ inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
 oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
-swinging_payload          m·g·(θ_eq − θ)·cos φ_g, …·sin φ_g: θ_eq the direction of the specific
-                          force f_L in the gravity frame, θ a pendulum's lag behind it (ω = √(g/l),
-                          l and ζ in a grid); without f_L the pendulum response to φ̈_BM
+swinging_payload          the hinge force a hanging load adds, ΔF = m·l·(θ̇²·n − θ̈·t), in boom axes
+                          K3 (x, z): θ a pendulum (ω = √(g/l), l and ζ in a grid) following the
+                          direction of the specific force f_L; without f_L the pendulum response
+                          to φ̈_BM
 standstill_settling       per fn: exp(−t_since_stop/τ)·sign(last move)·L at standstill, τ in a grid
 bearing_friction          tanh(φ̇_BM/ω_eps)·|TQ1_meas|, tanh(φ̇_4/ω_eps)·|TQ2_meas|
 pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the measured torque)
@@ -73,6 +74,7 @@ Examples
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 
@@ -390,60 +392,146 @@ SWING_MAX_ANGLE = 0.6
 sample's f_L is noise or a shock, not a direction a load on a rope follows)."""
 
 
-def _known_segments(known: np.ndarray):
-    """(start, stop) of the runs of True; the whole slice if there is none."""
-    if not known.any():
-        return [(0, known.size)]
-    k = np.concatenate([[False], known, [False]]).astype(int)
-    d = np.diff(k)
-    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1), strict=True))
-
-
-def _swing_lag(t, theta_eq, known, omega, zeta):
-    """θ_eq − θ for a pendulum θ̈ + 2ζωθ̇ + ω²θ = ω²θ_eq that hangs at rest at θ_eq whenever a
-    run of known payload starts (the load was just lifted off) [rad]."""
-    out = np.zeros(t.size)
-    if t.size < 3:
-        return out
-    dt = float(np.median(np.diff(t)))
-    b, a = signal.bilinear([omega ** 2], [1.0, 2 * zeta * omega, omega ** 2], fs=1.0 / dt)
-    zi = signal.lfilter_zi(b, a)
-    for i, j in _known_segments(np.asarray(known, bool)):
-        u = theta_eq[i:j]
-        out[i:j] = u - signal.lfilter(b, a, u, zi=zi * u[0])[0]
+def _swing_states(t, gx, gz, known, length, zeta):
+    """Angle θ, rate θ̇ and acceleration θ̈ of a load on a rope of ``length`` [m] driven by the
+    pull g − a = (gx, gz) at its hinge (gravity frame, x forward, z up) [m/s²]:
+    l·θ̈ = gx·cos θ + gz·sin θ − 2ζω·l·θ̇ with ω = √(g/l), θ from the downward vertical
+    about +y. The restoring pull follows |g − a| sample by sample (a load bounced up and down
+    swings at another rate: in a prototype on the plant's diagnosis protocol, seed 7, a constant
+    ω left 6 kg RMS more of the swing's error). It hangs at rest along the pull whenever a run of known payload starts (the load was
+    just lifted off). Classical Runge-Kutta with steps of ω·h ≤ 0.1, the pull interpolated
+    linearly between samples [rad, rad/s, rad/s²]."""
+    n = t.size
+    out = np.zeros((n, 3))
+    omega = math.sqrt(GRAVITY / length)
+    cdamp = 2.0 * zeta * omega
+    il = 1.0 / length
+    dts = np.diff(t, prepend=t[0] if n else 0.0)
+    cos, sin, atan2 = math.cos, math.sin, math.atan2
+    th = w = x0 = z0 = 0.0
+    prev = False
+    for k in range(n):
+        kn = bool(known[k])
+        x, z = float(gx[k]), float(gz[k])
+        if kn and not prev:
+            th, w, x0, z0 = atan2(x, -z), 0.0, x, z
+        prev = kn
+        if not kn:
+            continue
+        dt = float(dts[k])
+        if dt > 0.0:
+            # classical Runge-Kutta, the pull interpolated linearly between the samples
+            sub = max(1, math.ceil(omega * dt / 0.1))
+            h = dt / sub
+            dx, dz = (x - x0) / sub, (z - z0) / sub
+            for j in range(sub):
+                xa, za = x0 + j * dx, z0 + j * dz
+                xm, zm = xa + 0.5 * dx, za + 0.5 * dz
+                xb, zb = xa + dx, za + dz
+                k1t, k1w = w, (xa * cos(th) + za * sin(th)) * il - cdamp * w
+                t2, w2 = th + 0.5 * h * k1t, w + 0.5 * h * k1w
+                k2t, k2w = w2, (xm * cos(t2) + zm * sin(t2)) * il - cdamp * w2
+                t3, w3 = th + 0.5 * h * k2t, w + 0.5 * h * k2w
+                k3t, k3w = w3, (xm * cos(t3) + zm * sin(t3)) * il - cdamp * w3
+                t4, w4 = th + h * k3t, w + h * k3w
+                k4t, k4w = w4, (xb * cos(t4) + zb * sin(t4)) * il - cdamp * w4
+                th += h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
+                w += h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        x0, z0 = x, z
+        out[k] = th, w, (x * cos(th) + z * sin(th)) / length - cdamp * w
     return out
 
 
+SWING_LENGTHS = np.geomspace(0.3, 3.0, 40)
+"""Pendulum lengths the swinging-payload signature tries [m]: 6 % apart, since its phase
+drifts over a recording (the plant's diagnosis protocol, seed 3: 8 % off the best length left
+34 kg RMS of the 56 kg the swing added instead of 22 kg). The length is the equivalent
+pendulum's, (I + m·l²)/(m·l) for a load of inertia I about its CoG (there 0.648 m for a
+1024-kg block on 0.59 m)."""
+
+SWING_PITCH_TAU = 3.0
+"""Time constant of the complementary filter behind the boom's pitch that the swinging-payload
+signature turns f_L with [s] (project choice: longer than a swing, shorter than a drift)."""
+
+
+def _boom_pitch(table, tau=SWING_PITCH_TAU):
+    """The boom's pitch against gravity for a pendulum to swing in [rad]: φ_g = φ_BM + tilt
+    at low frequency, the boom IMU's (S3) integrated gyro above ``1/(2π τ)``.
+
+    φ_g takes the chassis tilt from the direction of its specific force (eq. A.14): the
+    *apparent* tilt, which a drive over bumps throws about by tens of degrees (the plant's
+    diagnosis protocol: 30° peak to peak in 5 s), and a pendulum turned by it swings in a frame
+    that rocks with the chassis. The complementary filter ψ̇ = ω + (φ_g − ψ)/τ, i.e. a first-order
+    low-pass of φ_g + τ·ω, keeps the gyro's short-term angle and φ_g's long-term one. Without
+    ``s3_gy`` it is φ_g."""
+    ph = table.phi_gravity
+    gy = table.imu.get("s3_gy")
+    if gy is None or not np.isfinite(gy).any():
+        return ph
+
+    def filt(t, phi, w):
+        if t.size < 2:
+            return phi
+        dt = float(np.median(np.diff(t)))
+        a = math.exp(-dt / tau)
+        u = phi + tau * np.nan_to_num(w)
+        # starts on φ_g
+        return signal.lfilter([1.0 - a], [1.0, -a], u, zi=[phi[0] - (1.0 - a) * u[0]])[0]
+
+    return per_recording(table, filt, ph, gy)
+
+
 def _swinging_payload(table, length=1.0, zeta=0.05):
-    omega = float(np.sqrt(GRAVITY / length))
-    m, ph = table.load, table.phi_gravity
+    m = table.load
     if table.specific_force_x is None or table.specific_force_z is None:
         # older tables without f_L: the pendulum driven by the boom's angular acceleration
+        omega = float(np.sqrt(GRAVITY / length))
         resp = per_recording(table, lambda t, u: _pendulum_response(t, u, omega, zeta),
                              table.ddphi_bm)
         return (np.column_stack([m * omega ** 2 * resp[:, 0], m * omega * resp[:, 1]]),
                 ["m*w^2*theta", "m*w*dtheta"])
-    # A load on a hinge hangs along the specific force at the hinge, f_L (eq. 4.25) turned from
-    # boom axes K3 into the gravity frame by φ_g; it lags behind that direction as a pendulum
-    # does. The hinge then carries m·f_L plus m·g·(θ_eq − θ) across it, which the estimator
-    # (rigid payload) does not expect; that force's lever in TQ1 − TQ2 is the vertical
-    # component of r_N, a combination of cos φ_g and sin φ_g.
+    # A load on a hinge at the payload point, its CoG ``length`` below, is driven by the specific
+    # force there, f_L (eq. 4.25; the accelerometer sense: up at rest), turned from boom axes K3
+    # into the gravity frame by the boom's pitch (:func:`_boom_pitch`). θ is the rope's angle
+    # from the downward vertical (about +y, x forward): n = (sin θ, −cos θ) from hinge to CoG,
+    # t = (cos θ, sin θ). The load pulls on
+    # the hinge with F = −m·f_L − m·l·θ̈·t + m·l·θ̇²·n (Newton for the load); the estimator
+    # (rigid payload) expects −m·f_L, and the rest, ΔF, enters TQ1 − TQ2 with the lever r_N
+    # (the J1→J2 vector, fixed in K3): [r_N × ΔF]_y = r_x·(−ΔF_z) + r_z·ΔF_x in K3 axes. So the
+    # columns are ΔF in K3 and the coefficients r_N's components, up to the sign of D (on the
+    # plant's diagnosis protocol fitted as 0.10 and 2.98 m, seed 7, for the reference loader's
+    # r_N = (2.95, 0) m). θ is integrated from the pull
+    # −f_L (:func:`_swing_states`); θ̇² is the rope's centripetal pull. The centripetal term and
+    # the direction of ΔF matter most where the boom is near level (the tangential force then
+    # has almost no lever).
     fx, fz = table.specific_force_x, table.specific_force_z
-    fxw = fx * np.cos(ph) + fz * np.sin(ph)
-    fzw = -fx * np.sin(ph) + fz * np.cos(ph)
+    psi = _boom_pitch(table)
+    c, s = np.cos(psi), np.sin(psi)
+    fxw, fzw = fx * c + fz * s, -fx * s + fz * c
     ok = np.isfinite(fxw) & np.isfinite(fzw) & (fzw > 0)
-    theta_eq = np.zeros(len(table))
-    theta_eq[ok] = np.clip(np.arctan2(fxw[ok], fzw[ok]), -SWING_MAX_ANGLE, SWING_MAX_ANGLE)
+    # beyond SWING_MAX_ANGLE from the vertical a sample's f_L is a shock, not a pull to follow
+    ok &= np.abs(np.arctan2(fxw, np.where(ok, fzw, 1.0))) <= SWING_MAX_ANGLE
 
-    def lag(t, th, good, known):
-        if good.any():
+    def fill(t, x, good):
+        if good.any() and not good.all():
             idx = np.arange(t.size)
-            th = np.interp(idx, idx[good], th[good])
-        return _swing_lag(t, th, known, omega, zeta)
+            return np.interp(idx, idx[good], x[good])
+        return x
 
-    e = per_recording(table, lag, theta_eq, ok, np.isfinite(table.payload_true))
-    return (np.column_stack([m * GRAVITY * e * np.cos(ph), m * GRAVITY * e * np.sin(ph)]),
-            ["m*g*(theta_eq-theta)*cos", "m*g*(theta_eq-theta)*sin"])
+    gx = -per_recording(table, fill, np.where(ok, fxw, 0.0), ok)
+    gz = -per_recording(table, fill, np.where(ok, fzw, GRAVITY), ok)
+    # the load hangs where it is known and positive (a weighing-time table without any known
+    # payload: where the estimate is positive)
+    known = np.isfinite(table.payload_true)
+    hang = (known if known.any() else np.ones(len(table), bool)) & (m > 0)
+    st = per_recording(table, lambda t, x, z, h: _swing_states(t, x, z, h, length, zeta),
+                       gx, gz, hang)
+    th, w, acc = st[:, 0], st[:, 1], st[:, 2]
+    ct, sn = np.cos(th), np.sin(th)
+    dfx = m * length * (-acc * ct + w ** 2 * sn)                     # ΔF, gravity frame
+    dfz = m * length * (-acc * sn - w ** 2 * ct)
+    return (np.column_stack([dfx * c - dfz * s, dfx * s + dfz * c]),
+            ["m*dF_x(K3)", "m*dF_z(K3)"])
 
 
 def _since_stop(t: np.ndarray, v: np.ndarray, v_still: float) -> tuple[np.ndarray, np.ndarray]:
@@ -521,9 +609,10 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "under load: load × pose",
               separated_by="standstill with several test weights at several boom angles (it grows with the load)"),
     Signature("swinging_payload", _swinging_payload,
-              tuple({"length": v, "zeta": z} for v in (0.4, 0.6, 0.8, 1.2, 2.0) for z in (0.05, 0.2)),
-              "swinging payload: a pendulum's (√(g/l)) lag behind the direction of the specific "
-              "force f_L",
+              tuple({"length": round(float(v), 3), "zeta": z} for v in SWING_LENGTHS
+                    for z in (0.02, 0.05, 0.12)),
+              "swinging payload: the hinge force of a load on a rope (pendulum √(g/l)) driven by "
+              "the specific force f_L",
               separated_by="the same cycles with a rigidly held test weight"),
     Signature("standstill_settling", _standstill_settling,
               tuple({"tau": v} for v in (0.3, 1.0, 3.0)),
