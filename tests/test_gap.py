@@ -610,6 +610,69 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
     assert abs(abs(lever[1]) - abs(r_n[0])) < 0.3 * abs(r_n[0]) and abs(lever[0]) < 0.5, (lever, r_n)
 
 
+def test_imu_scale_signature_explains_the_plants_scale_errors():
+    """The plant with per-axis IMU scale errors drawn in ±6 % (accelerometers and gyros) against
+    the same unit without them, same noise (seed): the residual they add to a lift and lower
+    with 1024 kg (46 kg RMS), below 2 Hz, is explained by the signature (sin 2θ of each moving
+    IMU's own pitch × the angle sensitivities, the gyro rates × the rate sensitivities) to
+    R² > 0.85, where the former columns (sin 2θ from the joint angles, no gyro terms) explain
+    0.3 less; measured 0.90 and 0.47."""
+    from dynweisys.gap.diagnose import _lowpass_masked
+    from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.gap.signatures import SENSITIVITY_ANGLES, _angle_columns, _sensor_pitch
+    from dynweisys.sim import scenarios
+    from dynweisys.sim.effects import PlantEffects
+    from dynweisys.sim.plant import Plant
+    from dynweisys.weigher import Weigher
+
+    tabs = []
+    for pe in (PlantEffects().enable(imu_scale={"scale": 0.06}), PlantEffects()):
+        sc = scenarios.configuration_1(1024.0, speeds=(0.09,), seed=2)
+        rec, _ = Plant(effects=pe, payload=sc.payload, seed=2, unit=2).run(sc)
+        tabs.append(from_weigh_result(Weigher().run(rec, angle_sensitivities=True), 1024.0, rec))
+    a, b = tabs
+    ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
+    y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
+    assert np.sqrt(np.mean((y / a.denominator)[ok] ** 2)) > 20.0       # the errors matter
+    yf = _lowpass_masked(a, y, ok, 2.0)
+
+    def r2(X):
+        Xf = _lowpass_masked(a, X, ok, 2.0)
+        coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
+        return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2)
+    new = r2(signature_columns("imu_scale", a)[0])
+    pitch = _sensor_pitch(a)
+    former = np.column_stack([a.tq1_model - a.tq2_model, a.load * a.denominator]
+                             + [c * np.sin(2 * pitch[k])
+                                for k, c in zip(SENSITIVITY_ANGLES, _angle_columns(a), strict=True)])
+    old = r2(former)
+    assert new > 0.85 and new > old + 0.3, (new, old)
+
+
+def test_imu_pitches_and_rates_come_from_each_imus_own_channels():
+    """Each IMU's pitch is atan2(a_x, a_z) of its own accelerometer (below 1 Hz) and its rate its
+    gyro; where its channels are missing, the angles stand in (S3: φ_g; S4: φ_g + φ_4; S2: the
+    tilt; rates: φ̇_BM, φ̇_BM + φ̇_4, 0)."""
+    from dynweisys.gap.signatures import _imu_pitches, _imu_rates
+
+    t = np.arange(0.0, 20.0, 0.01)
+    n = t.size
+    th = 0.4 + 0.3 * np.sin(2 * np.pi * 0.05 * t)
+    d = {"time": t, "payload_true": np.zeros(n), "payload_est": np.zeros(n),
+         "tq1_meas": np.zeros(n), "tq2_meas": np.zeros(n), "tq1_model": np.zeros(n),
+         "tq2_model": np.zeros(n), "denominator": np.full(n, 20.0), "phi_bm": th - 0.1,
+         "phi_4": np.full(n, 0.2), "tilt": np.full(n, 0.05),
+         "s3_ax": 9.81 * np.sin(th), "s3_az": 9.81 * np.cos(th), "s3_gy": np.gradient(th, t)}
+    tb = ResidualTable.from_dict(d)
+    p, w = _imu_pitches(tb), _imu_rates(tb)
+    np.testing.assert_allclose(p["s3"][100:-100], th[100:-100], atol=1e-4)
+    np.testing.assert_allclose(p["s4"], tb.phi_gravity + 0.2)
+    np.testing.assert_allclose(p["s2"], 0.05)
+    np.testing.assert_allclose(w["s3"], np.gradient(th, t))
+    np.testing.assert_allclose(w["s4"], tb.dphi_bm + tb.dphi_4)
+    np.testing.assert_allclose(w["s2"], 0.0)
+
+
 def test_a_large_effect_in_two_blocks_is_named_as_the_near_miss(base):
     """An effect that shows in two 5-s windows only (a 0.5-Hz oscillation of 60 kg) explains most
     of the held-out residual, but the sign-flip test over two informative blocks cannot fall below

@@ -31,7 +31,9 @@ imu_bias                  per angle θ: cos θ_s·(∂N/∂θ − m·∂D/∂θ)
                           the IMU behind it (an accelerometer offset turns its inclination by
                           ≈ b/g, depending on the pitch); without sensitivities 1, m
 imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error); with
-                          sensitivities also sin 2θ_s·(∂N/∂θ − m·∂D/∂θ) per angle (x/z scales)
+                          sensitivities also, per moving IMU (S3, S4), sin 2θ_s·(∂N/∂θ −
+                          m·∂D/∂θ) per angle it enters (x/z scales), and per IMU its gyro rate
+                          × (∂N/∂q̇ − m·∂D/∂q̇) per joint rate it enters (gyro scale)
 imu_misalignment          per angle θ ∈ (φ_BM, φ_4, gravity direction): ∂N/∂θ − m·∂D/∂θ from the
                           estimator's model (:attr:`ResidualTable.sensitivity`); without
                           them the quadrature of the model torque, m·(quadrature of D)
@@ -260,17 +262,74 @@ def _imu_bias(table):
     return np.column_stack(out + rates), names + rate_names
 
 
+#: The sensitivity angles and joint rates each IMU's reading enters (position detection, ch. 3:
+#: φ_BM from the boom IMU S3 against the chassis IMU S2, φ_4 from the tool link's S4 against S3;
+#: the gravity direction of the base motion from S3 and the tilt from S2; the joint rates are the
+#: gyro differences, 2.6.5).
+IMU_ANGLES = {"s2": ("phi_bm", "gravity"), "s3": ("phi_bm", "phi_4", "gravity"), "s4": ("phi_4",)}
+IMU_RATES = {"s2": ("dphi_bm",), "s3": ("dphi_bm", "dphi_4"), "s4": ("dphi_4",)}
+
+
+def _imu_pitches(table: ResidualTable) -> dict[str, np.ndarray]:
+    """Pitch of each IMU from its own accelerometer, atan2(a_x, a_z) below 1 Hz [rad]; from the
+    angles where its channels are missing (S2: the tilt, S3: φ_g, S4: φ_g + φ_4). A constant
+    mounting angle and the sense are the coefficients' (the columns come as sin and cos)."""
+    fallback = {"s2": table.tilt, "s3": table.phi_gravity, "s4": table.phi_gravity + table.phi_4}
+    out = {}
+    for k, fb in fallback.items():
+        ax, az = table.imu.get(f"{k}_ax"), table.imu.get(f"{k}_az")
+        p = np.arctan2(ax, az) if ax is not None and az is not None else np.full(len(table), np.nan)
+        ok = np.isfinite(p)
+        if ok.mean() < 0.5:
+            out[k] = np.nan_to_num(fb)
+            continue
+        out[k] = lowpass(table, p, 1.0, fill_gaps=True)
+    return out
+
+
+def _imu_rates(table: ResidualTable) -> dict[str, np.ndarray]:
+    """Each IMU's gyro (about y) [rad/s], NaN as 0; from the joint rates where it is missing."""
+    fallback = {"s2": np.zeros(len(table)), "s3": table.dphi_bm, "s4": table.dphi_bm + table.dphi_4}
+    out = {}
+    for k, fb in fallback.items():
+        g = table.imu.get(f"{k}_gy")
+        out[k] = np.nan_to_num(g) if g is not None and np.isfinite(g).mean() >= 0.5 else fb
+    return out
+
+
 def _imu_scale(table):
-    # A scale error s on the gravity magnitude scales the model's gravity torque and D; unequal
-    # x/z scale errors turn the inclination by (s_x − s_z)/2·sin 2θ (per sensitivity angle).
+    # Scale errors (1 + ε_x, 1 + ε_z) of an accelerometer at pitch θ turn the inclination it gives
+    # by (ε_x − ε_z)/2·sin 2θ and scale the specific force it reads. So: the model's gravity torque
+    # and D (a common scale of the boom IMU, whose specific force drives the base motion); per
+    # moving IMU (S3, S4; the chassis IMU S2 hardly pitches) and per angle its reading enters
+    # (IMU_ANGLES), sin 2θ × ∂N/∂θ − m·∂D/∂θ with θ its pitch from its own accelerometer. A gyro
+    # scale error ε moves a joint rate by ε·ω (that gyro's own rate), which the friction
+    # compensation and the inertial terms read: ω × (∂N/∂q̇ − m·∂D/∂q̇) per IMU and joint rate
+    # it enters (IMU_RATES). On the plant's diagnosis protocol these columns explain 0.91 and
+    # 0.85 (seeds 3 and 7) of the error a withheld scale error added (its twin difference below
+    # 2 Hz), without the gyro terms 0.71 and 0.74, the former columns (TQ_model, m·D, sin 2θ per
+    # angle with θ from the angles) 0.45 and 0.76. The chassis IMU's pitch, cos 2θ and the boom
+    # IMU's magnitude × 2θ took it to 0.96 on both but fitted other effects as well (a swinging
+    # load's error 0.78 instead of 0.18): left out. Without sensitivities: TQ_model and m·D.
     tqm = table.tq1_model - table.tq2_model
     out, names = [tqm, table.load * table.denominator], ["TQ_model", "m*D"]
     cols = _angle_columns(table)
-    if cols is not None:
-        pitch = _sensor_pitch(table)
-        for a, c in zip(SENSITIVITY_ANGLES, cols, strict=True):
-            out.append(c * np.sin(2 * pitch[a]))
-            names.append(f"sin2*d/d{a}")
+    if cols is None:
+        return np.column_stack(out), names
+    th = _imu_pitches(table)
+    ang = dict(zip(SENSITIVITY_ANGLES, cols, strict=True))
+    for imu in ("s3", "s4"):
+        for a in IMU_ANGLES[imu]:
+            out.append(ang[a] * np.sin(2 * th[imu]))
+            names.append(f"sin2({imu})*d/d{a}")
+    rc, rn = _rate_columns(table)
+    rates = {n.removeprefix("d/d"): c for n, c in zip(rn, rc, strict=True)}
+    w = _imu_rates(table)
+    for imu, rs in IMU_RATES.items():
+        for r in rs:
+            if r in rates:
+                out.append(w[imu] * rates[r])
+                names.append(f"w({imu})*d/d{r}")
     return np.column_stack(out), names
 
 
@@ -584,8 +643,9 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "without them a constant torque and denominator offset",
               separated_by="a minute at standstill (the gyro zeros) and the IMU output calibration "
               "on a dividing head (thesis 3.6)"),
-    Signature("imu_scale", _imu_scale, description="IMU scale error: model gravity torque and "
-              "payload torque scale (and sin 2θ × angle sensitivities)",
+    Signature("imu_scale", _imu_scale, description="IMU scale errors: model gravity torque and "
+              "payload torque scale, sin 2θ × angle sensitivities per IMU, gyro rate × rate "
+              "sensitivities",
               separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
     Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: the angle "
               "sensitivities (without them rotated gravity, quadrature torques)",
