@@ -221,6 +221,19 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
         greedy = {k: inspect.signature(diagnose).parameters[k].default for k in RICH_BASELINE}
         baseline_kwargs = dict(RICH_BASELINE) if args.baseline == "rich" else greedy
+    if args.adequacy and args.replay is None:
+        print("dynweisys benchmark: --adequacy needs --replay DIR", file=sys.stderr)
+        return 2
+    if args.replay is not None and args.adequacy:
+        from .gap.harness import print_adequacy, signature_adequacy
+
+        try:
+            rows = signature_adequacy(args.replay, jobs=args.jobs)
+        except FileNotFoundError as exc:
+            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+            return 2
+        print_adequacy(rows)
+        return 0
     if args.replay is not None:
         from .gap.harness import print_benchmark, replay_benchmark
 
@@ -357,6 +370,10 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--replay", type=Path, default=None, metavar="DIR",
                    help="instead: re-diagnose and score the runs a --gap --save DIR kept (minutes, no "
                         "simulation)")
+    s.add_argument("--adequacy", action="store_true",
+                   help="with --replay: instead of scoring, how well each signature explains what each "
+                        "withheld effect added (its twin difference; R² per candidate): which signatures "
+                        "miss the plant's physics, which effects these recordings cannot tell apart")
     s.set_defaults(func=_cmd_benchmark)
     return p
 

@@ -384,6 +384,32 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
         replay_benchmark(tmp_path / "runs")
 
 
+def test_signature_adequacy_on_exact_injections(tmp_path, capsys):
+    """On the fake plant the withheld effect is its own signature injected into the table (the
+    twin: the same table without it), so each effect's own columns explain what it added to
+    R² 1 (to 1e-6), and a candidate with other columns less; the table prints through the CLI,
+    which refuses --adequacy without --replay."""
+    from dynweisys.cli import main
+    from dynweisys.gap.harness import signature_adequacy
+
+    sim, weigh = fake_plant(duration=60.0, n_recordings=3)
+    run_benchmark(sim, weigh, effects=["extra_boom_mass", "sensor_time_lag", "seal_friction"], pairs=[],
+                  n_null=1, magnitude_range=(8.0, 20.0), seed=4, twins=True, save_dir=tmp_path / "runs",
+                  diagnose_kwargs={"candidates": ["extra_boom_mass", "sensor_time_lag", "seal_friction"]})
+    rows = signature_adequacy(tmp_path / "runs")
+    assert sorted(r["truth"] for r in rows) == ["extra_boom_mass", "seal_friction", "sensor_time_lag"]
+    for r in rows:
+        assert r["own_r2"] > 1 - 1e-6, r
+        assert r["best_other_r2"] < 0.9 and r["best_other"] != r["truth"], r
+        assert r["added_kg"] == pytest.approx(r["magnitude"], rel=0.05)
+    assert main(["benchmark", "--replay", str(tmp_path / "runs"), "--adequacy"]) == 0
+    out = capsys.readouterr().out
+    assert "signature adequacy" in out and "sensor_time_lag" in out
+    assert main(["benchmark", "--gap", "fake", "--adequacy"]) == 2
+    with pytest.raises(FileNotFoundError):
+        signature_adequacy(tmp_path / "nothing")
+
+
 def test_harness_with_fake_plant(tmp_path, capsys):
     from dynweisys.cli import main
 

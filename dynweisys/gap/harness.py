@@ -70,6 +70,8 @@ __all__ = [
     "print_benchmark",
     "plant_benchmark_main",
     "background_and_noise",
+    "signature_adequacy",
+    "print_adequacy",
 ]
 
 #: Effects on in every plant benchmark run at their defaults (:func:`plant_benchmark_main`): IMU
@@ -814,6 +816,115 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
                       base_corr, idx["capacity"], dkw, _time.perf_counter())
     res.runs = _map(one, len(idx["tasks"]), jobs)
     return res
+
+
+def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None = None,
+                       jobs: int = 1) -> list[dict]:
+    """How well each signature explains what each withheld effect added, on the saved runs.
+
+    For every single-effect run that :func:`run_benchmark` kept with its twin (``save_dir``),
+    the error the effect added, d = e(run) − e(twin) (low-passed as the diagnosis sees it, over
+    the samples usable in both), is fitted by each candidate's columns on all those samples
+    (the best grid value), and the in-sample R² is reported. It uses the twin, the ground truth
+    of the benchmark, so it is a tool for the signatures' authors, not part of the diagnosis:
+
+    - the effect's own R² well below 1: its signature misses how the plant's effect shows
+      (on the diagnosis protocol before December 20 the IMU scale error's own signature explained
+      0.45 of it, imu bias columns 0.78);
+    - another candidate's R² near the own one: the two cannot be told apart on these recordings,
+      whatever the fit (the diagnosis should report them as a group).
+
+    Parameters
+    ----------
+    save_dir : path
+        A folder :func:`run_benchmark` (``save_dir=``) wrote, with twins.
+    candidates : iterable of str, optional
+        Signatures to fit (default the saved diagnosis's candidates, else the registry's).
+    jobs : int
+        Forked processes.
+
+    Returns
+    -------
+    list of dict
+        Per single run: ``truth``, ``magnitude`` (draw), ``added_kg`` (RMS of d), ``r2`` (dict
+        candidate → R²), ``own_r2`` (NaN if the truth is not a candidate), ``best_other`` and
+        ``best_other_r2``. Runs without a twin or without usable samples are left out.
+
+    Raises
+    ------
+    FileNotFoundError
+        ``save_dir`` holds no ``index.json`` or misses a run's tables.
+    """
+    from .diagnose import _lowpass_masked, _usable
+    from .residuals import stage_residuals
+
+    save = Path(save_dir)
+    if not (save / _INDEX).is_file():
+        raise FileNotFoundError(f"{save} holds no {_INDEX}: not a folder run_benchmark(save_dir=...) wrote")
+    idx = json.loads((save / _INDEX).read_text())
+    dkw = idx["diagnose_kwargs"]
+    lp, md = dkw.get("lowpass_hz"), float(dkw.get("min_denominator", 1.0))
+    names = list(candidates) if candidates is not None else list(dkw.get("candidates") or SIGNATURES)
+    unknown = [n for n in names if n not in SIGNATURES]
+    if unknown:
+        raise KeyError(f"signature_adequacy: unknown candidates {unknown}")
+    todo = [i for i, (kind, _) in enumerate(idx["tasks"]) if kind == "single"]
+    missing = [f"run{i:03d}.pkl" for i in todo if not (save / f"run{i:03d}.pkl").is_file()]
+    if missing:
+        raise FileNotFoundError(f"{save} misses {', '.join(missing[:5])}" + (" …" if len(missing) > 5 else ""))
+
+    def cat(t):
+        return ResidualTable.concat(list(t)) if isinstance(t, list | tuple) else t
+
+    def one(k):
+        i = todo[k]
+        tables = _load(save / f"run{i:03d}.pkl")
+        if len(tables) < 2:
+            return None
+        a, b = cat(tables[0]), cat(tables[1])
+        if len(a) != len(b):
+            return None
+        ea, eb = stage_residuals(a)["e"], stage_residuals(b)["e"]
+        ok = _usable(a, ea, md) & _usable(b, eb, md)
+        if ok.sum() < 10:
+            return None
+
+        def low(x, tb):
+            x = np.where(ok if x.ndim == 1 else ok[:, None], x, 0.0)
+            return _lowpass_masked(tb, x, ok, lp) if lp is not None else x
+        d = (low(ea, a) - low(eb, b))[ok]
+        ss = float(np.sum(d ** 2))
+        r2 = {}
+        for name in names:
+            best = -np.inf
+            for params in SIGNATURES[name].grid:
+                X, _ = signature_columns(SIGNATURES[name], a, params)
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    Z = low(np.nan_to_num(X / a.denominator[:, None]), a)[ok]
+                if not np.any(Z):
+                    continue
+                coef, *_ = np.linalg.lstsq(Z, d, rcond=None)
+                best = max(best, 1.0 - float(np.sum((d - Z @ coef) ** 2)) / ss if ss > 0 else 0.0)
+            r2[name] = best if np.isfinite(best) else 0.0
+        truth = idx["tasks"][i][1][0]
+        others = {n: v for n, v in r2.items() if n != truth}
+        bo = max(others, key=others.get) if others else ""
+        return {"truth": truth, "magnitude": float(idx["draws"][i][0]),
+                "added_kg": float(np.sqrt(np.mean(d ** 2))), "r2": r2,
+                "own_r2": r2.get(truth, float("nan")), "best_other": bo,
+                "best_other_r2": others.get(bo, float("nan"))}
+
+    return [r for r in _map(one, len(todo), jobs) if r is not None]
+
+
+def print_adequacy(rows: Sequence[dict], print_fn: Callable = print) -> None:
+    """Print :func:`signature_adequacy` as a table, one withheld effect a line."""
+    print_fn("signature adequacy (R² of the error each withheld effect added, from its twin, "
+             "fitted in-sample):")
+    print_fn(f"  {'withheld effect':<24} {'added kg':>8} {'own R²':>7}  best other (R²)")
+    for r in rows:
+        print_fn(f"  {r['truth']:<24} {r['added_kg']:8.1f} {r['own_r2']:7.2f}  "
+                 f"{r['best_other']} ({r['best_other_r2']:.2f})")
 
 
 def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = None, *,
