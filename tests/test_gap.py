@@ -976,6 +976,35 @@ def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added(tmp_pa
     assert row.rstrip(" |").endswith("no")
 
 
+def test_cross_validation_does_not_extrapolate_nearly_collinear_columns():
+    """Two columns that are one up to 1e-5 in the training blocks and differ in a held-out block
+    (the bucket's piston- and rod-seal friction columns of a fold that held out the bucket sweep):
+    without the ridge the fold fits the noise along their difference and extrapolates it onto
+    the held-out block (out-of-fold RMS error 1.1, measured, against noise 0.1); with it the
+    held-out error stays at the noise."""
+    import importlib
+
+    dg = importlib.import_module("dynweisys.gap.diagnose")
+    rng = np.random.default_rng(1)
+    n = 1000
+    t = np.arange(n) * 0.01
+    u = np.sin(2 * np.pi * 0.3 * t)
+    v = rng.normal(size=n)
+    blocks = np.arange(n) // 100
+    w = np.where(blocks == 3, 1e3, 1.0)          # block 3: where the two really differ
+    X = np.column_stack([u, u + 1e-5 * v * w])
+    y = u + rng.normal(0.0, 0.1, n)
+    ub = np.unique(blocks)
+    folds = [(np.flatnonzero(~np.isin(blocks, ub[k::5])), np.flatnonzero(np.isin(blocks, ub[k::5])))
+             for k in range(5)]
+    pred, _ = dg._CrossValidator(y, folds).predict([X])
+    assert np.sqrt(np.mean((y - pred) ** 2)) < 0.15
+    # the plain solve of the same fold does extrapolate (the case the ridge is for)
+    tr, te = folds[3]
+    b, *_ = np.linalg.lstsq(X[tr], y[tr], rcond=None)
+    assert np.sqrt(np.mean((y[te] - X[te] @ b) ** 2)) > 1.0
+
+
 def test_elimination_keeps_the_effect_that_transfers_between_payloads():
     """_swap_pass: of two selected candidates that each alone fit the time blocks about as well
     as both, the elimination drops the one whose remaining partner predicts each payload level

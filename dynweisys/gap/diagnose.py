@@ -549,6 +549,11 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     return b / s
 
 
+RIDGE = 1e-6
+"""Ridge of the least-squares fits on unit-energy columns (project choice: shrinks the directions
+the data hold with less than about 1e-6 of a column's energy, leaves the others alone)."""
+
+
 class _CrossValidator:
     """Least-squares fits per fold from Gram matrices summed over sample *atoms*.
 
@@ -586,9 +591,17 @@ class _CrossValidator:
 
     @staticmethod
     def _solve(G, g):
+        """Least squares from a Gram matrix, the columns scaled to unit energy and a ridge of
+        :data:`RIDGE` on that scale: two columns that are nearly one in a fold's training
+        samples get opposite coefficients of thousands that cancel there and not on the
+        held-out block (a withheld seal-friction change on the diagnosis protocol, seed 3: the
+        bucket's piston- and rod-seal columns, smallest eigenvalue 3e-11 of the fold's
+        unit-energy Gram matrix, gave a held-out gain of −342 instead of +0.54)."""
         d = np.sqrt(np.clip(np.diag(G), 0, None))
         d[d == 0] = 1.0
-        b, *_ = np.linalg.lstsq(G / np.outer(d, d), g / d, rcond=1e-12)
+        Gs = G / np.outer(d, d)
+        Gs[np.diag_indices_from(Gs)] += RIDGE
+        b, *_ = np.linalg.lstsq(Gs, g / d, rcond=1e-12)
         return b / d
 
     def predict(self, Xs: Sequence[np.ndarray]):
