@@ -829,8 +829,8 @@ def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None
     of the benchmark, so it is a tool for the signatures' authors, not part of the diagnosis:
 
     - the effect's own R² well below 1: its signature misses how the plant's effect shows
-      (on the diagnosis protocol before December 20 the IMU scale error's own signature explained
-      0.45 of it, imu bias columns 0.78);
+      (on the diagnosis protocol, seed 3, before December 20 the IMU scale error's own
+      signature explained 0.45 of it, the IMU bias columns 0.78);
     - another candidate's R² near the own one: the two cannot be told apart on these recordings,
       whatever the fit (the diagnosis should report them as a group).
 
