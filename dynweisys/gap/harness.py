@@ -780,6 +780,14 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
                         warnings=[m for m in d.messages if m.startswith("Recording ")])
 
 
+def _read_index(save_dir: str | Path) -> tuple[Path, dict]:
+    """The folder and the index :func:`run_benchmark` wrote there (FileNotFoundError if none)."""
+    save = Path(save_dir)
+    if not (save / _INDEX).is_file():
+        raise FileNotFoundError(f"{save} holds no {_INDEX}: not a folder run_benchmark(save_dir=...) wrote")
+    return save, json.loads((save / _INDEX).read_text())
+
+
 def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = None,
                      baseline_kwargs: dict | None = None, jobs: int = 1) -> BenchmarkResult:
     """Re-diagnose the runs :func:`run_benchmark` kept in ``save_dir`` (its ``save_dir``).
@@ -794,10 +802,7 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
     FileNotFoundError
         ``save_dir`` holds no ``index.json`` or misses a run's tables.
     """
-    save = Path(save_dir)
-    if not (save / _INDEX).is_file():
-        raise FileNotFoundError(f"{save} holds no {_INDEX}: not a folder run_benchmark(save_dir=...) wrote")
-    idx = json.loads((save / _INDEX).read_text())
+    save, idx = _read_index(save_dir)
     missing = [f"run{i:03d}.pkl" for i in range(len(idx["tasks"])) if not (save / f"run{i:03d}.pkl").is_file()]
     if idx["baseline_runs"] > 0 and not (save / "baseline.pkl").is_file():
         missing.insert(0, "baseline.pkl")
@@ -858,10 +863,7 @@ def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None
     from .diagnose import _lowpass_masked, _usable
     from .residuals import stage_residuals
 
-    save = Path(save_dir)
-    if not (save / _INDEX).is_file():
-        raise FileNotFoundError(f"{save} holds no {_INDEX}: not a folder run_benchmark(save_dir=...) wrote")
-    idx = json.loads((save / _INDEX).read_text())
+    save, idx = _read_index(save_dir)
     dkw = idx["diagnose_kwargs"]
     lp, md = dkw.get("lowpass_hz"), float(dkw.get("min_denominator", 1.0))
     names = list(candidates) if candidates is not None else list(dkw.get("candidates") or SIGNATURES)
