@@ -567,6 +567,33 @@ def test_swinging_payload_columns_are_the_hinge_force_of_an_independent_pendulum
         assert np.all(rms > 1000.0) and np.all(err < 0.005 * rms), (pitch, err, rms)
 
 
+def test_swinging_payload_grid_path_gives_the_columns_entry_by_entry():
+    """grid_columns (all pendulums of the grid integrated at once) gives the columns of
+    signature_columns entry by entry: two recordings, a stretch where the load is unknown (it
+    restarts at rest after it), a sampling-time jitter; and on a table without f_L (the
+    fallback)."""
+    from dynweisys.gap.signatures import grid_columns
+
+    rng = np.random.default_rng(3)
+    tabs = []
+    for r in range(2):
+        t = np.cumsum(rng.uniform(0.008, 0.012, 1500))
+        acc = np.column_stack([0.8 * np.sin(2 * np.pi * 0.4 * t + r), 1.2 * np.sin(2 * np.pi * 0.9 * t)])
+        tb = _hanging_load_table(t, acc, 700.0, 0.2 + 0.1 * np.sin(0.3 * t))
+        p = tb.payload_true.copy()
+        p[500:650] = np.nan
+        tabs.append(replace(tb, payload_true=p, recording_id=np.full(t.size, r)))
+    tb = ResidualTable.concat(tabs)
+    sig = SIGNATURES["swinging_payload"]
+    for table in (tb, replace(tb, specific_force_x=None, specific_force_z=None)):
+        batch = grid_columns(sig, table)
+        assert [p for p, _, _ in batch] == [dict(p) for p in sig.grid]
+        for params, X, names in batch[::11]:
+            Xs, ns = signature_columns(sig, table, params)
+            assert names == ns
+            np.testing.assert_allclose(X, Xs, rtol=1e-6, atol=1e-6 * np.abs(Xs).max())
+
+
 def test_swinging_payload_turns_f_L_with_the_boom_gyro_not_the_apparent_tilt():
     """A chassis rocking on its tyres: the tilt the estimator takes from the chassis IMU's
     specific force (eq. A.14) swings ±0.25 rad at 1.2 Hz, the true pitch of the boom only

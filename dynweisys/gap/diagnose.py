@@ -72,7 +72,14 @@ from .residuals import (
 )
 from .residuals import filled as _filled
 from .residuals import sample_rate as _sample_rate
-from .signatures import SIGNATURES, Correction, CorrectionTerm, Signature, signature_columns
+from .signatures import (
+    SIGNATURES,
+    Correction,
+    CorrectionTerm,
+    Signature,
+    grid_columns,
+    signature_columns,
+)
 
 __all__ = [
     "Fold",
@@ -518,8 +525,7 @@ def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Si
     out: dict[str, list[_Design]] = {}
     for name, sig in candidates.items():
         lst = []
-        for params in sig.grid:
-            X, names = signature_columns(sig, table, params)
+        for params, X, names in grid_columns(sig, table):
             if lowpass is not None:
                 mask, cutoff = lowpass
                 with np.errstate(divide="ignore", invalid="ignore"):

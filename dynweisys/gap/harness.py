@@ -49,7 +49,7 @@ import numpy as np
 
 from .diagnose import Diagnosis, diagnose
 from .residuals import GRAVITY, ResidualTable
-from .signatures import SIGNATURES, signature_columns
+from .signatures import SIGNATURES, grid_columns, signature_columns
 
 __all__ = [
     "PLANT_BACKGROUND",
@@ -899,8 +899,7 @@ def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None
         r2 = {}
         for name in names:
             best = -np.inf
-            for params in SIGNATURES[name].grid:
-                X, _ = signature_columns(SIGNATURES[name], a, params)
+            for _, X, _ in grid_columns(SIGNATURES[name], a):
                 with np.errstate(divide="ignore", invalid="ignore"):
                     Z = low(np.nan_to_num(X / a.denominator[:, None]), a)[ok]
                 if not np.any(Z):

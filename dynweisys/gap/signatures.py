@@ -92,6 +92,7 @@ __all__ = [
     "CorrectionTerm",
     "Correction",
     "signature_columns",
+    "grid_columns",
     "registry_signature",
     "registry_correction",
     "register_all",
@@ -123,6 +124,9 @@ class Signature:
     separated_by : str
         The recording that tells this effect apart from the ones it is confused with (said
         when the diagnosis cannot tell them apart on the data it was given).
+    batch : callable, optional
+        ``batch(table, grid) -> [(X, names), …]``: the columns for every grid entry at once,
+        the same as ``columns`` entry by entry (a faster path, :func:`grid_columns`).
     """
 
     name: str
@@ -130,6 +134,7 @@ class Signature:
     grid: tuple = ({},)
     description: str = ""
     separated_by: str = ""
+    batch: Callable[..., list] | None = None
 
 
 def _lever(table: ResidualTable, fn: str) -> np.ndarray:
@@ -563,6 +568,16 @@ def _swinging_payload(table, length=1.0, zeta=0.05):
     # −f_L (:func:`_swing_states`); θ̇² is the rope's centripetal pull. The centripetal term and
     # the direction of ΔF matter most where the boom is near level (the tangential force then
     # has almost no lever).
+    m, c, s, gx, gz, hang = _swing_inputs(table)
+    st = per_recording(table, lambda t, x, z, h: _swing_states(t, x, z, h, length, zeta),
+                       gx, gz, hang)
+    return _swing_columns(m, c, s, length, st[:, 0], st[:, 1], st[:, 2])
+
+
+def _swing_inputs(table):
+    """Load, cos/sin of the boom's pitch, the pull g − a at the hinge in the gravity frame
+    (gaps filled) and where the load hangs."""
+    m = table.load
     fx, fz = table.specific_force_x, table.specific_force_z
     psi = _boom_pitch(table)
     c, s = np.cos(psi), np.sin(psi)
@@ -583,14 +598,83 @@ def _swinging_payload(table, length=1.0, zeta=0.05):
     # payload: where the estimate is positive)
     known = np.isfinite(table.payload_true)
     hang = (known if known.any() else np.ones(len(table), bool)) & (m > 0)
-    st = per_recording(table, lambda t, x, z, h: _swing_states(t, x, z, h, length, zeta),
-                       gx, gz, hang)
-    th, w, acc = st[:, 0], st[:, 1], st[:, 2]
+    return m, c, s, gx, gz, hang
+
+
+def _swing_columns(m, c, s, length, th, w, acc):
     ct, sn = np.cos(th), np.sin(th)
     dfx = m * length * (-acc * ct + w ** 2 * sn)                     # ΔF, gravity frame
     dfz = m * length * (-acc * sn - w ** 2 * ct)
     return (np.column_stack([dfx * c - dfz * s, dfx * s + dfz * c]),
             ["m*dF_x(K3)", "m*dF_z(K3)"])
+
+
+def _swing_states_grid(t, gx, gz, known, lengths, zetas):
+    """:func:`_swing_states` for many pendulums at once (arrays ``lengths``, ``zetas`` of one
+    shape (G,)), vectorised over them: (n, G, 3). The step count per sample is the stiffest
+    pendulum's, so the others integrate a little finer than alone."""
+    n, G = t.size, lengths.size
+    out = np.zeros((n, G, 3))
+    il = 1.0 / lengths
+    cdamp = 2.0 * zetas * np.sqrt(GRAVITY / lengths)
+    omax = float(np.sqrt(GRAVITY / lengths.min())) if G else 0.0
+    dts = np.diff(t, prepend=t[0] if n else 0.0)
+    th, w = np.zeros(G), np.zeros(G)
+    x0 = z0 = 0.0
+    prev = False
+
+    def f(th, w, x, z):
+        return (x * np.cos(th) + z * np.sin(th)) * il - cdamp * w
+
+    for k in range(n):
+        kn = bool(known[k])
+        x, z = float(gx[k]), float(gz[k])
+        if kn and not prev:
+            th, w, x0, z0 = np.full(G, math.atan2(x, -z)), np.zeros(G), x, z
+        prev = kn
+        if not kn:
+            continue
+        dt = float(dts[k])
+        if dt > 0.0:
+            sub = max(1, math.ceil(omax * dt / 0.1))
+            h = dt / sub
+            dx, dz = (x - x0) / sub, (z - z0) / sub
+            for j in range(sub):
+                xa, za = x0 + j * dx, z0 + j * dz
+                xm, zm = xa + 0.5 * dx, za + 0.5 * dz
+                k1w = f(th, w, xa, za)
+                t2, w2 = th + 0.5 * h * w, w + 0.5 * h * k1w
+                k2w = f(t2, w2, xm, zm)
+                t3, w3 = th + 0.5 * h * w2, w + 0.5 * h * k2w
+                k3w = f(t3, w3, xm, zm)
+                t4, w4 = th + h * w3, w + h * k3w
+                k4w = f(t4, w4, xa + dx, za + dz)
+                th = th + h / 6.0 * (w + 2 * w2 + 2 * w3 + w4)
+                w = w + h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
+        x0, z0 = x, z
+        out[k, :, 0], out[k, :, 1], out[k, :, 2] = th, w, f(th, w, x, z)
+    return out
+
+
+def _swinging_payload_grid(table, grid):
+    """The swinging-payload columns for every entry of ``grid`` at once (the same as one call
+    of :func:`_swinging_payload` per entry, a tenth of the time on a plant recording)."""
+    if table.specific_force_x is None or table.specific_force_z is None:
+        return [_swinging_payload(table, **p) for p in grid]
+    m, c, s, gx, gz, hang = _swing_inputs(table)
+    out = []
+    step = max(1, min(len(grid), int(2e7 // max(1, 3 * len(table)))))   # states ≤ 160 MB
+    for i in range(0, len(grid), step):
+        chunk = grid[i:i + step]
+        L = np.array([float(p.get("length", 1.0)) for p in chunk])
+        Z = np.array([float(p.get("zeta", 0.05)) for p in chunk])
+        st = np.zeros((len(table), len(chunk), 3))
+        for r in np.unique(table.recording_id):
+            sel = np.flatnonzero(table.recording_id == r)
+            st[sel] = _swing_states_grid(table.time[sel], gx[sel], gz[sel], hang[sel], L, Z)
+        out += [_swing_columns(m, c, s, L[j], st[:, j, 0], st[:, j, 1], st[:, j, 2])
+                for j in range(len(chunk))]
+    return out
 
 
 def _since_stop(t: np.ndarray, v: np.ndarray, v_still: float) -> tuple[np.ndarray, np.ndarray]:
@@ -673,7 +757,8 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
                     for z in (0.02, 0.05, 0.12)),
               "swinging payload: the hinge force of a load on a rope (pendulum √(g/l)) driven by "
               "the specific force f_L",
-              separated_by="the same cycles with a rigidly held test weight"),
+              separated_by="the same cycles with a rigidly held test weight",
+              batch=_swinging_payload_grid),
     Signature("standstill_settling", _standstill_settling,
               tuple({"tau": v} for v in (0.3, 1.0, 3.0)),
               "settling after stops (A.6): exp(−t/τ)·sign of the last move",
@@ -712,6 +797,22 @@ def signature_columns(signature: Signature | str, table: ResidualTable,
     X = np.nan_to_num(np.asarray(X, float).reshape(len(table), -1), nan=0.0, posinf=0.0,
                       neginf=0.0)
     return X, names
+
+
+def grid_columns(signature: Signature | str, table: ResidualTable
+                 ) -> list[tuple[dict, np.ndarray, list[str]]]:
+    """:func:`signature_columns` for every entry of the signature's grid: ``[(params, X,
+    names), …]`` (through its ``batch`` when it has one)."""
+    sig = SIGNATURES[signature] if isinstance(signature, str) else signature
+    grid = list(sig.grid)
+    if sig.batch is None or len(grid) < 2:
+        return [(dict(p), *signature_columns(sig, table, p)) for p in grid]
+    out = []
+    for p, (X, names) in zip(grid, sig.batch(table, grid), strict=True):
+        X = np.nan_to_num(np.asarray(X, float).reshape(len(table), -1), nan=0.0, posinf=0.0,
+                          neginf=0.0)
+        out.append((dict(p), X, names))
+    return out
 
 
 @dataclass(frozen=True)
