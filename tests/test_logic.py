@@ -410,8 +410,10 @@ def test_random_jobs_bill_what_was_dumped(cycles, seed):
     events = logic.run(t, m, f, boom_stroke=boom, bucket_stroke=bucket)
     amounts = [e.amount for e in events if isinstance(e, Dumped)]
     assert len(amounts) == len(expected)
-    # lift value ±1 kg, residual medians ±3 kg: 10 kg per dump, > 3σ
-    np.testing.assert_allclose(amounts, expected, atol=10.0)
+    # lift value ±1 kg, residual medians ±3 kg: σ = 2.9 kg per dump (measured over 3 000 seeds of
+    # a 200-kg lift with a 100-kg residual, max 13.2 kg); 15 kg = 5σ. A bound of 10 kg (3.4σ)
+    # failed one dump in 300, i.e. one CI run in ten or so (seed 4985)
+    np.testing.assert_allclose(amounts, expected, atol=15.0)
     tot = logic.totals()
     assert tot.n_lifts == len(cycles) and tot.n_partial_dumps == n_partial
     assert tot.job_total == pytest.approx(sum(amounts))
