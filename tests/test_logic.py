@@ -412,7 +412,7 @@ def test_random_jobs_bill_what_was_dumped(cycles, seed):
     assert len(amounts) == len(expected)
     # lift value ±1 kg, residual medians ±3 kg: σ = 2.9 kg per dump (measured over 3 000 seeds of
     # a 200-kg lift with a 100-kg residual, max 13.2 kg); 15 kg = 5σ. A bound of 10 kg (3.4σ)
-    # failed one dump in 300, i.e. one CI run in ten or so (seed 4985)
+    # failed one dump in 300, by estimate one CI run in ten (seed 4985 did)
     np.testing.assert_allclose(amounts, expected, atol=15.0)
     tot = logic.totals()
     assert tot.n_lifts == len(cycles) and tot.n_partial_dumps == n_partial
