@@ -602,7 +602,7 @@ class _CrossValidator:
         samples get opposite coefficients of thousands that cancel there and not on the
         held-out block (a withheld seal-friction change on the diagnosis protocol, seed 3: the
         bucket's piston- and rod-seal columns, smallest eigenvalue 3e-11 of the fold's
-        unit-energy Gram matrix, gave a held-out gain of −342 instead of +0.54)."""
+        unit-energy Gram matrix, gave a held-out gain of −342 instead of +0.55)."""
         d = np.sqrt(np.clip(np.diag(G), 0, None))
         d[d == 0] = 1.0
         Gs = G / np.outer(d, d)
