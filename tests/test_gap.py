@@ -35,6 +35,7 @@ from dynweisys.gap.signatures import (
     Correction,
     CorrectionTerm,
     Signature,
+    grid_columns,
     register_all,
     signature_columns,
 )
@@ -568,12 +569,10 @@ def test_swinging_payload_columns_are_the_hinge_force_of_an_independent_pendulum
 
 
 def test_swinging_payload_grid_path_gives_the_columns_entry_by_entry():
-    """grid_columns (all pendulums of the grid integrated at once) gives the columns of
-    signature_columns entry by entry: two recordings, a stretch where the load is unknown (it
-    restarts at rest after it), a sampling-time jitter; and on a table without f_L (the
-    fallback)."""
-    from dynweisys.gap.signatures import grid_columns
-
+    """grid_columns (all pendulums of the grid integrated at once, with the stiffest one's step)
+    gives the columns of signature_columns entry by entry (each pendulum alone, with its own
+    step): two recordings, a stretch where the load is unknown (it restarts at rest after it),
+    a sampling-time jitter; and on a table without f_L (the fallback)."""
     rng = np.random.default_rng(3)
     tabs = []
     for r in range(2):
@@ -652,8 +651,8 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
         Xf = _lowpass_masked(swing, X, ok, 2.0)
         b, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
         return 1 - np.sum((yf[ok] - Xf[ok] @ b) ** 2) / np.sum(yf[ok] ** 2), b
-    new, lever = max((r2(signature_columns("swinging_payload", swing, p)[0])
-                      for p in SIGNATURES["swinging_payload"].grid), key=lambda x: x[0])
+    new, lever = max((r2(X) for _, X, _ in grid_columns("swinging_payload", swing)),
+                     key=lambda x: x[0])
     bare = replace(swing, specific_force_x=None, specific_force_z=None)
     old = max(r2(signature_columns("swinging_payload", bare, {"length": v})[0])[0]
               for v in (0.5, 0.8, 1.2))

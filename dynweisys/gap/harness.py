@@ -532,6 +532,11 @@ def _map(fn: Callable, n: int, jobs: int) -> list:
         _POOL_TASK = None
 
 
+def _as_table(t: ResidualTable | Sequence[ResidualTable]) -> ResidualTable:
+    """One table from a run's table or its list of recordings' tables."""
+    return ResidualTable.concat(list(t)) if isinstance(t, list | tuple) else t
+
+
 def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
               lowpass_hz: float | None, min_denominator: float = 1.0) -> tuple[float, float]:
     """RMS of the payload error a withheld effect added, before and after the diagnosis's
@@ -547,7 +552,7 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     from .diagnose import _lowpass_masked, _usable
     from .residuals import stage_residuals
 
-    b = ResidualTable.concat(list(twin)) if isinstance(twin, list | tuple) else twin
+    b = _as_table(twin)
     rows = np.asarray(d.settings["usable_index"], int)
     if len(b) != len(d.series["e_fit"]) or rows.size == 0:
         return float("nan"), float("nan")
@@ -875,15 +880,12 @@ def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None
     if missing:
         raise FileNotFoundError(f"{save} misses {', '.join(missing[:5])}" + (" …" if len(missing) > 5 else ""))
 
-    def cat(t):
-        return ResidualTable.concat(list(t)) if isinstance(t, list | tuple) else t
-
     def one(k):
         i = todo[k]
         tables = _load(save / f"run{i:03d}.pkl")
         if len(tables) < 2:
             return None
-        a, b = cat(tables[0]), cat(tables[1])
+        a, b = _as_table(tables[0]), _as_table(tables[1])
         if len(a) != len(b):
             return None
         ea, eb = stage_residuals(a)["e"], stage_residuals(b)["e"]

@@ -456,56 +456,6 @@ SWING_MAX_ANGLE = 0.6
 sample's f_L is noise or a shock, not a direction a load on a rope follows)."""
 
 
-def _swing_states(t, gx, gz, known, length, zeta):
-    """Angle θ, rate θ̇ and acceleration θ̈ of a load on a rope of ``length`` [m] driven by the
-    pull g − a = (gx, gz) at its hinge (gravity frame, x forward, z up) [m/s²]:
-    l·θ̈ = gx·cos θ + gz·sin θ − 2ζω·l·θ̇ with ω = √(g/l), θ from the downward vertical
-    about +y. The restoring pull follows |g − a| sample by sample (a load bounced up and down
-    swings at another rate: in a prototype on the plant's diagnosis protocol, seed 7, a constant
-    ω left 6 kg RMS more of the swing's error). It hangs at rest along the pull whenever a run of known payload starts (the load was
-    just lifted off). Classical Runge-Kutta with steps of ω·h ≤ 0.1, the pull interpolated
-    linearly between samples [rad, rad/s, rad/s²]."""
-    n = t.size
-    out = np.zeros((n, 3))
-    omega = math.sqrt(GRAVITY / length)
-    cdamp = 2.0 * zeta * omega
-    il = 1.0 / length
-    dts = np.diff(t, prepend=t[0] if n else 0.0)
-    cos, sin, atan2 = math.cos, math.sin, math.atan2
-    th = w = x0 = z0 = 0.0
-    prev = False
-    for k in range(n):
-        kn = bool(known[k])
-        x, z = float(gx[k]), float(gz[k])
-        if kn and not prev:
-            th, w, x0, z0 = atan2(x, -z), 0.0, x, z
-        prev = kn
-        if not kn:
-            continue
-        dt = float(dts[k])
-        if dt > 0.0:
-            # classical Runge-Kutta, the pull interpolated linearly between the samples
-            sub = max(1, math.ceil(omega * dt / 0.1))
-            h = dt / sub
-            dx, dz = (x - x0) / sub, (z - z0) / sub
-            for j in range(sub):
-                xa, za = x0 + j * dx, z0 + j * dz
-                xm, zm = xa + 0.5 * dx, za + 0.5 * dz
-                xb, zb = xa + dx, za + dz
-                k1t, k1w = w, (xa * cos(th) + za * sin(th)) * il - cdamp * w
-                t2, w2 = th + 0.5 * h * k1t, w + 0.5 * h * k1w
-                k2t, k2w = w2, (xm * cos(t2) + zm * sin(t2)) * il - cdamp * w2
-                t3, w3 = th + 0.5 * h * k2t, w + 0.5 * h * k2w
-                k3t, k3w = w3, (xm * cos(t3) + zm * sin(t3)) * il - cdamp * w3
-                t4, w4 = th + h * k3t, w + h * k3w
-                k4t, k4w = w4, (xb * cos(t4) + zb * sin(t4)) * il - cdamp * w4
-                th += h / 6.0 * (k1t + 2 * k2t + 2 * k3t + k4t)
-                w += h / 6.0 * (k1w + 2 * k2w + 2 * k3w + k4w)
-        x0, z0 = x, z
-        out[k] = th, w, (x * cos(th) + z * sin(th)) / length - cdamp * w
-    return out
-
-
 SWING_LENGTHS = np.geomspace(0.3, 3.0, 40)
 """Pendulum lengths the swinging-payload signature tries [m]: 6 % apart, since its phase
 drifts over a recording (the plant's diagnosis protocol, seed 3: 8 % off the best length left
@@ -568,10 +518,7 @@ def _swinging_payload(table, length=1.0, zeta=0.05):
     # −f_L (:func:`_swing_states`); θ̇² is the rope's centripetal pull. The centripetal term and
     # the direction of ΔF matter most where the boom is near level (the tangential force then
     # has almost no lever).
-    m, c, s, gx, gz, hang = _swing_inputs(table)
-    st = per_recording(table, lambda t, x, z, h: _swing_states(t, x, z, h, length, zeta),
-                       gx, gz, hang)
-    return _swing_columns(m, c, s, length, st[:, 0], st[:, 1], st[:, 2])
+    return _swinging_payload_grid(table, [{"length": length, "zeta": zeta}])[0]
 
 
 def _swing_inputs(table):
@@ -609,10 +556,17 @@ def _swing_columns(m, c, s, length, th, w, acc):
             ["m*dF_x(K3)", "m*dF_z(K3)"])
 
 
-def _swing_states_grid(t, gx, gz, known, lengths, zetas):
-    """:func:`_swing_states` for many pendulums at once (arrays ``lengths``, ``zetas`` of one
-    shape (G,)), vectorised over them: (n, G, 3). The step count per sample is the stiffest
-    pendulum's, so the others integrate a little finer than alone."""
+def _swing_states(t, gx, gz, known, lengths, zetas):
+    """Angle θ, rate θ̇ and acceleration θ̈ of loads on ropes of ``lengths`` [m] (array (G,),
+    damping ratios ``zetas`` alike) driven by the pull g − a = (gx, gz) at their hinge (gravity
+    frame, x forward, z up) [m/s²]: l·θ̈ = gx·cos θ + gz·sin θ − 2ζω·l·θ̇ with ω = √(g/l), θ
+    from the downward vertical about +y; (n, G, 3) [rad, rad/s, rad/s²], vectorised over the G
+    pendulums. The restoring pull follows |g − a| sample by sample (a load bounced up and down
+    swings at another rate: in a prototype on the plant's diagnosis protocol, seed 7, a
+    constant ω left 6 kg RMS more of the swing's error). Each hangs at rest along the pull
+    whenever a run of known payload starts (the load was just lifted off). Classical
+    Runge-Kutta with steps of ω·h ≤ 0.1 for the stiffest pendulum (the others integrate a
+    little finer than alone), the pull interpolated linearly between samples."""
     n, G = t.size, lengths.size
     out = np.zeros((n, G, 3))
     il = 1.0 / lengths
@@ -657,8 +611,8 @@ def _swing_states_grid(t, gx, gz, known, lengths, zetas):
 
 
 def _swinging_payload_grid(table, grid):
-    """The swinging-payload columns for every entry of ``grid`` at once (the same as one call
-    of :func:`_swinging_payload` per entry, a tenth of the time on a plant recording)."""
+    """The swinging-payload columns for every entry of ``grid`` at once (a tenth of the time of
+    one entry after the other on a plant recording)."""
     if table.specific_force_x is None or table.specific_force_z is None:
         return [_swinging_payload(table, **p) for p in grid]
     m, c, s, gx, gz, hang = _swing_inputs(table)
@@ -671,7 +625,7 @@ def _swinging_payload_grid(table, grid):
         st = np.zeros((len(table), len(chunk), 3))
         for r in np.unique(table.recording_id):
             sel = np.flatnonzero(table.recording_id == r)
-            st[sel] = _swing_states_grid(table.time[sel], gx[sel], gz[sel], hang[sel], L, Z)
+            st[sel] = _swing_states(table.time[sel], gx[sel], gz[sel], hang[sel], L, Z)
         out += [_swing_columns(m, c, s, L[j], st[:, j, 0], st[:, j, 1], st[:, j, 2])
                 for j in range(len(chunk))]
     return out
