@@ -197,6 +197,9 @@ class PayloadEstimate:
     tq_model : (TQ1_model, TQ2_model) or None
         The empty loader's model torques at J1 and J2 one by one [N m] (full model, eq. 4.42);
         None for the reduced model, which gives only their difference (eq. 4.48).
+    boom : BoomMotion or None
+        The boom's motion the model torques were computed from (K3 axes: specific force at
+        J1, absolute angular velocity and acceleration; eq. 2.16, 4.23); ``solve_batch`` only.
     """
 
     mass: float | np.ndarray
@@ -205,6 +208,7 @@ class PayloadEstimate:
     denominator: float | np.ndarray
     f_l: np.ndarray
     tq_model: tuple | None = None
+    boom: BoomMotion | None = None
 
 
 class PayloadSolver:
@@ -307,7 +311,7 @@ class PayloadSolver:
         m, fl, num, den = _core(t1m, t2m, diff, self.r_n, f_l, self.chain.axis, self.tare, self.min_den)
         # a sample invalid upstream keeps its reason and not a NOT_DETERMINABLE consequence of it
         fl = np.where(flags0 != 0, flags0, fl)
-        return PayloadEstimate(np.where(fl == 0, m, np.nan), fl, num, den, f_l, tq_model)
+        return PayloadEstimate(np.where(fl == 0, m, np.nan), fl, num, den, f_l, tq_model, boom)
 
 
 # ---------------------------------------------------------------------------------------------

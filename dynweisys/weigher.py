@@ -271,12 +271,23 @@ class Weigher:
         status = status_of(flags)
         mass = np.where(status <= 1, est.mass, np.nan)
         signals = {"phi_bm": pos["phi_bm"], "phi_4": pos["phi_4"], "tilt": pos["tilt"],
+                   # the rates and accelerations the solver used: gyro differences (2.6.5), not
+                   # differences of the observer's angles, whose accelerometer corrections jump
+                   # in dynamic motion
+                   "dphi_bm": pos["dphi_bm"], "dphi_4": pos["dphi_4"],
+                   "ddphi_bm": pos["ddphi_bm"], "ddphi_4": pos["ddphi_4"],
                    "tq1_meas": np.asarray(st.tq1_meas), "tq2_meas": np.asarray(st.tq2_meas),
                    "denominator": np.asarray(est.denominator),
                    # f_L at the assumed payload point in boom axes K3 (eq. 4.25) [m/s²]
                    "specific_force_x": np.asarray(est.f_l, float)[:, 0],
                    "specific_force_z": np.asarray(est.f_l, float)[:, 2],
-                   "model_difference": np.asarray(st.tq1_meas) - np.asarray(st.tq2_meas) - np.asarray(est.numerator)}
+                   "model_difference": np.asarray(st.tq1_meas) - np.asarray(st.tq2_meas) - np.asarray(est.numerator),
+                   # the boom's motion the model torques came from, K3 axes (eq. 2.16, 4.23):
+                   # specific force at J1, absolute pitch rate and acceleration
+                   "boom_specific_force_x": np.asarray(est.boom.specific_force, float)[:, 0],
+                   "boom_specific_force_z": np.asarray(est.boom.specific_force, float)[:, 2],
+                   "boom_omega": np.asarray(est.boom.omega, float)[:, 1],
+                   "boom_domega": np.asarray(est.boom.domega, float)[:, 1]}
         for fn in self.functions:
             signals[f"stroke_{fn}"] = pos[f"stroke_{fn}"]
             signals[f"stroke_velocity_{fn}"] = pos[f"stroke_velocity_{fn}"]

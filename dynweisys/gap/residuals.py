@@ -69,7 +69,8 @@ _SCALARS = (
     "time", "payload_true", "payload_est", "tq1_meas", "tq2_meas", "tq1_model", "tq2_model",
     "denominator", "phi_bm", "phi_4", "dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4", "tilt",
 )
-_OPTIONAL_SCALARS = ("payload_torque_j1", "payload_torque_j2", "specific_force_x", "specific_force_z")
+_OPTIONAL_SCALARS = ("payload_torque_j1", "payload_torque_j2", "specific_force_x", "specific_force_z",
+                     "boom_specific_force_x", "boom_specific_force_z", "boom_omega", "boom_domega")
 _DICTS = {
     # from_dict prefix -> attribute
     "stroke_": "stroke",
@@ -149,6 +150,10 @@ class ResidualTable:
         The estimator's specific force f_L at the assumed payload point in boom axes K3
         (eq. 4.25; x along the boom, z up) [m/s²], if it provides it (the swinging-payload
         signature reads the direction a hanging load would take from it).
+    boom_specific_force_x, boom_specific_force_z, boom_omega, boom_domega : ndarray (n,) or None
+        The boom's motion the estimator's model torques came from, in K3 axes: specific force
+        at J1 [m/s²], absolute pitch rate [rad/s] and acceleration [rad/s²] (eq. 2.16, 4.23), if
+        it provides them (the mass signatures: a mass on the boom adds h × f_J1 + I·ω̇).
     """
 
     time: np.ndarray
@@ -183,6 +188,10 @@ class ResidualTable:
     payload_torque_j2: np.ndarray | None = None
     specific_force_x: np.ndarray | None = None
     specific_force_z: np.ndarray | None = None
+    boom_specific_force_x: np.ndarray | None = None
+    boom_specific_force_z: np.ndarray | None = None
+    boom_omega: np.ndarray | None = None
+    boom_domega: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.asarray(self.time).shape[0]
@@ -523,7 +532,11 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
         older result without them the seal loads come from the recording's pressures with
         :data:`NOMINAL_SEAL_AREA` (|p_a − p_b|·A, p_b·A; the fitted coefficients absorb the
         true areas) and force-level columns enter with a constant lever. Rates and
-        accelerations are derived by finite differences.
+        accelerations are the Weigher's (``dphi_*``, ``ddphi_*``: gyro differences, 2.6.5); a
+        result without them gets finite differences of the angles, which on the plant's
+        diagnosis protocol (ideal sensors, 1024 kg) were off by 2.7 rad/s² RMS in φ̈_BM and
+        0.11 rad/s in φ̇_4 against the gyros' 0.4 rad/s² and 0.000 rad/s: the observer's
+        accelerometer corrections jump when the boom starts and stops.
     """
     s = result.signals
     n = len(result.time)
@@ -550,6 +563,10 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d[k] = np.nan_to_num(np.asarray(v, float))
         elif k in ("specific_force_x", "specific_force_z"):   # f_L in K3 (eq. 4.25)
             d[k] = np.asarray(v, float)
+        elif k.startswith("boom_"):   # the boom's motion (K3, eq. 2.16)
+            d[k] = _filled_nan(np.asarray(v, float))
+        elif k in ("dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4"):   # gyro differences (2.6.5)
+            d[k] = _filled_nan(np.asarray(v, float))
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
