@@ -890,13 +890,14 @@ def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
 @pytest.mark.slow
 @SLOW
 def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
-    """An extra boom mass alone is named first, and the fitted gravity-lever coefficients
-    give its static moment m·|r| about J1 (K3's origin) to 20 % (measured: 216 kg·m for 212)."""
+    """An extra boom mass alone is named first, and the fitted coefficients of the specific
+    force at J1 give its static moment m·|r| about J1 (K3's origin) to 20 % (measured: 216 kg·m
+    for 212 with the gravity lever)."""
     d, _ = plant_run("extra_boom_mass")
     assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
     p = _top_of_range("extra_boom_mass")
     c = d.magnitudes[0]["coefficients"]
-    fitted = float(np.hypot(c["g*cos(phi_g)"], c["g*sin(phi_g)"]))
+    fitted = float(np.hypot(c["f_J1,z"], c["f_J1,x"]))
     assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)
 
 
@@ -1142,3 +1143,86 @@ def test_plant_simulator_draws_background_effects_stronger_than_their_default(mo
         sim(("extra_boom_mass",), u, 3)
         mass = get_effect("extra_boom_mass").parameter("mass")
         assert seen[-1].extra_boom_mass.mass == pytest.approx(mass.low + u * (mass.high - mass.low))
+
+
+def test_boom_mass_signatures_are_pinocchios_torque_of_a_mass_on_the_boom():
+    """A point mass bolted to the boom changes the full model's TQ1 − TQ2 (Pinocchio's RNEA over
+    the URDF tree, reduced through the closures; random poses, joint rates and accelerations,
+    chassis motions in the plane) by [r × m·f(r)]_y = −m·r_x·f_z + m·r_z·f_x + m|r|²·ω̇, f and ω̇
+    the boom's motion at J1 (eq. 2.16, 4.23): the extra-boom-mass and inertia-error columns
+    with coefficients (−m·r_x, m·r_z, m|r|²), to rounding."""
+    from types import SimpleNamespace
+
+    import pinocchio as pin
+
+    from dynweisys.dynamics import BaseMotion, ChainGeometry, boom_motion_from_base, model_torques
+    from dynweisys.model import LoaderModel
+
+    lm, lm2 = LoaderModel(), LoaderModel()
+    m, r = 40.0, np.array([1.3, 0.0, 0.4])
+    jid = lm2.model_ff.getJointId(lm2.spec.j1)
+    lm2.model_ff.inertias[jid] = lm2.model_ff.inertias[jid] + pin.Inertia(m, r, np.zeros((3, 3)))
+    chain = ChainGeometry.from_loader(lm)
+    rng = np.random.default_rng(3)
+    rows, dtq = [], []
+    for _ in range(12):
+        pb, p4 = rng.uniform(-0.5, 0.4), rng.uniform(-0.3, 0.6)
+        q = lm.solve(pb, p4)
+        qd, qdd = rng.normal(0, 0.3, 2), rng.normal(0, 2.0, 2)
+        base = BaseMotion(np.array([rng.normal(0, 2), 0.0, 9.81 + rng.normal(0, 2)]),
+                          np.array([0.0, rng.normal(0, 0.3), 0.0]), np.array([0.0, rng.normal(0, 2), 0.0]))
+        t1, t2 = model_torques(lm, q, qd, qdd, base)
+        u1, u2 = model_torques(lm2, q, qd, qdd, base)
+        dtq.append((u1 - u2) - (t1 - t2))
+        bm = boom_motion_from_base(chain, base, pb, qd[0], qdd[0])
+        rows.append(SimpleNamespace(boom_specific_force_x=np.atleast_1d(bm.specific_force[0]),
+                                    boom_specific_force_z=np.atleast_1d(bm.specific_force[2]),
+                                    boom_domega=np.atleast_1d(bm.domega[1])))
+    X = np.vstack([SIGNATURES["inertia_error"].columns(t)[0] for t in rows])
+    expect = X @ np.array([-m * r[0], m * r[2], m * (r @ r)])
+    assert np.allclose(dtq, expect, rtol=1e-9, atol=1e-7 * np.max(np.abs(dtq)))
+    Xm = np.vstack([SIGNATURES["extra_boom_mass"].columns(t)[0] for t in rows])
+    assert np.array_equal(Xm, X[:, :2])      # the same first-moment columns, without ω̇
+
+
+def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
+    """On the plant (a working cycle with its drive over bumps, empty; 80 kg at (2.6, 0.5) m on
+    the boom against the same unit without it), the residual table's joint rates are the
+    Weigher's gyro differences, the plant's true rates to rounding (finite differences of the
+    observer's angles were off by 0.087 rad/s in φ̇_4), and the extra boom mass' columns,
+    the specific force at J1 from the Weigher's boom motion, explain what the mass adds below
+    2 Hz better than gravity alone (measured R² 0.969 against 0.951) and give its static moment
+    m·|r| to 5 % (measured 215 kg·m for 212)."""
+    from dynweisys.gap.diagnose import _lowpass_masked
+    from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.sim import scenarios
+    from dynweisys.sim.effects import PlantEffects
+    from dynweisys.sim.plant import Plant
+    from dynweisys.weigher import Weigher
+
+    mass, x, z = 80.0, 2.6, 0.5
+    tabs, truth = [], None
+    for pe in (PlantEffects().enable(extra_boom_mass={"mass": mass, "x": x, "z": z}), PlantEffects()):
+        sc = scenarios.working_cycle(payload_mass=0.0, cycles=1, seed=2)
+        rec, tr = Plant(effects=pe, payload=sc.payload, terrain=sc.terrain, seed=2, unit=2).run(sc)
+        tabs.append(from_weigh_result(Weigher().run(rec), 0.0, rec))
+        truth = tr if truth is None else truth
+    a, b = tabs
+    tt = np.asarray(truth.time)
+    w4 = np.interp(a.time, tt, np.asarray(truth.channels["phi_4_rate"], float))
+    assert np.sqrt(np.mean((a.dphi_4 - w4) ** 2)) < 1e-9
+    assert np.sqrt(np.mean((np.gradient(a.phi_4, a.time) - w4) ** 2)) > 0.01
+    assert a.boom_specific_force_x is not None and a.boom_domega is not None
+    ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
+    y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
+    assert np.sqrt(np.mean((y / a.denominator)[ok] ** 2)) > 40.0       # the mass matters
+    yf = _lowpass_masked(a, y, ok, 2.0)
+
+    def fit(X):
+        Xf = _lowpass_masked(a, X, ok, 2.0)
+        coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
+        return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2), coef
+    new, coef = fit(signature_columns("extra_boom_mass", a)[0])
+    old, _ = fit(signature_columns("extra_boom_mass", replace(a, boom_specific_force_x=None))[0])
+    assert new > 0.95 and new > old + 0.01, (new, old)
+    assert float(np.hypot(*coef)) == pytest.approx(mass * np.hypot(x, z), rel=0.05)

@@ -38,8 +38,11 @@ imu_misalignment          per angle θ ∈ (φ_BM, φ_4, gravity direction): ∂
                           estimator's model (:attr:`ResidualTable.sensitivity`); without
                           them the quadrature of the model torque, m·(quadrature of D)
 sensor_time_lag           Σ_fn L·dF_fn/dt (F the cylinder force, smoothed; coefficient = lag)
-extra_boom_mass           g·cos φ_g, g·sin φ_g (gravity lever, J1 only)
-inertia_error             φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
+extra_boom_mass           f_J1,z, f_J1,x: the specific force at J1 in K3 (the estimator's boom motion;
+                          without it gravity, g·cos φ_g, −g·sin φ_g): a mass on the boom adds h × f
+                          at J1 only
+inertia_error             f_J1,z, f_J1,x, ω̇_boom: the reduced model's first moment and inertia
+                          (eq. 4.48); without the boom motion φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
 oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
@@ -384,13 +387,31 @@ def _sensor_time_lag(table):
     return np.column_stack([d1, d2]), ["d/dt TQ_model", "d/dt TQ_meas~"]
 
 
-def _extra_boom_mass(table):
+def _boom_force(table):
+    """The specific force at J1 in K3, (z, x) [m/s²]: the estimator's where it gives it
+    (:attr:`ResidualTable.boom_specific_force_x`), else gravity alone, g·(cos φ_g, −sin φ_g)
+    (at rest the specific force points up; K3's x turns up with φ_BM)."""
+    if table.boom_specific_force_x is not None and table.boom_specific_force_z is not None:
+        return table.boom_specific_force_z, table.boom_specific_force_x, ["f_J1,z", "f_J1,x"]
     ph = table.phi_gravity
-    return (np.column_stack([GRAVITY * np.cos(ph), GRAVITY * np.sin(ph)]),
-            ["g*cos(phi_g)", "g*sin(phi_g)"])
+    return GRAVITY * np.cos(ph), -GRAVITY * np.sin(ph), ["g*cos(phi_g)", "-g*sin(phi_g)"]
+
+
+def _extra_boom_mass(table):
+    # a mass m at r on the boom adds [r × m·f(r)]_y = h_z·f_x − h_x·f_z + m|r|²·ω̇ to TQ1 (eq.
+    # 4.23 with the first moment h = m·r; the centripetal part is parallel to r); its ω̇ term
+    # (m|r|² against the boom's Θ_Sum) is left to the inertia error
+    fz, fx, names = _boom_force(table)
+    return np.column_stack([fz, fx]), names
 
 
 def _inertia_error(table):
+    # the reduced model's parameters (eq. 4.48): ∂[TQ1 − TQ2]/∂(m·r_x, m·r_z, Θ) of the merged
+    # body on the boom, h × f_J1 + Θ·ω̇ (exact for parts rigid on the boom; a part behind J2
+    # enters as a mass at J2); without the boom's motion the angular accelerations only
+    if table.boom_specific_force_x is not None and table.boom_domega is not None:
+        fz, fx, names = _boom_force(table)
+        return np.column_stack([fz, fx, table.boom_domega]), names + ["domega_boom"]
     return (np.column_stack([table.ddphi_bm, table.ddphi_bm + table.ddphi_4]),
             ["ddphi_bm", "ddphi_bu"])
 
@@ -692,10 +713,11 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "d/dt of the torques [coefficient = lag in s]",
               separated_by="abrupt starts and stops of the boom (the lag shows on the force derivative)"),
     Signature("extra_boom_mass", _extra_boom_mass, description="unmodelled mass on the boom: "
-              "gravity lever at J1",
+              "its moment times the specific force at J1",
               separated_by="standstill at several boom angles with two test weights (it does not scale with the payload)"),
-    Signature("inertia_error", _inertia_error, description="moment of inertia error: angular "
-              "accelerations",
+    Signature("inertia_error", _inertia_error, description="mass, CoG and inertia tolerances: "
+              "the reduced model's first moment (× the specific force at J1) and inertia (× the "
+              "boom's angular acceleration)",
               separated_by="fast boom accelerations with and without a test weight"),
     Signature("hose_forces", _hose_forces, description="hose bending forces: smooth function "
               "of the pose",
