@@ -813,7 +813,9 @@ def test_time_lag_recovers_an_injected_imu_delay(empty_moves_with_lag):
     grid = np.arange(0.0, 0.0651, 0.005)
     base = TimeLagCalibration(payload=0.0, delays=grid, calibration=None).fit([empty_moves_with_lag[0.0]])
     lag = TimeLagCalibration(payload=0.0, delays=grid, calibration=None).fit([empty_moves_with_lag[0.03]])
-    # the plant's own IMU lag (rate differentiator) is common to both runs: the difference is the injection
+    # the IMUs' rate differentiator lags one sample (10 ms) in both runs, found from the IMU channels
+    assert base.derivative_delay_ == pytest.approx(0.01, abs=5e-4)
+    assert lag.derivative_delay_ == pytest.approx(0.01, abs=5e-4)
     assert lag.delay_ - base.delay_ == pytest.approx(0.03, abs=0.0075)
     assert lag.report_["spread_at_best_kg"] < 0.9 * lag.report_["spread_at_zero_kg"]  # measured 0.81
     entry = lag.to_entry()

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from dynweisys.flags import SampleFlag
 from dynweisys.recording import Recording
+from dynweisys.sim.plant import Plant
 from dynweisys.weigher import STATUS_NAMES, Weigher, status_of
 
 
@@ -104,6 +105,59 @@ def test_pressure_delay_streaming_equals_batch(plant_lift):
     np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
 
 
+def test_derivative_delay_streaming_equals_batch(plant_lift):
+    """Both delays at once (the pressures by their sum, the other channels by the derivative
+    delay, the derived angular accelerations not at all): stream and batch agree."""
+    rec, _ = plant_lift
+    w = Weigher(pressure_delay=0.025, derivative_delay=0.015)
+    sl = slice(300, 700)
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    batch = w.run(sub)
+    s = w.stream()
+    out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
+                    for i, t in enumerate(sub.time)])
+    assert np.isfinite(batch.mass).mean() > 0.5
+    np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+    assert batch.meta["derivative_delay"] == 0.015
+
+
+def test_derivative_delay_delays_every_channel_but_the_derived_accelerations():
+    w = Weigher(pressure_delay=0.02, derivative_delay=0.01)
+    t = np.arange(0, 2, 0.01)
+    x = np.sin(3 * t)
+    out = w._delay_channels(t, {"p_boom_a": x, "s3_ax": x, "s3_gy": x, "s3_dgy": x, "oil_temp": x})
+    ok = t >= 0.05
+    np.testing.assert_allclose(out["p_boom_a"][ok], np.interp(t[ok] - 0.03, t, x), rtol=1e-12)
+    for k in ("s3_ax", "s3_gy", "oil_temp"):
+        np.testing.assert_allclose(out[k][ok], np.interp(t[ok] - 0.01, t, x), rtol=1e-12)
+    assert out["s3_dgy"] is x
+    with pytest.raises(ValueError, match="delays must be finite"):
+        Weigher(derivative_delay=-0.01)
+
+
+def test_derivative_delay_of_the_plants_imus_is_found_and_mends_rough_operation():
+    """Rough operation (abrupt boom starts and stops, 1724 kg; thesis 5.5) on the plant with ideal
+    sensors and no friction: the IMUs derive ``dgy`` with a causal 3-point slope, one sample
+    (10 ms) behind their rate. :func:`derivative_delay` finds it from the IMU channels alone, and
+    with the other channels delayed by it the payload error falls to under a third (measured
+    278 → 49.8 kg RMS, unfiltered)."""
+    from dynweisys.calibration.time_lag import derivative_delay
+    from dynweisys.sim import scenarios
+
+    sc = scenarios.rough_start_stop(payload_mass=1724.0, seed=4)
+    rec, truth = Plant(payload=sc.payload, seed=4).run(sc, progress=False)
+    dd = derivative_delay([rec])
+    assert dd == pytest.approx(0.01, abs=5e-4)
+    m = np.asarray(truth.channels["payload_mass"], float)
+    rms = {}
+    for d in (0.0, dd):
+        r = Weigher(friction=False, derivative_delay=d).run(rec)
+        ok = r.valid & np.isfinite(r.mass)
+        assert ok.mean() > 0.9
+        rms[d] = float(np.sqrt(np.mean((r.mass[ok] - m[ok]) ** 2)))
+    assert rms[dd] < rms[0.0] / 3.0, rms
+
+
 def test_status_priority():
     f = np.array([0, SampleFlag.STANDSTILL, SampleFlag.END_STROKE | SampleFlag.STANDSTILL,
                   SampleFlag.IMU_FAULT | SampleFlag.END_STROKE, SampleFlag.NOT_DETERMINABLE])
@@ -158,7 +212,7 @@ def test_fractional_pressure_delay_is_linear_interpolation():
     w = Weigher(pressure_delay=0.037)
     t = np.arange(0, 2, 0.01)
     p = 1e7 + 1e6 * np.sin(3 * t)
-    out = w._delay_pressures(t, {"p_boom_a": p, "s3_ax": t})
+    out = w._delay_channels(t, {"p_boom_a": p, "s3_ax": t})
     ok = t >= 0.037 + 0.01
     np.testing.assert_allclose(out["p_boom_a"][ok], np.interp(t[ok] - 0.037, t, p), rtol=1e-12)
     assert np.all(np.isnan(out["p_boom_a"][:4])) and out["s3_ax"] is t

@@ -7,6 +7,12 @@ then oscillates with the accelerations when the torques of the static model (pre
 multi-body model (IMUs) are out of step. This procedure weighs recordings of a known load (the empty
 loader: 0 kg) for a grid of pressure delays and keeps the one with the smallest robust spread of the
 reading during motion.
+
+Delaying the pressures cannot undo the lag of the derived angular acceleration behind the IMU's
+own rate and specific force. That lag (the *derivative delay*) is found first, from the IMU channels
+alone: the delay τ for which the IMUs' ``dgy`` best matches the zero-phase derivative of their
+``gy`` (least squares over a grid); the weigher then delays every other channel by τ
+(``Weigher(derivative_delay=…)``).
 """
 
 from __future__ import annotations
@@ -15,7 +21,48 @@ import numpy as np
 
 from ._base import CalibrationProcedure
 
-__all__ = ["TimeLagCalibration"]
+__all__ = ["TimeLagCalibration", "derivative_delay"]
+
+
+def derivative_delay(recordings, imus=None, delays=None) -> float:
+    """The lag of the IMUs' derived angular accelerations behind their rates [s] (thesis 2.5).
+
+    For every IMU with a rate ``<imu>_gy`` and a derived ``<imu>_dgy``: the delay τ (on the grid
+    ``delays``, default 0 … 50 ms in 0.5 ms) that minimises Σ (dgy(t) − ġy_c(t − τ))² over all
+    recordings, ġy_c the central difference of the rate (zero phase), interpolated. The 3-point
+    slope of the plant's IMUs gives one sample, 10 ms at 100 Hz. NaN when no recording holds
+    both channels of an IMU.
+
+    Parameters
+    ----------
+    recordings : sequence of Recording
+    imus : sequence of str, optional
+        Channel prefixes (default: every ``sN`` with ``sN_gy`` and ``sN_dgy``).
+    delays : array_like, optional
+        Candidate delays [s].
+    """
+    grid = np.asarray(delays if delays is not None else np.arange(0.0, 0.05001, 0.0005), float)
+    sse = np.zeros(grid.size)
+    used = 0
+    for rec in recordings:
+        t = np.asarray(rec.time, float)
+        ch = rec.channels
+        names = imus if imus is not None else sorted(k[:-3] for k in ch if k.endswith("_gy") and f"{k[:-3]}_dgy" in ch)
+        for name in names:
+            if f"{name}_gy" not in ch or f"{name}_dgy" not in ch or t.size < 10:
+                continue
+            gy, dgy = np.asarray(ch[f"{name}_gy"], float), np.asarray(ch[f"{name}_dgy"], float)
+            ok = np.isfinite(gy) & np.isfinite(t)
+            if ok.sum() < 10:
+                continue
+            d = np.gradient(gy[ok], t[ok])
+            for i, tau in enumerate(grid):
+                x = np.interp(t - tau, t[ok], d, left=np.nan, right=np.nan)
+                m = np.isfinite(x) & np.isfinite(dgy)
+                m[:5] = m[-5:] = False     # the differentiator's start-up and the gradient's edge
+                sse[i] += np.sum((dgy[m] - x[m]) ** 2) if m.any() else np.inf
+            used += 1
+    return float(grid[int(np.argmin(sse))]) if used and np.isfinite(sse).any() else float("nan")
 
 
 def _load(r):
@@ -44,6 +91,9 @@ class TimeLagCalibration(CalibrationProcedure):
     ----------
     delay_ : float
         Chosen pressure delay [s].
+    derivative_delay_ : float
+        Lag of the IMUs' derived angular accelerations behind their rates (:func:`derivative_delay`;
+        0 when the recordings hold no ``dgy``) [s].
     spreads_ : ndarray
         Robust spread (1.4826 · MAD) of the reading in motion per candidate [kg].
     """
@@ -65,8 +115,10 @@ class TimeLagCalibration(CalibrationProcedure):
         lm = self._loader_model()
         delays = np.asarray(self.delays if self.delays is not None else np.arange(0.0, 0.0601, 0.0025), dtype=float)
         spreads, counts, warnings = [], [], []
+        dd = derivative_delay(recs)
+        self.derivative_delay_ = dd if np.isfinite(dd) else 0.0
         for d in delays:
-            w = Weigher(lm, self.calibration, pressure_delay=float(d))
+            w = Weigher(lm, self.calibration, pressure_delay=float(d), derivative_delay=self.derivative_delay_)
             errs = []
             for rec in recs:
                 res = w.run(rec)
@@ -93,7 +145,7 @@ class TimeLagCalibration(CalibrationProcedure):
         return self
 
     def _values(self):
-        return {"pressure_delay": (self.delay_, "s")}
+        return {"pressure_delay": (self.delay_, "s"), "derivative_delay": (self.derivative_delay_, "s")}
 
     def _plot(self, plt):
         fig, ax = plt.subplots(figsize=(6, 4))
