@@ -353,9 +353,11 @@ def plant_weigher(weigher=None) -> Callable:
     """``weigh((recording, truth)) -> ResidualTable`` for :func:`plant_simulator` output.
 
     Runs the Weigher (default :class:`dynweisys.weigher.Weigher` with the nominal machine and
-    no calibration record) and gives the diagnosis the payload a user knows: the test weight
-    while it hangs on the tool (``payload_supported``), 0 for no payload, unknown (NaN, not
-    used) while the load rests on the ground.
+    no calibration record but the IMUs' derivative delay, which
+    :func:`~dynweisys.calibration.time_lag.derivative_delay` finds in each recording's own IMU
+    channels, as a user's time-lag calibration would) and gives the diagnosis the payload a
+    user knows: the test weight while it hangs on the tool (``payload_supported``), 0 for no
+    payload, unknown (NaN, not used) while the load rests on the ground.
     """
     def weigh(out):
         from .residuals import from_weigh_result
@@ -365,8 +367,10 @@ def plant_weigher(weigher=None) -> Callable:
         rec, truth = out
         w = weigher
         if w is None:
+            from dynweisys.calibration.time_lag import derivative_delay
             from dynweisys.weigher import Weigher
-            w = Weigher()
+            dd = derivative_delay([rec])
+            w = Weigher(derivative_delay=dd if np.isfinite(dd) else 0.0)
         res = w.run(rec, angle_sensitivities=True)
         m = np.asarray(truth.channels["payload_mass"], float)
         sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
