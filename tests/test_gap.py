@@ -662,6 +662,22 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
     assert abs(abs(lever[1]) - abs(r_n[0])) < 0.3 * abs(r_n[0]) and abs(lever[0]) < 0.5, (lever, r_n)
 
 
+def _twin_fit(a, b, cutoff_hz=2.0):
+    """What a plant effect added (table ``a``) against its twin without it (``b``): its RMS in
+    kg and ``fit(X) -> (R², coefficients)`` of columns X to the added r_diff, both low-passed."""
+    from dynweisys.gap.diagnose import _lowpass_masked
+
+    ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
+    y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
+    yf = _lowpass_masked(a, y, ok, cutoff_hz)
+
+    def fit(X):
+        Xf = _lowpass_masked(a, X, ok, cutoff_hz)
+        coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
+        return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2), coef
+    return float(np.sqrt(np.mean((y / a.denominator)[ok] ** 2))), fit
+
+
 def test_imu_scale_signature_explains_the_plants_scale_errors():
     """The plant with per-axis IMU scale errors drawn in ±6 % (accelerometers and gyros) against
     the same unit without them, same noise (seed): the residual they add to a lift and lower
@@ -669,7 +685,6 @@ def test_imu_scale_signature_explains_the_plants_scale_errors():
     IMU's own pitch × the angle sensitivities, the gyro rates × the rate sensitivities) to
     R² > 0.85, where the former columns (sin 2θ from the joint angles, no gyro terms) explain
     0.3 less; measured 0.90 and 0.47."""
-    from dynweisys.gap.diagnose import _lowpass_masked
     from dynweisys.gap.residuals import from_weigh_result
     from dynweisys.gap.signatures import SENSITIVITY_ANGLES, _angle_columns, _sensor_pitch
     from dynweisys.sim import scenarios
@@ -683,15 +698,11 @@ def test_imu_scale_signature_explains_the_plants_scale_errors():
         rec, _ = Plant(effects=pe, payload=sc.payload, seed=2, unit=2).run(sc)
         tabs.append(from_weigh_result(Weigher().run(rec, angle_sensitivities=True), 1024.0, rec))
     a, b = tabs
-    ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
-    y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
-    assert np.sqrt(np.mean((y / a.denominator)[ok] ** 2)) > 20.0       # the errors matter
-    yf = _lowpass_masked(a, y, ok, 2.0)
+    added_kg, fit = _twin_fit(a, b)
+    assert added_kg > 20.0       # the errors matter
 
     def r2(X):
-        Xf = _lowpass_masked(a, X, ok, 2.0)
-        coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
-        return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2)
+        return fit(X)[0]
     new = r2(signature_columns("imu_scale", a)[0])
     pitch = _sensor_pitch(a)
     former = np.column_stack([a.tq1_model - a.tq2_model, a.load * a.denominator]
@@ -1193,7 +1204,6 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     the specific force at J1 from the Weigher's boom motion, explain what the mass adds below
     2 Hz better than gravity alone (measured R² 0.969 against 0.951) and give its static moment
     m·|r| to 5 % (measured 215 kg·m for 212)."""
-    from dynweisys.gap.diagnose import _lowpass_masked
     from dynweisys.gap.residuals import from_weigh_result
     from dynweisys.sim import scenarios
     from dynweisys.sim.effects import PlantEffects
@@ -1213,15 +1223,8 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     assert np.sqrt(np.mean((a.dphi_4 - w4) ** 2)) < 1e-9
     assert np.sqrt(np.mean((np.gradient(a.phi_4, a.time) - w4) ** 2)) > 0.01
     assert a.boom_specific_force_x is not None and a.boom_domega is not None
-    ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
-    y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
-    assert np.sqrt(np.mean((y / a.denominator)[ok] ** 2)) > 40.0       # the mass matters
-    yf = _lowpass_masked(a, y, ok, 2.0)
-
-    def fit(X):
-        Xf = _lowpass_masked(a, X, ok, 2.0)
-        coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
-        return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2), coef
+    added_kg, fit = _twin_fit(a, b)
+    assert added_kg > 40.0       # the mass matters
     new, coef = fit(signature_columns("extra_boom_mass", a)[0])
     old, _ = fit(signature_columns("extra_boom_mass", replace(a, boom_specific_force_x=None))[0])
     assert new > 0.95 and new > old + 0.01, (new, old)

@@ -92,9 +92,14 @@ def test_streaming_equals_batch(weigher, plant_lift):
     np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
 
 
-def test_pressure_delay_streaming_equals_batch(plant_lift):
+@pytest.mark.parametrize("delays", [{"pressure_delay": 0.025},
+                                    {"pressure_delay": 0.025, "derivative_delay": 0.015}])
+def test_delays_streaming_equals_batch(plant_lift, delays):
+    """A pressure delay of 2.5 samples (whole and fractional part), alone and with a derivative
+    delay on top (the pressures by their sum, the other channels by the derivative delay, the
+    derived angular accelerations not at all): stream and batch agree."""
     rec, _ = plant_lift
-    w = Weigher(pressure_delay=0.025)  # 2.5 samples: whole and fractional part
+    w = Weigher(**delays)
     sl = slice(300, 700)
     sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
     batch = w.run(sub)
@@ -102,23 +107,9 @@ def test_pressure_delay_streaming_equals_batch(plant_lift):
     out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
                     for i, t in enumerate(sub.time)])
     assert np.all(np.isnan(batch.mass[:3]))  # the first three samples have no delayed pressure
-    np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
-
-
-def test_derivative_delay_streaming_equals_batch(plant_lift):
-    """Both delays at once (the pressures by their sum, the other channels by the derivative
-    delay, the derived angular accelerations not at all): stream and batch agree."""
-    rec, _ = plant_lift
-    w = Weigher(pressure_delay=0.025, derivative_delay=0.015)
-    sl = slice(300, 700)
-    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
-    batch = w.run(sub)
-    s = w.stream()
-    out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
-                    for i, t in enumerate(sub.time)])
     assert np.isfinite(batch.mass).mean() > 0.5
     np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
-    assert batch.meta["derivative_delay"] == 0.015
+    assert batch.meta["derivative_delay"] == delays.get("derivative_delay", 0.0)
 
 
 def test_derivative_delay_delays_every_channel_but_the_derived_accelerations():
