@@ -448,13 +448,18 @@ class Weigher:
             delay = self._channel_delay(key)
             if delay == 0.0:
                 continue
+            try:
+                p = np.asarray(ch[key], dtype=float)
+            except (TypeError, ValueError):
+                continue     # not a signal (e.g. a text column): passed through as it is
             k, a = self._delay_split(delay, dt)
-            p = np.asarray(ch[key], dtype=float)
             d = np.full(n, np.nan)
-            d[k:] = p[: n - k]
+            if k < n:
+                d[k:] = p[: n - k]
             if a:
                 d2 = np.full(n, np.nan)
-                d2[k + 1:] = p[: n - k - 1]
+                if k + 1 < n:
+                    d2[k + 1:] = p[: n - k - 1]
                 d = (1.0 - a) * d + a * d2
             out[key] = d
         return out

@@ -122,6 +122,10 @@ def test_derivative_delay_delays_every_channel_but_the_derived_accelerations():
     for k in ("s3_ax", "s3_gy", "oil_temp"):
         np.testing.assert_allclose(out[k][ok], np.interp(t[ok] - 0.01, t, x), rtol=1e-12)
     assert out["s3_dgy"] is x
+    # longer than the recording: nothing left; a column that is no signal passes through
+    names = np.array(["a"] * 5)
+    out = Weigher(derivative_delay=0.5)._delay_channels(t[:5], {"s3_ax": x[:5], "label": names})
+    assert np.all(np.isnan(out["s3_ax"])) and out["label"] is names
     with pytest.raises(ValueError, match="delays must be finite"):
         Weigher(derivative_delay=-0.01)
 
