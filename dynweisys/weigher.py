@@ -493,6 +493,7 @@ class WeighStream:
         self.w = weigher
         self.detector = weigher._detector()
         self._dt: float | None = None
+        self._splits: dict[str, tuple[int, float]] = {}   # per delayed channel, once the period is known
         self._buf: deque = deque()
         self._t_prev = math.nan
 
@@ -526,7 +527,9 @@ class WeighStream:
             for k in keys:
                 v = math.nan
                 if self._dt is not None:
-                    kk, a = w._delay_split(delays[k], self._dt)
+                    if k not in self._splits:
+                        self._splits[k] = w._delay_split(delays[k], self._dt)
+                    kk, a = self._splits[k]
                     need = kk + (2 if a else 1)
                     longest = max(longest, need)
                     if len(self._buf) >= need:
@@ -576,8 +579,5 @@ def _as_float(x) -> float:
 
 def _finite_or_none(x) -> float | None:
     """A stream sample's value as a finite float, or None (missing, malformed or NaN)."""
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return None
+    x = _as_float(x)
     return x if math.isfinite(x) else None
