@@ -494,6 +494,8 @@ class WeighStream:
         self.detector = weigher._detector()
         self._dt: float | None = None
         self._splits: dict[str, tuple[int, float]] = {}   # per delayed channel, once the period is known
+        self._seen: set[str] = set()    # channel keys met so far
+        self._text: set[str] = set()    # of them, the text columns (passed through undelayed)
         self._buf: deque = deque()
         self._t_prev = math.nan
 
@@ -519,7 +521,14 @@ class WeighStream:
             s.update({k: float(v) for k, v in correct_pressures(raw, w.pressure_offsets).items()})
         if w.pressure_delay > 0.0 or w.derivative_delay > 0.0:
             delays = {k: w._channel_delay(k) for k in s}
-            keys = [k for k, d in delays.items() if d > 0.0]
+            # a text column (text in the first sample that has the key) passes through as it is,
+            # as in the batch path; a malformed number later in a signal is delayed as NaN
+            for k in s:
+                if k not in self._seen:
+                    self._seen.add(k)
+                    if _is_text(s[k]):
+                        self._text.add(k)
+            keys = [k for k, d in delays.items() if d > 0.0 and k not in self._text]
             self._buf.append({k: s[k] for k in keys})
             if self._dt is None and math.isfinite(self._t_prev) and t > self._t_prev:
                 self._dt = t - self._t_prev
@@ -575,6 +584,17 @@ def _as_float(x) -> float:
         return float(x)
     except (TypeError, ValueError):
         return math.nan
+
+
+def _is_text(x) -> bool:
+    """A stream sample's value that is text, not a (possibly malformed) number."""
+    if not isinstance(x, str):
+        return False
+    try:
+        float(x)
+    except ValueError:
+        return x.strip().lower() not in ("", "nan", "none", "null", "na", "n/a")
+    return False
 
 
 def _finite_or_none(x) -> float | None:

@@ -97,15 +97,21 @@ def test_streaming_equals_batch(weigher, plant_lift):
 def test_delays_streaming_equals_batch(plant_lift, delays):
     """A pressure delay of 2.5 samples (whole and fractional part), alone and with a derivative
     delay on top (the pressures by their sum, the other channels by the derivative delay, the
-    derived angular accelerations not at all): stream and batch agree."""
+    derived angular accelerations not at all): stream and batch agree. A text column passes
+    through the stream, a malformed pressure value in it counts as the batch's NaN."""
     rec, _ = plant_lift
     w = Weigher(**delays)
     sl = slice(300, 700)
     sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    sub.channels["p_boom_a"] = sub.channels["p_boom_a"].copy()
+    sub.channels["p_boom_a"][150] = np.nan
     batch = w.run(sub)
     s = w.stream()
-    out = np.array([s.update({"t": t, **{k: sub.channels[k][i] for k in sub.channels}}).mass
-                    for i, t in enumerate(sub.time)])
+    rows = [{"t": t, "operator": "anna", **{k: sub.channels[k][i] for k in sub.channels}}
+            for i, t in enumerate(sub.time)]
+    rows[150]["p_boom_a"] = "garbage"
+    out = np.array([s.update(r).mass for r in rows])
+    assert np.isnan(batch.mass[150:156]).any()   # the NaN reaches the weight 2.5 or 4 samples later
     assert np.all(np.isnan(batch.mass[:3]))  # the first three samples have no delayed pressure
     assert np.isfinite(batch.mass).mean() > 0.5
     np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
@@ -128,6 +134,21 @@ def test_derivative_delay_delays_every_channel_but_the_derived_accelerations():
     assert np.all(np.isnan(out["s3_ax"])) and out["label"] is names
     with pytest.raises(ValueError, match="delays must be finite"):
         Weigher(derivative_delay=-0.01)
+
+
+def test_derivative_delay_of_a_causal_slope_and_of_nothing():
+    """A causal 3-point slope of a rate lags it by one sample (here 20 ms at 50 Hz); without an IMU
+    pair of rate and derived acceleration there is nothing to find: NaN, or the default given."""
+    from dynweisys.calibration.time_lag import derivative_delay
+
+    t = np.arange(0, 10, 0.02)
+    gy = np.sin(2.1 * t) + 0.3 * np.sin(5.3 * t)
+    dgy = np.full_like(gy, np.nan)
+    dgy[2:] = (gy[2:] - gy[:-2]) / 0.04
+    rec = Recording(t, {"s2_gy": gy, "s2_dgy": dgy}, {})
+    assert derivative_delay([rec]) == pytest.approx(0.02, abs=1e-9)
+    bare = Recording(t, {"p_boom_a": gy}, {})
+    assert np.isnan(derivative_delay([bare])) and derivative_delay([bare], default=0.0) == 0.0
 
 
 def test_derivative_delay_of_the_plants_imus_is_found_and_mends_rough_operation():

@@ -24,14 +24,14 @@ from ._base import CalibrationProcedure
 __all__ = ["TimeLagCalibration", "derivative_delay"]
 
 
-def derivative_delay(recordings, imus=None, delays=None) -> float:
+def derivative_delay(recordings, imus=None, delays=None, default: float = float("nan")) -> float:
     """The lag of the IMUs' derived angular accelerations behind their rates [s] (thesis 2.5).
 
     For every IMU with a rate ``<imu>_gy`` and a derived ``<imu>_dgy``: the delay τ (on the grid
     ``delays``, default 0 … 50 ms in 0.5 ms) that minimises Σ (dgy(t) − ġy_c(t − τ))² over all
     recordings, ġy_c the central difference of the rate (zero phase), interpolated. The 3-point
-    slope of the plant's IMUs gives one sample, 10 ms at 100 Hz. NaN when no recording holds
-    both channels of an IMU.
+    slope of the plant's IMUs gives one sample, 10 ms at 100 Hz. ``default`` (NaN unless given)
+    when no recording holds both channels of an IMU.
 
     Parameters
     ----------
@@ -40,6 +40,8 @@ def derivative_delay(recordings, imus=None, delays=None) -> float:
         Channel prefixes (default: every ``sN`` with ``sN_gy`` and ``sN_dgy``).
     delays : array_like, optional
         Candidate delays [s].
+    default : float
+        Returned when there is nothing to estimate from (0 for "no lag to correct").
     """
     grid = np.asarray(delays if delays is not None else np.arange(0.0, 0.05001, 0.0005), float)
     sse = np.zeros(grid.size)
@@ -62,7 +64,7 @@ def derivative_delay(recordings, imus=None, delays=None) -> float:
                 m[:5] = m[-5:] = False     # the differentiator's start-up and the gradient's edge
                 sse[i] += np.sum((dgy[m] - x[m]) ** 2) if m.any() else np.inf
             used += 1
-    return float(grid[int(np.argmin(sse))]) if used and np.isfinite(sse).any() else float("nan")
+    return float(grid[int(np.argmin(sse))]) if used and np.isfinite(sse).any() else float(default)
 
 
 def _load(r):
@@ -115,8 +117,7 @@ class TimeLagCalibration(CalibrationProcedure):
         lm = self._loader_model()
         delays = np.asarray(self.delays if self.delays is not None else np.arange(0.0, 0.0601, 0.0025), dtype=float)
         spreads, counts, warnings = [], [], []
-        dd = derivative_delay(recs)
-        self.derivative_delay_ = dd if np.isfinite(dd) else 0.0
+        self.derivative_delay_ = derivative_delay(recs, default=0.0)
         for d in delays:
             w = Weigher(lm, self.calibration, pressure_delay=float(d), derivative_delay=self.derivative_delay_)
             errs = []

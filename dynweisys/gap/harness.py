@@ -369,8 +369,7 @@ def plant_weigher(weigher=None) -> Callable:
         if w is None:
             from dynweisys.calibration.time_lag import derivative_delay
             from dynweisys.weigher import Weigher
-            dd = derivative_delay([rec])
-            w = Weigher(derivative_delay=dd if np.isfinite(dd) else 0.0)
+            w = Weigher(derivative_delay=derivative_delay([rec], default=0.0))
         res = w.run(rec, angle_sensitivities=True)
         m = np.asarray(truth.channels["payload_mass"], float)
         sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
