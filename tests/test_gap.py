@@ -1163,8 +1163,9 @@ def test_boom_mass_signatures_are_pinocchios_torque_of_a_mass_on_the_boom():
     """A point mass bolted to the boom changes the full model's TQ1 − TQ2 (Pinocchio's RNEA over
     the URDF tree, reduced through the closures; random poses, joint rates and accelerations,
     chassis motions in the plane) by [r × m·f(r)]_y = −m·r_x·f_z + m·r_z·f_x + m|r|²·ω̇, f and ω̇
-    the boom's motion at J1 (eq. 2.16, 4.23): the extra-boom-mass and inertia-error columns
-    with coefficients (−m·r_x, m·r_z, m|r|²), to rounding."""
+    the boom's motion at J1 (eq. 2.16, 4.23): the extra-boom-mass columns with coefficients
+    (−m·r_x, m·r_z, m|r|²), to rounding. The inertia error has the same three and the
+    solver's denominator D (the mass of the parts behind J2)."""
     from types import SimpleNamespace
 
     import pinocchio as pin
@@ -1191,12 +1192,14 @@ def test_boom_mass_signatures_are_pinocchios_torque_of_a_mass_on_the_boom():
         bm = boom_motion_from_base(chain, base, pb, qd[0], qdd[0])
         rows.append(SimpleNamespace(boom_specific_force_x=np.atleast_1d(bm.specific_force[0]),
                                     boom_specific_force_z=np.atleast_1d(bm.specific_force[2]),
-                                    boom_domega=np.atleast_1d(bm.domega[1])))
-    X = np.vstack([SIGNATURES["inertia_error"].columns(t)[0] for t in rows])
+                                    boom_domega=np.atleast_1d(bm.domega[1]),
+                                    denominator=np.atleast_1d(rng.normal(0, 3))))
+    X = np.vstack([SIGNATURES["extra_boom_mass"].columns(t)[0] for t in rows])
     expect = X @ np.array([-m * r[0], m * r[2], m * (r @ r)])
     assert np.allclose(dtq, expect, rtol=1e-9, atol=1e-7 * np.max(np.abs(dtq)))
-    Xm = np.vstack([SIGNATURES["extra_boom_mass"].columns(t)[0] for t in rows])
-    assert np.array_equal(Xm, X[:, :2])      # the same first-moment columns, without ω̇
+    Xi = np.vstack([SIGNATURES["inertia_error"].columns(t)[0] for t in rows])
+    assert np.array_equal(Xi[:, :3], X)
+    assert np.array_equal(Xi[:, 3], np.concatenate([t.denominator for t in rows]))
 
 
 def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
@@ -1204,9 +1207,10 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     the boom against the same unit without it), the residual table's joint rates are the
     Weigher's gyro differences, the plant's true rates to rounding (finite differences of the
     observer's angles were off by 0.087 rad/s in φ̇_4), and the extra boom mass' columns,
-    the specific force at J1 from the Weigher's boom motion, explain what the mass adds below
-    2 Hz better than gravity alone (measured R² 0.969 against 0.951) and give its static moment
-    m·|r| to 5 % (measured 215 kg·m for 212)."""
+    the specific force at J1 and the boom's angular acceleration from the Weigher's boom motion,
+    explain what the mass adds below 2 Hz better than gravity alone (measured R² 0.996 against
+    0.951) and give its static moment m·|r| to 5 % (measured 215 kg·m for 212) and its inertia
+    about J1 to 20 % (measured 621 kg·m² for m|r|² = 561; the plant's block adds 0.9)."""
     from dynweisys.gap.residuals import from_weigh_result
     from dynweisys.sim import scenarios
     from dynweisys.sim.effects import PlantEffects
@@ -1229,6 +1233,8 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     added_kg, fit = _twin_fit(a, b)
     assert added_kg > 40.0       # the mass matters
     new, coef = fit(signature_columns("extra_boom_mass", a)[0])
-    old, _ = fit(signature_columns("extra_boom_mass", replace(a, boom_specific_force_x=None))[0])
+    old, _ = fit(signature_columns("extra_boom_mass", replace(a, boom_specific_force_x=None,
+                                                              boom_domega=None))[0])
     assert new > 0.95 and new > old + 0.01, (new, old)
-    assert float(np.hypot(*coef)) == pytest.approx(mass * np.hypot(x, z), rel=0.05)
+    assert float(np.hypot(*coef[:2])) == pytest.approx(mass * np.hypot(x, z), rel=0.05)
+    assert coef[2] == pytest.approx(mass * (x * x + z * z), rel=0.2)

@@ -38,11 +38,12 @@ imu_misalignment          per angle θ ∈ (φ_BM, φ_4, gravity direction): ∂
                           estimator's model (:attr:`ResidualTable.sensitivity`); without
                           them the quadrature of the model torque, m·(quadrature of D)
 sensor_time_lag           Σ_fn L·dF_fn/dt (F the cylinder force, smoothed; coefficient = lag)
-extra_boom_mass           f_J1,z, f_J1,x: the specific force at J1 in K3 (the estimator's boom motion;
-                          without it gravity, g·cos φ_g, −g·sin φ_g): a mass on the boom adds h × f
-                          at J1 only
-inertia_error             f_J1,z, f_J1,x, ω̇_boom: the reduced model's first moment and inertia
-                          (eq. 4.48); without the boom motion φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
+extra_boom_mass           f_J1,z, f_J1,x, ω̇_boom: the specific force at J1 in K3 and the boom's angular
+                          acceleration (the estimator's boom motion; without it gravity alone,
+                          g·cos φ_g, −g·sin φ_g): a part on the boom adds h × f + I·ω̇ at J1 only
+inertia_error             f_J1,z, f_J1,x, ω̇_boom, D: the boom's first moment and inertia (eq. 4.48)
+                          and the mass of the parts behind J2 (weighed as payload, eq. 4.42);
+                          without the boom motion φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
 oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
@@ -398,20 +399,26 @@ def _boom_force(table):
 
 
 def _extra_boom_mass(table):
-    # a mass m at r on the boom adds [r × m·f(r)]_y = h_z·f_x − h_x·f_z + m|r|²·ω̇ to TQ1 (eq.
-    # 4.23 with the first moment h = m·r; the centripetal part is parallel to r); its ω̇ term
-    # (m|r|² against the boom's Θ_Sum) is left to the inertia error
+    # a part rigid on the boom (mass m at r, inertia I_c about its CoG) adds
+    # [r × m·f(r)]_y + I_c·ω̇ = h_z·f_x − h_x·f_z + (m|r|² + I_c)·ω̇ to TQ1 alone (eq. 4.23 with
+    # the first moment h = m·r; the centripetal part is parallel to r); without the boom's
+    # motion gravity alone
     fz, fx, names = _boom_force(table)
+    if table.boom_domega is not None:
+        return np.column_stack([fz, fx, table.boom_domega]), names + ["domega_boom"]
     return np.column_stack([fz, fx]), names
 
 
 def _inertia_error(table):
-    # the reduced model's parameters (eq. 4.48): ∂[TQ1 − TQ2]/∂(m·r_x, m·r_z, Θ) of the merged
-    # body on the boom, h × f_J1 + Θ·ω̇ (exact for parts rigid on the boom; a part behind J2
-    # enters as a mass at J2); without the boom's motion the angular accelerations only
+    # the parts' tolerances: the boom's first moment and inertia (eq. 4.48's reduced model,
+    # h × f_J1 + Θ·ω̇, as a part on the boom) and the mass of the parts behind J2, which the
+    # solver weighs as payload whatever their CoG (eq. 4.42: m·D; their inertia's couple acts
+    # at J1 and J2 alike and cancels in the difference). Without the boom motion the angular
+    # accelerations at J1 and J2 only
     if table.boom_specific_force_x is not None and table.boom_domega is not None:
         fz, fx, names = _boom_force(table)
-        return np.column_stack([fz, fx, table.boom_domega]), names + ["domega_boom"]
+        return (np.column_stack([fz, fx, table.boom_domega, table.denominator]),
+                names + ["domega_boom", "D"])
     return (np.column_stack([table.ddphi_bm, table.ddphi_bm + table.ddphi_4]),
             ["ddphi_bm", "ddphi_bu"])
 
@@ -713,11 +720,12 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "d/dt of the torques [coefficient = lag in s]",
               separated_by="abrupt starts and stops of the boom (the lag shows on the force derivative)"),
     Signature("extra_boom_mass", _extra_boom_mass, description="unmodelled mass on the boom: "
-              "its moment times the specific force at J1",
+              "its moment times the specific force at J1, its inertia times the boom's angular "
+              "acceleration",
               separated_by="standstill at several boom angles with two test weights (it does not scale with the payload)"),
     Signature("inertia_error", _inertia_error, description="mass, CoG and inertia tolerances: "
-              "the reduced model's first moment (× the specific force at J1) and inertia (× the "
-              "boom's angular acceleration)",
+              "the boom's first moment (× the specific force at J1) and inertia (× its angular "
+              "acceleration), the mass of the parts behind J2 (weighed as payload)",
               separated_by="fast boom accelerations with and without a test weight"),
     Signature("hose_forces", _hose_forces, description="hose bending forces: smooth function "
               "of the pose",
