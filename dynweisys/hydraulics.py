@@ -42,6 +42,8 @@ from dynweisys.machine import CylinderSpec
 
 __all__ = [
     "correct_pressures",
+    "substitute_clipped",
+    "VACUUM_GAUGE_PRESSURE",
     "FrictionCoefficients",
     "THESIS_FRICTION",
     "K_TANH_DEFAULT",
@@ -288,11 +290,12 @@ class LineDrop:
         return line_pressure_drop(flow, self.resistance(function, temperature), self.quadratic.get(function, 0.0))
 
     def chamber_pressures(self, function: str, p_a_meas, p_b_meas, velocity, area_a: float, area_b: float,
-                          temperature=None):
+                          temperature=None, min_pressure: float | None = None):
         """Chamber pressures of ``function`` from its sensor pressures (eq. A.22), see
         :func:`chamber_pressures`; ``temperature`` [K] scales the laminar term."""
         return chamber_pressures(p_a_meas, p_b_meas, velocity, area_a, area_b,
-                                 self.resistance(function, temperature), self.quadratic.get(function, 0.0))
+                                 self.resistance(function, temperature), self.quadratic.get(function, 0.0),
+                                 min_pressure)
 
     def viscous_force(self, function: str, velocity):
         """Viscous seal friction c · v of ``function`` [N] (sign of v: against the motion, like eq. 4.11)."""
@@ -341,16 +344,70 @@ def correct_pressures(channels: Mapping, corrections: Mapping | None) -> dict:
     ``corrections`` maps a channel name (``p_boom_a``) to its zero offset [Pa] and
     ``<channel>_gain`` to its relative span error [-] (the ``pressure_offsets`` entry of a
     calibration record; see :class:`~dynweisys.calibration.hydraulic.PressureOffsetCalibration`).
-    Channels without an entry pass unchanged; values may be scalars or arrays.
+    Channels without an entry pass unchanged; values may be scalars or arrays. With
+    ``range_floor`` and ``cavitation_pressure`` (the ``cavitation`` entry,
+    :class:`~dynweisys.calibration.cavitation.CavitationCalibration`) a raw reading at the
+    sensors' range floor is replaced as :func:`substitute_clipped` says.
     """
     if not corrections:
         return dict(channels)
     out = dict(channels)
     for key, off in corrections.items():
-        if key.endswith("_gain") or key not in out:
+        if key.endswith("_gain") or key in _FLOOR_KEYS or key not in out:
             continue
         gain = float(corrections.get(f"{key}_gain", 0.0))
         out[key] = (np.asarray(out[key], dtype=float) - float(off)) / (1.0 + gain)
+    if corrections.get("cavitation_pressure") is not None:
+        out = substitute_clipped(channels, out, float(corrections.get("range_floor", 0.0)),
+                                 float(corrections["cavitation_pressure"]))
+    return out
+
+
+_FLOOR_KEYS = ("range_floor", "cavitation_pressure")
+
+
+#: Gauge pressure of a chamber whose oil cavitates (≈ 0.1 bar absolute, the gas release pressure
+#: of mineral oil) [Pa]; bounds a fitted substitute from below (:func:`substitute_clipped`).
+VACUUM_GAUGE_PRESSURE = -1.0e5
+
+
+def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitute: float,
+                       keys=None) -> dict:
+    """Pressure readings clipped at the bottom of the sensor's range, replaced.
+
+    A gauge transducer reads its range minimum ``floor`` (0 bar for a 0–250 bar type) for
+    every pressure below it: a rod chamber that cavitates while a pulling load lowers the boom
+    sits near vacuum, −0.9 bar gauge, and reads 0 bar. The zero correction then even moves the
+    reading away from the truth (a −0.7 bar offset reads +0.7 bar). Where the *raw* reading is
+    at or below ``floor`` (within 1 Pa), the corrected channel takes ``substitute``, the
+    chamber pressure it stands for [Pa] (:class:`~dynweisys.calibration.hydraulic.CavitationCalibration`
+    fits it from recordings with a known payload).
+
+    Parameters
+    ----------
+    raw, corrected : mapping
+        The channels before and after :func:`correct_pressures` (scalars or arrays).
+    floor : float
+        The sensors' lower range end, as read [Pa].
+    substitute : float
+        Pressure [Pa] that a clipped reading stands for.
+    keys : iterable of str, optional
+        Pressure channels (default: every ``p_<fn>_<a|b>`` key of ``corrected``).
+    """
+    out = dict(corrected)
+    names = keys if keys is not None else [k for k in corrected if k.startswith("p_") and k[-2:] in ("_a", "_b")]
+    for key in names:
+        if key not in raw or key not in out:
+            continue
+        r = np.asarray(raw[key], dtype=float)
+        with np.errstate(invalid="ignore"):
+            clipped = r <= floor + 1.0
+        if np.ndim(r) == 0:
+            if bool(clipped):
+                out[key] = float(substitute)
+            continue
+        if clipped.any():
+            out[key] = np.where(clipped, float(substitute), np.asarray(out[key], dtype=float))
     return out
 
 
@@ -529,7 +586,7 @@ def line_pressure_drop(flow, resistance: float, quadratic: float = 0.0):
 
 
 def chamber_pressures(p_a_meas, p_b_meas, velocity, area_a: float, area_b: float,
-                      resistance: float, quadratic: float = 0.0):
+                      resistance: float, quadratic: float = 0.0, min_pressure: float | None = None):
     """Chamber pressures from the sensor pressures, correcting the line drop, eq. A.22.
 
     Parameters
@@ -543,12 +600,16 @@ def chamber_pressures(p_a_meas, p_b_meas, velocity, area_a: float, area_b: float
         share the line.
     resistance, quadratic : float
         Line coefficients, see :func:`line_pressure_drop` (same for the A and B lines, A.20).
+    min_pressure : float, optional
+        The oil's cavitation pressure [Pa]: no chamber goes below it. A sensor reading at the
+        range floor stands for a chamber at this pressure (:func:`substitute_clipped`); the drop
+        of the line that fills it must not take it lower.
 
     Returns
     -------
     (p_a, p_b) : tuple of float or ndarray
         p_A = p_A,meas − Δp_A(A_A v), p_B = p_B,meas + Δp_B(A_B v) [Pa]; for the laminar term
-        Δp_A = α Δp_B (eq. A.20).
+        Δp_A = α Δp_B (eq. A.20); at least ``min_pressure``.
 
     Notes
     -----
@@ -557,7 +618,10 @@ def chamber_pressures(p_a_meas, p_b_meas, velocity, area_a: float, area_b: float
     v = np.asarray(velocity, dtype=float)
     dp_a = line_pressure_drop(area_a * v, resistance, quadratic)
     dp_b = line_pressure_drop(area_b * v, resistance, quadratic)
-    return np.asarray(p_a_meas, dtype=float) - dp_a, np.asarray(p_b_meas, dtype=float) + dp_b
+    p_a, p_b = np.asarray(p_a_meas, dtype=float) - dp_a, np.asarray(p_b_meas, dtype=float) + dp_b
+    if min_pressure is not None:    # np.maximum keeps NaN
+        p_a, p_b = np.maximum(p_a, min_pressure), np.maximum(p_b, min_pressure)
+    return p_a, p_b
 
 
 def identify_line_drop(pA_slow, pB_slow, pA_fast, pB_fast, alpha: float, v_fast: float,

@@ -116,6 +116,9 @@ class StaticModel:
         (4.1.1, default 10 mm).
     pressure_range : (float, float)
         Accepted gauge pressure range of the sensors [Pa] (default −2 … 300 bar).
+    min_pressure : float, optional
+        The oil's cavitation pressure [Pa]: the line-drop correction takes no chamber below it
+        (:func:`~dynweisys.hydraulics.chamber_pressures`).
 
     Raises
     ------
@@ -135,7 +138,7 @@ class StaticModel:
     def __init__(self, loader_model, friction: FrictionCoefficients | None = THESIS_FRICTION,
                  line_drop: LineDrop | None = None,
                  end_stroke_margin: float = DEFAULT_END_STROKE_MARGIN,
-                 pressure_range: tuple[float, float] = DEFAULT_PRESSURE_RANGE):
+                 pressure_range: tuple[float, float] = DEFAULT_PRESSURE_RANGE, min_pressure: float | None = None):
         if not end_stroke_margin >= 0:
             raise ValueError(f"end_stroke_margin={end_stroke_margin} must be ≥ 0 [m]")
         lo, hi = (float(x) for x in pressure_range)
@@ -150,6 +153,7 @@ class StaticModel:
         self.line_drop = line_drop
         self.end_stroke_margin = float(end_stroke_margin)
         self.pressure_range = (lo, hi)
+        self.min_pressure = min_pressure
         self._cyl = {fn: self.spec.cylinders_of(fn) for fn in self.functions}
         self._area_a = {fn: sum(c.area_a for c in cs) for fn, cs in self._cyl.items()}
         self._area_b = {fn: sum(c.area_b for c in cs) for fn, cs in self._cyl.items()}
@@ -275,7 +279,7 @@ class StaticModel:
             ld = self.line_drop if self.line_drop is not None and not self.line_drop.is_off(fn) else None
             if ld is not None:
                 p_a, p_b = ld.chamber_pressures(fn, p_meas["a"], p_meas["b"], v, self._area_a[fn],
-                                                self._area_b[fn], temp)
+                                                self._area_b[fn], temp, self.min_pressure)
             else:
                 p_a, p_b = p_meas["a"], p_meas["b"]
             f_raw = hy.function_raw_force(p_a, p_b, self._cyl[fn])

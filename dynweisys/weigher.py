@@ -214,6 +214,19 @@ class Weigher:
         to 9.0 kg RMS. Default from the calibration record's ``time_lag`` entry (estimated by
         :class:`~dynweisys.calibration.time_lag.TimeLagCalibration` from the IMU channels),
         else 0.
+    cavitation_pressure : float, optional
+        Pressure [Pa, gauge] that a reading at the sensors' lower range end stands for: a rod
+        chamber that cavitates under a pulling load sits near vacuum and its 0–250 bar sensor
+        reads 0 bar (:func:`~dynweisys.hydraulics.substitute_clipped`). On the plant's diagnosis
+        protocol with 1024 kg (no friction; ideal sensors but for the floor) the payload error
+        below 2 Hz fell from 9.0 to 6.6 kg RMS. Default from the calibration record's
+        ``cavitation`` entry (:class:`~dynweisys.calibration.cavitation.CavitationCalibration`
+        finds the floor), else None: readings are taken as they are.
+    pressure_floor : float, optional
+        The sensors' lower range end as read [Pa] (default from the ``cavitation`` entry, else 0).
+        Both go into :attr:`pressure_offsets` (``range_floor``, ``cavitation_pressure``), so
+        that :func:`~dynweisys.hydraulics.correct_pressures` applies them with the zero
+        correction.
     standstill_speed : float
         Stroke speed below which a function stands still [m/s].
     tare : float
@@ -227,8 +240,8 @@ class Weigher:
 
     def __init__(self, machine=None, calibration=None, *, model: str = "reduced", source: str = "S3",
                  use_imu: bool = True, friction: bool = True, pressure_delay: float | None = None,
-                 derivative_delay: float | None = None,
-                 standstill_speed: float = DEFAULT_STANDSTILL_SPEED, tare: float = 0.0,
+                 derivative_delay: float | None = None, cavitation_pressure: float | None = None,
+                 pressure_floor: float | None = None, standstill_speed: float = DEFAULT_STANDSTILL_SPEED, tare: float = 0.0,
                  end_stroke_margin: float = DEFAULT_END_STROKE_MARGIN, **position_kw):
         self.lm = machine if isinstance(machine, LoaderModel) else LoaderModel(machine)
         if calibration is not None and not isinstance(calibration, CalibrationRecord):
@@ -259,12 +272,26 @@ class Weigher:
             raise ValueError(f"delays must be finite and >= 0, got pressure_delay={self.pressure_delay}, "
                              f"derivative_delay={derivative_delay}")
         self.derivative_delay = float(derivative_delay)
+        po = self.pressure_offsets      # with the record's cavitation entry, if any
+        if cavitation_pressure is None:
+            cavitation_pressure = po.get("cavitation_pressure")
+        if pressure_floor is None:
+            pressure_floor = po.get("range_floor", 0.0)
+        if cavitation_pressure is not None and not (math.isfinite(cavitation_pressure) and math.isfinite(pressure_floor)):
+            raise ValueError(f"cavitation_pressure and pressure_floor must be finite, got {cavitation_pressure}, "
+                             f"{pressure_floor}")
+        self.cavitation_pressure = None if cavitation_pressure is None else float(cavitation_pressure)
+        self.pressure_floor = float(pressure_floor)
+        self.pressure_offsets = {k: v for k, v in po.items() if k not in ("range_floor", "cavitation_pressure")}
+        if self.cavitation_pressure is not None:
+            self.pressure_offsets.update(range_floor=self.pressure_floor, cavitation_pressure=self.cavitation_pressure)
         self.standstill_speed = float(standstill_speed)
         self.static = StaticModel(self.lm, friction=self.friction, line_drop=self.line_drop,
-                                  end_stroke_margin=end_stroke_margin)
+                                  end_stroke_margin=end_stroke_margin, min_pressure=self.cavitation_pressure)
         self.solver = PayloadSolver(self.lm, model=self.reduced if model == "reduced" else "full", tare=tare)
         self._position_kw = dict(position_kw)
         self.imu_names = [s.name for s in self.lm.spec.imus]
+        self._pressure_keys = [f"p_{fn}_{x}" for fn in self.functions for x in ("a", "b")]
 
     def _detector(self) -> PositionDetector:
         return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)
@@ -324,7 +351,7 @@ class Weigher:
         meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
                 "use_imu": self.use_imu, "friction": self.friction is not None,
                 "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay,
-                "derivative_delay": self.derivative_delay}
+                "derivative_delay": self.derivative_delay, "cavitation_pressure": self.cavitation_pressure}
         return WeighResult(time, mass, flags, status, signals, meta)
 
     def _prepare(self, recording):
@@ -418,7 +445,8 @@ class Weigher:
                        < self.standstill_speed for fn in self.functions], axis=0)
 
     def _zero_pressures(self, ch: dict) -> dict:
-        """Correct the pressure sensors' zero and span with the record's ``pressure_offsets`` entry."""
+        """Correct the pressure sensors' zero and span with the record's ``pressure_offsets`` entry,
+        and put ``cavitation_pressure`` where a reading sits at the sensor's range floor."""
         return correct_pressures(ch, self.pressure_offsets)
 
     @staticmethod
@@ -511,13 +539,8 @@ class WeighStream:
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
         if w.pressure_offsets:
-            raw = {}
-            for key in w.pressure_offsets:
-                if key in s and not key.endswith("_gain"):
-                    try:
-                        raw[key] = float(s[key])
-                    except (TypeError, ValueError):  # a malformed value is flagged downstream, not raised here
-                        raw[key] = math.nan
+            # a malformed value is flagged downstream (NaN), not raised here
+            raw = {k: _as_float(s[k]) for k in w._pressure_keys if k in s}
             s.update({k: float(v) for k, v in correct_pressures(raw, w.pressure_offsets).items()})
         if w.pressure_delay > 0.0 or w.derivative_delay > 0.0:
             delays = {k: w._channel_delay(k) for k in s}

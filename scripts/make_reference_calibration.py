@@ -15,7 +15,7 @@ The procedures never see the plant or its ground truth; :func:`compare_with_trut
 evaluation, printed at the end) does.
 
 Order (each step uses the previous ones): pressure-sensor zero and span (depressurised lines at 0,
-5 and 150 bar) → IMU output (3.6: the units on a dividing head, offsets and scales) → IMU mounting
+5 and 150 bar) and range floor (a cavitating chamber reads the floor, 0 bar) → IMU output (3.6: the units on a dividing head, offsets and scales) → IMU mounting
 (3.5; static poses on level ground and on ±5° ramps, a boom inclinometer in each, the bench's
 offsets and scales held) → line drop of the boom and the bucket without friction (A.8; speed runs
 with the oil at 30 °C and at 50 °C, which separate the drop from the viscous seal friction) → friction
@@ -45,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from dynweisys.calibration.procedures import (
+    CavitationCalibration,
     CommonSystemCalibration,
     FrictionCalibration,
     ImuCalibration,
@@ -367,6 +368,12 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     po = PressureOffsetCalibration(machine=lm).fit([load_recording(work / n)
                                                     for n in ("pressure_zero", "pressure_ref", "pressure_ref_high")])
     off = po.corrections_  # zero offsets and span errors
+    # the sensors' range floor (a cavitating rod chamber reads 0 bar): from the relieved lines and
+    # the loaded movements, taken by every later step with the zero offsets
+    cav = CavitationCalibration(machine=lm).fit([load_recording(work / "pressure_zero"), rec["loaded_slow"],
+                                                 rec["loaded_slow_heavy"], rec["boom_speeds"]])
+    if np.isfinite(cav.pressure_floor_):
+        off = {**off, "range_floor": cav.pressure_floor_, "cavitation_pressure": cav.cavitation_pressure_}
     # the line drop of both functions, each from its own speed runs (the bucket's matters on the
     # wheel loader: ≈ 5 kN at 70 mm/s, which the friction fit took for friction, R² 0.49), cold and
     # warm: the viscosity's change separates the drop from the viscous seal friction
@@ -389,7 +396,7 @@ def calibrate(work: Path, plots: Path | None = None, machine=None) -> dict:
     com = CommonSystemCalibration(machine=lm, stroke_boom=s_bm, stroke_bucket=s_bu,  # thesis A.7
                                  imu_corrections=corr, pressure_offsets=off).fit(
         commons, payloads=list(payloads))
-    procs = {"pressure_offsets": po, "imu_output": bench, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
+    procs = {"pressure_offsets": po, "cavitation": cav, "imu_output": bench, "imu": imu, "line_drop": ld, "friction": fr, "reduced_model": red, "common_system": com}
     # time alignment (2.5) last: it weighs the empty speed runs with the record of the steps above
     partial = build_record(lm.spec.name, procs.values())
     procs["time_lag"] = TimeLagCalibration(machine=lm, payload=0.0, calibration=partial).fit([rec["boom_speeds"]])
@@ -535,7 +542,6 @@ def compare_with_truth(work: Path, procs: dict, machine=None) -> dict:
                               "scale_fit": [c.scale[0], c.scale[2]],
                               "scale_true": [1 / (1 + p["accel_scale"][0]), 1 / (1 + p["accel_scale"][2])]}
     tr2 = load_ground_truth(work / "boom_speeds")
-    fb = spec.functions[0]
     out["line_drop"] = line_drop_rows(work, procs["line_drop"], spec)
     out["friction"] = {"k": procs["friction"].coefficients_.to_dict(), "r2": procs["friction"].report_["r2"]}
     out["common_system"] = {"a": procs["common_system"].a_, "b": procs["common_system"].b_}

@@ -820,3 +820,50 @@ def test_time_lag_recovers_an_injected_imu_delay(empty_moves_with_lag):
     assert lag.report_["spread_at_best_kg"] < 0.9 * lag.report_["spread_at_zero_kg"]  # measured 0.81
     entry = lag.to_entry()
     assert entry.value("pressure_delay") == lag.delay_ and entry.values["pressure_delay"][1] == "s"
+
+
+# ---------------------------------------------------------------- range floor (cavitation), on the plant
+def test_cavitation_floor_is_found_and_mends_the_lowered_boom_force():
+    """Lowering the boom with 1024 kg on the plant (no friction, ideal sensors but for their 0-bar
+    range floor): the rod chambers cavitate at the plant's −0.9 bar and their sensor reads 0 bar.
+    The procedure finds the floor in the pressure channels alone; with its entry the weigher's
+    boom force comes close to the plant's cylinder forces on the clipped samples (measured: mean
+    error −735 N as read, −56 N with the substitute: a chamber on its way down to −0.9 bar is
+    clipped too), and batch and stream agree."""
+    from dynweisys.calibration.cavitation import CavitationCalibration
+    from dynweisys.calibration.procedures import build_record
+    from dynweisys.recording import Recording
+    from dynweisys.sim.plant import Plant
+    from dynweisys.sim.scenarios import configuration_1
+    from dynweisys.weigher import Weigher
+
+    sc = configuration_1(payload_mass=1024.0, speeds=(0.08, 0.15), low=0.1, high=0.8, bucket=0.4, dwell=0.5, seed=5)
+    rec, truth = Plant(None, as_built=sc.as_built, payload=sc.payload, terrain=sc.terrain, seed=5).run(sc, progress=False)
+    est = CavitationCalibration().fit([rec])
+    assert est.pressure_floor_ == 0.0 and "p_boom_b" in est.report_["clipped"]
+    assert est.cavitation_pressure_ == -0.9e5
+    record = build_record("jd683_nsl", [est])
+    tt = np.asarray(truth.time)
+    f_true = sum(np.interp(rec.time, tt, np.asarray(truth.channels[f"force_boom_cyl_{s}"], float)) for s in "lr")
+    clip = np.asarray(rec.channels["p_boom_b"]) <= 0.0
+    assert clip.sum() > 200
+    err = {}
+    for label, w in (("as read", Weigher(friction=False)), ("floor", Weigher(calibration=record, friction=False))):
+        res = w.run(rec)
+        err[label] = float(np.nanmean((res.signals["f_raw_boom"] - f_true)[clip]))
+    assert err["as read"] < -400.0 and abs(err["floor"]) < 0.15 * abs(err["as read"]), err
+    w = Weigher(calibration=record, friction=False)
+    assert w.cavitation_pressure == -0.9e5
+    sl = slice(0, 600)
+    batch = w.run(Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {}))
+    s = w.stream()
+    out = np.array([s.update({"t": t, **{k: rec.channels[k][i] for k in rec.channels}}).mass
+                    for i, t in enumerate(rec.time[sl])])
+    np.testing.assert_allclose(out, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+    # no plateau (a sensor whose range goes below the chamber's pressure): the floor is NaN and
+    # the weigher takes the readings as they are
+    rng = np.random.default_rng(0)
+    dry = CavitationCalibration().fit([Recording(rec.time, {
+        **rec.channels, **{k: rec.channels[k] + rng.normal(0.0, 1e3, len(rec.time)) for k in ("p_boom_b", "p_bucket_a")}}, {})])
+    assert np.isnan(dry.pressure_floor_) and dry.report_["warnings"]
+    assert Weigher(calibration=build_record("jd683_nsl", [dry])).cavitation_pressure is None

@@ -310,3 +310,14 @@ def test_line_drop_with_temperature_and_viscous_seal_friction():
         hy.LineDrop(seal_viscous={"boom": -1.0})
     with pytest.raises(ValueError, match="nu_40"):
         hy.LineDrop(nu_40=1e-6, nu_100=7e-6)
+
+
+def test_substitute_clipped_replaces_readings_at_the_range_floor_only():
+    """A raw reading at the floor (within 1 Pa) takes the substitute, whatever the zero correction
+    made of it; readings above it, NaN and other channels stay as corrected."""
+    raw = {"p_boom_a": np.array([0.0, 0.5, 3e5, np.nan]), "p_boom_b": 0.0, "s3_ax": np.zeros(4)}
+    corrected = hy.correct_pressures(raw, {"p_boom_a": -0.7e5, "p_boom_b": 0.2e5})
+    out = hy.substitute_clipped(raw, corrected, 0.0, -0.9e5)
+    np.testing.assert_array_equal(out["p_boom_a"][:3], [-0.9e5, -0.9e5, 3.7e5])
+    assert np.isnan(out["p_boom_a"][3]) and out["p_boom_b"] == -0.9e5 and out["s3_ax"] is raw["s3_ax"]
+    assert hy.substitute_clipped(raw, corrected, -2e5, -0.9e5)["p_boom_a"][0] == pytest.approx(0.7e5)

@@ -34,17 +34,19 @@ __all__ = ["PressureOffsetCalibration", "FrictionCalibration", "LineDropCalibrat
 DEFAULT_MAX_REFERENCE_SPEED = 0.03
 
 
-def _function_forces(lm, fn: str, p_a, p_b, v, line_drop: LineDrop | None, temperature=None):
+def _function_forces(lm, fn: str, p_a, p_b, v, line_drop: LineDrop | None, temperature=None,
+                     min_pressure: float | None = None):
     """(F, p_A, p_B) of a function with the optional line-drop correction (eqs. 4.3, A.22).
 
     F is the raw force of eq. 4.3 from the chamber pressures, less the line drop's viscous seal
     friction c·v (:class:`~dynweisys.hydraulics.LineDrop`) when one is given: what is left for
-    the pressure-dependent friction of eq. 4.8. ``temperature`` [K] scales the laminar drop.
+    the pressure-dependent friction of eq. 4.8. ``temperature`` [K] scales the laminar drop;
+    ``min_pressure`` is the cavitation pressure of the ``cavitation`` entry (no chamber below it).
     """
     cyl = lm.spec.cylinders_of(fn)
     if line_drop is not None and not line_drop.is_off(fn):
         p_a, p_b = line_drop.chamber_pressures(fn, p_a, p_b, v, sum(c.area_a for c in cyl),
-                                               sum(c.area_b for c in cyl), temperature)
+                                               sum(c.area_b for c in cyl), temperature, min_pressure)
         f = hy.function_raw_force(p_a, p_b, cyl) - line_drop.viscous_force(fn, v)
     else:
         f = hy.function_raw_force(p_a, p_b, cyl)
@@ -336,7 +338,8 @@ class FrictionCalibration(CalibrationProcedure):
                     v = kin.stroke_velocity[fn][b]
                     f, pa, pb = _function_forces(lm, fn, kin.pressures[f"{fn}_a"][b], kin.pressures[f"{fn}_b"][b],
                                                  v, self.line_drop,
-                                                 None if kin.oil_temperature is None else kin.oil_temperature[b])
+                                                 None if kin.oil_temperature is None else kin.oil_temperature[b],
+                                                 (self.pressure_offsets or {}).get("cavitation_pressure"))
                     X = _friction_regressors(lm, fn, pa, pb, v, self.k_tanh)
                     key = _group_key(kin, fn, b, self.pose_tolerance) + (rec.meta.get("load_case"),)
                     moves.append((fn, key, seg, kin.strokes[fn][b], f, pa, pb, v, X))

@@ -25,6 +25,7 @@ The wall (DESIGN §6): nothing here imports :mod:`dynweisys.sim` or reads ground
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 
@@ -56,6 +57,7 @@ __all__ = [
     "LineDropCalibration",
     "CommonSystemCalibration",
     "PressureOffsetCalibration",
+    "CavitationCalibration",
     "build_record",
     "pressure_offsets_from_record",
     "imu_corrections_from_record",
@@ -66,12 +68,13 @@ __all__ = [
 ]
 
 #: Procedure key (CLI name, record entry) → class.
-from .time_lag import TimeLagCalibration  # noqa: E402  (after the other procedures it builds on)
+from .cavitation import CavitationCalibration  # noqa: E402  (after the other procedures it builds on)
+from .time_lag import TimeLagCalibration  # noqa: E402
 
 PROCEDURES: dict[str, type[CalibrationProcedure]] = {
     c.key: c for c in (PressureOffsetCalibration, ImuOutputCalibration, ImuCalibration, ReducedModelCalibration,
                        FrictionCalibration,
-                       LineDropCalibration, CommonSystemCalibration, TimeLagCalibration)
+                       LineDropCalibration, CommonSystemCalibration, TimeLagCalibration, CavitationCalibration)
 }
 
 
@@ -139,11 +142,18 @@ def imu_output_from_record(record: CalibrationRecord) -> dict[str, ImuCorrection
 
 def pressure_offsets_from_record(record: CalibrationRecord) -> dict[str, float]:
     """Pressure-sensor corrections from the ``pressure_offsets`` entry ({} if absent): zero offsets
-    {channel: Pa} and, where the span was calibrated, ``{channel}_gain`` [-] (see
+    {channel: Pa} and, where the span was calibrated, ``{channel}_gain`` [-]; from the
+    ``cavitation`` entry ``range_floor`` and ``cavitation_pressure`` [Pa] (see
     :func:`dynweisys.hydraulics.correct_pressures`)."""
-    if "pressure_offsets" not in record:
-        return {}
-    return {k: float(v) for k, (v, _) in record.get("pressure_offsets").values.items()}
+    out = {}
+    if "pressure_offsets" in record:
+        out = {k: float(v) for k, (v, _) in record.get("pressure_offsets").values.items()}
+    if "cavitation" in record:
+        e = record.get("cavitation")
+        floor = float(e.value("pressure_floor"))
+        if math.isfinite(floor):     # NaN: no sensor clipped
+            out.update(range_floor=floor, cavitation_pressure=float(e.value("cavitation_pressure")))
+    return out
 
 
 def friction_from_record(record: CalibrationRecord) -> FrictionCoefficients | None:

@@ -355,7 +355,9 @@ def plant_weigher(weigher=None) -> Callable:
     Runs the Weigher (default :class:`dynweisys.weigher.Weigher` with the nominal machine and
     no calibration record but the IMUs' derivative delay, which
     :func:`~dynweisys.calibration.time_lag.derivative_delay` finds in each recording's own IMU
-    channels, as a user's time-lag calibration would) and gives the diagnosis the payload a
+    channels, as a user's time-lag calibration would, and the pressure sensors' range floor,
+    which :class:`~dynweisys.calibration.cavitation.CavitationCalibration` finds in its pressure
+    channels) and gives the diagnosis the payload a
     user knows: the test weight while it hangs on the tool (``payload_supported``), 0 for no
     payload, unknown (NaN, not used) while the load rests on the ground.
     """
@@ -367,9 +369,13 @@ def plant_weigher(weigher=None) -> Callable:
         rec, truth = out
         w = weigher
         if w is None:
+            from dynweisys.calibration.cavitation import CavitationCalibration
             from dynweisys.calibration.time_lag import derivative_delay
             from dynweisys.weigher import Weigher
-            w = Weigher(derivative_delay=derivative_delay([rec], default=0.0))
+            cav = CavitationCalibration().fit([rec])
+            clip = {"cavitation_pressure": cav.cavitation_pressure_, "pressure_floor": cav.pressure_floor_} \
+                if np.isfinite(cav.pressure_floor_) else {}
+            w = Weigher(derivative_delay=derivative_delay([rec], default=0.0), **clip)
         res = w.run(rec, angle_sensitivities=True)
         m = np.asarray(truth.channels["payload_mass"], float)
         sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
