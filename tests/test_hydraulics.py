@@ -321,3 +321,16 @@ def test_substitute_clipped_replaces_readings_at_the_range_floor_only():
     np.testing.assert_array_equal(out["p_boom_a"][:3], [-0.9e5, -0.9e5, 3.7e5])
     assert np.isnan(out["p_boom_a"][3]) and out["p_boom_b"] == -0.9e5 and out["s3_ax"] is raw["s3_ax"]
     assert hy.substitute_clipped(raw, corrected, -2e5, -0.9e5)["p_boom_a"][0] == pytest.approx(0.7e5)
+
+
+def test_line_drop_takes_no_chamber_below_the_cavitation_pressure():
+    """Lowering (v < 0) fills the rod chamber through its line: the chamber is below the sensor by
+    the drop (eq. A.22), but not below the cavitation pressure a floor reading stands for."""
+    p_a, p_b = hy.chamber_pressures(np.array([50e5, 50e5, np.nan]), np.array([-0.9e5, 3e5, -0.9e5]),
+                                    -0.1, 0.01, 0.008, 1.3e8)
+    assert p_b[0] < -0.9e5 and p_a[0] > 50e5
+    q_a, q_b = hy.chamber_pressures(np.array([50e5, 50e5, np.nan]), np.array([-0.9e5, 3e5, -0.9e5]),
+                                    -0.1, 0.01, 0.008, 1.3e8, min_pressure=-0.9e5)
+    np.testing.assert_array_equal(q_b[:2], [-0.9e5, p_b[1]])
+    np.testing.assert_array_equal(q_a[:2], p_a[:2])
+    assert np.isnan(q_a[2]) and q_b[2] == -0.9e5
