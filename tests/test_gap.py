@@ -900,9 +900,11 @@ def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: since the inertia error's signature is the "
-                   "reduced model's first moment and inertia (December 21), an extra boom mass at the "
-                   "top of its range is named as the inertia error, reported in one group with it")
+@pytest.mark.xfail(strict=False, reason="issue #9 open: with the inertia error as the reduced model's "
+                   "first moment and inertia (December 21, morning) an extra boom mass at the top of its "
+                   "range was named as the inertia error (same group); since the extra boom mass has "
+                   "the inertia term too and the inertia error the parts behind J2 (evening), a saved "
+                   "focused run names it first again, but this test has not been run since")
 def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     """An extra boom mass alone is named first, and the fitted coefficients of the specific
     force at J1 give its static moment m·|r| about J1 (K3's origin) to 20 % (measured: 216 kg·m
