@@ -745,7 +745,9 @@ def test_calibrate_main_writes_and_updates(tmp_path, lifts):
     with pytest.raises(ValueError, match="unknown calibration procedure"):
         calibrate_main("nope", paths, output=out)
     assert set(PROCEDURES) == {"pressure_offsets", "imu_output", "imu", "reduced_model", "friction", "line_drop",
-                               "common_system", "time_lag"}
+                               "common_system", "time_lag", "cavitation"}
+    both = calibrate_main("cavitation", paths, machine=reference_urdf(), output=out)   # updates the record
+    assert "line_drop" in both and "cavitation" in both and "line_drop" in CalibrationRecord.from_toml(out)
 
 
 def test_contract_and_plots(tmp_path, slow_runs, friction_fit, imu_fit, nominal):

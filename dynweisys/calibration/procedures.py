@@ -202,8 +202,8 @@ def calibrate_main(procedure: str, recordings: Sequence[str | Path], machine: st
     Parameters
     ----------
     procedure : str
-        A key of :data:`PROCEDURES` (``pressure_offsets``, ``imu``, ``reduced_model``,
-        ``friction``, ``line_drop``, ``common_system``).
+        A key of :data:`PROCEDURES` (``pressure_offsets``, ``cavitation``, ``imu_output``,
+        ``imu``, ``reduced_model``, ``friction``, ``line_drop``, ``common_system``, ``time_lag``).
     recordings : sequence of paths
         Recording files (``NAME`` or ``NAME.csv``; see :mod:`dynweisys.recording`).
     machine : path, optional
