@@ -1211,8 +1211,9 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     observer's angles were off by 0.087 rad/s in φ̇_4), and the extra boom mass' columns,
     the specific force at J1 and the boom's angular acceleration from the Weigher's boom motion,
     explain what the mass adds below 2 Hz better than gravity alone (measured R² 0.996 against
-    0.951) and give its static moment m·|r| to 5 % (measured 215 kg·m for 212) and its inertia
-    about J1 to 20 % (measured 621 kg·m² for m|r|² = 561; the plant's block adds 0.9)."""
+    0.951) and give its static moment m·|r| to 5 % (measured 207 kg·m for 212; 215 with the first
+    moment alone) and its inertia about J1 to 20 % (measured 621 kg·m² for m|r|² = 561; the
+    plant's block adds 0.9)."""
     from dynweisys.gap.residuals import from_weigh_result
     from dynweisys.sim import scenarios
     from dynweisys.sim.effects import PlantEffects
