@@ -43,6 +43,7 @@ from dynweisys.machine import CylinderSpec
 __all__ = [
     "correct_pressures",
     "substitute_clipped",
+    "FLOOR_KEYS",
     "VACUUM_GAUGE_PRESSURE",
     "FrictionCoefficients",
     "THESIS_FRICTION",
@@ -353,7 +354,7 @@ def correct_pressures(channels: Mapping, corrections: Mapping | None) -> dict:
         return dict(channels)
     out = dict(channels)
     for key, off in corrections.items():
-        if key.endswith("_gain") or key in _FLOOR_KEYS or key not in out:
+        if key.endswith("_gain") or key in FLOOR_KEYS or key not in out:
             continue
         gain = float(corrections.get(f"{key}_gain", 0.0))
         out[key] = (np.asarray(out[key], dtype=float) - float(off)) / (1.0 + gain)
@@ -363,16 +364,17 @@ def correct_pressures(channels: Mapping, corrections: Mapping | None) -> dict:
     return out
 
 
-_FLOOR_KEYS = ("range_floor", "cavitation_pressure")
+#: Keys of a :func:`correct_pressures` mapping that are no channel offsets: the ``cavitation``
+#: entry's range floor and the pressure a reading there stands for.
+FLOOR_KEYS = ("range_floor", "cavitation_pressure")
 
 
-#: Gauge pressure of a chamber whose oil cavitates (≈ 0.1 bar absolute, the gas release pressure
-#: of mineral oil) [Pa]; bounds a fitted substitute from below (:func:`substitute_clipped`).
+#: Gauge pressure of a perfect vacuum, ≈ −1 bar [Pa]: no chamber pressure lies below it; the
+#: lower bound of a cavitation pressure (:class:`~dynweisys.calibration.cavitation.CavitationCalibration`).
 VACUUM_GAUGE_PRESSURE = -1.0e5
 
 
-def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitute: float,
-                       keys=None) -> dict:
+def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitute: float) -> dict:
     """Pressure readings clipped at the bottom of the sensor's range, replaced.
 
     A gauge transducer reads its range minimum ``floor`` (0 bar for a 0–250 bar type) for
@@ -380,8 +382,9 @@ def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitut
     sits near vacuum, −0.9 bar gauge, and reads 0 bar. The zero correction then even moves the
     reading away from the truth (a −0.7 bar offset reads +0.7 bar). Where the *raw* reading is
     at or below ``floor`` (within 1 Pa), the corrected channel takes ``substitute``, the
-    chamber pressure it stands for [Pa] (:class:`~dynweisys.calibration.hydraulic.CavitationCalibration`
-    fits it from recordings with a known payload).
+    chamber pressure it stands for [Pa]
+    (:class:`~dynweisys.calibration.cavitation.CavitationCalibration` finds the floor and records
+    the oil's cavitation pressure for it).
 
     Parameters
     ----------
@@ -390,13 +393,10 @@ def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitut
     floor : float
         The sensors' lower range end, as read [Pa].
     substitute : float
-        Pressure [Pa] that a clipped reading stands for.
-    keys : iterable of str, optional
-        Pressure channels (default: every ``p_<fn>_<a|b>`` key of ``corrected``).
+        Pressure [Pa] that a clipped reading stands for (in every ``p_<fn>_<a|b>`` channel).
     """
     out = dict(corrected)
-    names = keys if keys is not None else [k for k in corrected if k.startswith("p_") and k[-2:] in ("_a", "_b")]
-    for key in names:
+    for key in [k for k in corrected if k.startswith("p_") and k[-2:] in ("_a", "_b")]:
         if key not in raw or key not in out:
             continue
         r = np.asarray(raw[key], dtype=float)

@@ -42,6 +42,7 @@ from .dynamics import BaseMotion, ImuReading, ReducedDynamics, rest_base_motion,
 from .flags import SampleFlag
 from .hydraulics import (
     DEFAULT_END_STROKE_MARGIN,
+    FLOOR_KEYS,
     THESIS_FRICTION,
     FrictionCoefficients,
     correct_pressures,
@@ -282,7 +283,7 @@ class Weigher:
                              f"{pressure_floor}")
         self.cavitation_pressure = None if cavitation_pressure is None else float(cavitation_pressure)
         self.pressure_floor = float(pressure_floor)
-        self.pressure_offsets = {k: v for k, v in po.items() if k not in ("range_floor", "cavitation_pressure")}
+        self.pressure_offsets = {k: v for k, v in po.items() if k not in FLOOR_KEYS}
         if self.cavitation_pressure is not None:
             self.pressure_offsets.update(range_floor=self.pressure_floor, cavitation_pressure=self.cavitation_pressure)
         self.standstill_speed = float(standstill_speed)
@@ -291,7 +292,7 @@ class Weigher:
         self.solver = PayloadSolver(self.lm, model=self.reduced if model == "reduced" else "full", tare=tare)
         self._position_kw = dict(position_kw)
         self.imu_names = [s.name for s in self.lm.spec.imus]
-        self._pressure_keys = [f"p_{fn}_{x}" for fn in self.functions for x in ("a", "b")]
+        self._pressure_keys = [f"p_{k}" for k in self.static.pressure_keys()]
 
     def _detector(self) -> PositionDetector:
         return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)

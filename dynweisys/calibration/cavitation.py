@@ -93,9 +93,9 @@ class CavitationCalibration(CalibrationProcedure):
                 continue
             lo = float(x.min())
             minimum[key] = lo
-            share = float(np.mean(x <= lo + 1.0))
-            if share >= self.min_share and np.sum(x <= lo + 1.0) >= 20 and lo <= self.max_floor:
-                clipped[key] = share
+            at_floor = int(np.sum(x <= lo + 1.0))
+            if at_floor / x.size >= self.min_share and at_floor >= 20 and lo <= self.max_floor:
+                clipped[key] = at_floor / x.size
         if clipped:
             floor = float(np.median([minimum[k] for k in clipped]))
             spread = max(minimum[k] for k in clipped) - min(minimum[k] for k in clipped)
