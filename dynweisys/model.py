@@ -340,10 +340,28 @@ class LoaderModel:
         n = max(1, int(np.ceil(max(abs(phi_bm - a0), abs(phi_4 - b0)) / max_step)))
         if n > 400:
             raise UnreachablePoseError(f"pose ({phi_bm:.4g}, {phi_4:.4g}) is too far from the last solution")
+        step = np.array([phi_bm - a0, phi_4 - b0]) / n
         for t in np.linspace(0.0, 1.0, n + 1)[1:]:
+            self._predict(q, step)
             self._set_independent(q, a0 + t * (phi_bm - a0), b0 + t * (phi_4 - b0))
             q = self._newton(q)
         return q
+
+    def _predict(self, q: np.ndarray, step: np.ndarray) -> None:
+        """First-order predictor of the continuation: move the passive joints of a closed q along
+        the tangent S (q̇_p = −J_p⁻¹ J_i q̇_i) for a step of the independent coordinates, so Newton
+        starts O(step²) from the solution (a closed pose's Jacobian is memoised by
+        :meth:`_newton`; without it q is left as it is)."""
+        jm = self._j_memo
+        if jm is None or jm[0] != q.tobytes() or not np.any(step):
+            return
+        J = jm[1]
+        try:
+            dq = -np.linalg.solve(J[:, self.passive], J[:, self.independent] @ step)
+        except np.linalg.LinAlgError:
+            return
+        if np.all(np.isfinite(dq)) and np.max(np.abs(dq)) < 0.5:
+            q[np.array(self.passive)] += dq
 
     # ------------------------------------------------------------------ velocity level
     def reduction(self, q: np.ndarray) -> np.ndarray:

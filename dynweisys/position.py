@@ -742,7 +742,9 @@ class PositionState:
     and angular accelerations ``ddphi_*`` [rad/s²] from gyro differences (2.6.5); absolute y
     rates ``omega_*`` and angular accelerations ``domega_*`` of chassis, boom and tool carrier
     (NaN where that IMU's gyro failed). ``tilt`` [rad] from eq. A.14. ``strokes`` /
-    ``stroke_velocities``: function -> pin-to-pin length [m] / rate [m/s]. ``status``: bits of
+    ``stroke_velocities``: function -> pin-to-pin length [m] / rate [m/s]; ``levers``: function ->
+    (∂stroke/∂φ_BM, ∂stroke/∂φ_4) [m/rad], the static model's TQ per newton of cylinder force
+    (:meth:`~dynweisys.model.LoaderModel.function_levers`). ``status``: bits of
     :class:`PositionStatus`; ``flags``: the shared :class:`~dynweisys.flags.SampleFlag`;
     ``reasons``: human-readable causes.
     """
@@ -772,11 +774,12 @@ class PositionState:
     flags: int = 0
     strokes: dict[str, float] = field(default_factory=dict)
     stroke_velocities: dict[str, float] = field(default_factory=dict)
+    levers: dict[str, tuple[float, float]] = field(default_factory=dict)
     reasons: tuple[str, ...] = ()
 
 
 _SCALAR_FIELDS = tuple(f.name for f in fields(PositionState)
-                       if f.name not in ("strokes", "stroke_velocities", "reasons"))
+                       if f.name not in ("strokes", "stroke_velocities", "levers", "reasons"))
 
 
 @dataclass
@@ -1221,10 +1224,12 @@ class PositionDetector:
                 lm = self.loader_model
                 q = lm.solve(p_bm, p_4, check_limits=False)
                 st.strokes = {k: float(v) for k, v in lm.strokes(p_bm, p_4, q=q).items()}
-                st.stroke_velocities = {k: float(v) for k, v in
-                                        lm.stroke_velocities(q, [w_bm, w_4]).items()}
+                lev = lm.function_levers(q)  # = model.stroke_velocities' levers
+                vel = lev.T @ np.array([w_bm, w_4], dtype=float)
+                st.stroke_velocities = {fn: float(x) for fn, x in zip(lm.functions, vel, strict=True)}
+                st.levers = {fn: (float(lev[0, k]), float(lev[1, k])) for k, fn in enumerate(lm.functions)}
             except (ValueError, np.linalg.LinAlgError) as exc:  # UnreachablePoseError is a ValueError
-                st.strokes, st.stroke_velocities = {}, {}
+                st.strokes, st.stroke_velocities, st.levers = {}, {}, {}
                 status |= S.STROKES_UNKNOWN
                 why.append(f"strokes unknown: {exc}")
         elif self.compute_strokes:
@@ -1255,7 +1260,10 @@ class PositionDetector:
         -------
         dict of str -> ndarray (n,)
             One array per scalar field of :class:`PositionState` (``status``/``flags`` int64),
-            plus ``stroke_<function>`` [m] and ``stroke_velocity_<function>`` [m/s].
+            plus ``stroke_<function>`` [m] and ``stroke_velocity_<function>`` [m/s], and with a
+            loader model ``lever_j1_<function>`` / ``lever_j2_<function>`` [m/rad] (the
+            :attr:`PositionState.levers`, which the static model can take instead of solving
+            the chain again: :meth:`~dynweisys.static.StaticModel.torques_batch`).
 
         The detector is reset before and left in the state after the last sample.
         """
@@ -1273,9 +1281,13 @@ class PositionDetector:
         out = {k: np.full(n, math.nan) for k in _SCALAR_FIELDS}
         out["status"] = np.zeros(n, dtype=np.int64)
         out["flags"] = np.zeros(n, dtype=np.int64)
+        levers = self.loader_model is not None
         for fn in self.functions:
             out[f"stroke_{fn}"] = np.full(n, math.nan)
             out[f"stroke_velocity_{fn}"] = np.full(n, math.nan)
+            if levers:
+                out[f"lever_j1_{fn}"] = np.full(n, math.nan)
+                out[f"lever_j2_{fn}"] = np.full(n, math.nan)
         keys = list(arrays)
         cols = [arrays[k].tolist() for k in keys]
         for i in range(n):
@@ -1285,4 +1297,6 @@ class PositionDetector:
             for fn in self.functions:
                 out[f"stroke_{fn}"][i] = st.strokes.get(fn, math.nan)
                 out[f"stroke_velocity_{fn}"][i] = st.stroke_velocities.get(fn, math.nan)
+                if levers:
+                    out[f"lever_j1_{fn}"][i], out[f"lever_j2_{fn}"][i] = st.levers.get(fn, (math.nan, math.nan))
         return out

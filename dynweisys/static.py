@@ -211,7 +211,7 @@ class StaticModel:
 
     def torques_batch(self, phi_bm, phi_4, pressures: Mapping[str, np.ndarray],
                       stroke_velocity: Mapping[str, np.ndarray] | None = None,
-                      oil_temperature=None) -> StaticResult:
+                      oil_temperature=None, kinematics: Mapping[str, np.ndarray] | None = None) -> StaticResult:
         """Static model for a series of samples (same length out, flags per sample).
 
         Parameters
@@ -226,6 +226,11 @@ class StaticModel:
             Oil temperature [K] (recording channel ``oil_temp``): the laminar line drop scales
             with the viscosity (eq. A.19, :class:`~dynweisys.hydraulics.LineDrop`); None or NaN
             uses the line drop as calibrated.
+        kinematics : mapping of str to array_like (n,), optional
+            The strokes and levers of exactly these poses, ``stroke_<function>``,
+            ``lever_j1_<function>`` and ``lever_j2_<function>``, as
+            :meth:`~dynweisys.position.PositionDetector.run` returns them: the chain is then not
+            solved again (the weigher's batch path). NaN = the chain does not assemble there.
 
         Returns
         -------
@@ -241,7 +246,8 @@ class StaticModel:
         -----
         Eqs. 4.1–4.3, 4.7, 4.8, 4.11 (friction), A.22 (line drop), 4.1.1 (end strokes) and the
         virtual-work reduction that generalises eqs. 4.12–4.17. The pose is solved sample by
-        sample with a warm start (the loader model's last solution).
+        sample with a warm start (the loader model's last solution), unless ``kinematics`` gives
+        its strokes and levers.
         """
         phi_bm = np.atleast_1d(np.asarray(phi_bm, dtype=float))
         phi_4 = np.atleast_1d(np.asarray(phi_4, dtype=float))
@@ -311,15 +317,25 @@ class StaticModel:
 
         tq1, tq2 = nan.copy(), nan.copy()
         lm = self.loader_model
+        if kinematics is not None:
+            names = [f"{what}_{fn}" for fn in lm.functions for what in ("stroke", "lever_j1", "lever_j2")]
+            kin = {k: series(kinematics[k], f"kinematics {k!r}") for k in names}
         for i in np.flatnonzero(pose_ok):
-            try:
-                q = lm.solve(float(phi_bm[i]), float(phi_4[i]), check_limits=False)
-                strokes = lm.strokes(0.0, 0.0, q=q)
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
-                # UnreachablePoseError is a ValueError: the chain does not assemble here
-                flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
-                continue
-            levers = lm.function_levers(q)
+            if kinematics is not None:
+                strokes = {fn: kin[f"stroke_{fn}"][i] for fn in lm.functions}
+                levers = np.array([[kin[f"lever_j{j}_{fn}"][i] for fn in lm.functions] for j in (1, 2)])
+                if not np.all(np.isfinite(levers)):
+                    flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
+                    continue
+            else:
+                try:
+                    q = lm.solve(float(phi_bm[i]), float(phi_4[i]), check_limits=False)
+                    strokes = lm.strokes(0.0, 0.0, q=q)
+                except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+                    # UnreachablePoseError is a ValueError: the chain does not assemble here
+                    flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
+                    continue
+                levers = lm.function_levers(q)
             for k, fn in enumerate(lm.functions):
                 if fn in res.lever_j1:
                     res.lever_j1[fn][i], res.lever_j2[fn][i] = levers[0, k], levers[1, k]

@@ -309,7 +309,8 @@ class Weigher:
         """
         time, ch, pos, pressures, sv, temp = self._prepare(recording)
         n = len(time)
-        st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv, temp)
+        # the detector solved the chain at these poses already: its strokes and levers
+        st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv, temp, kinematics=pos)
         base = self._base_motion_batch(ch, pos, n)
         est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pos["phi_bm"], pos["phi_4"], pos["dphi_bm"],
                                       pos["dphi_4"], pos["ddphi_bm"], pos["ddphi_4"], base)

@@ -587,6 +587,10 @@ def test_detector_strokes_and_stroke_velocities(lm, exact_rec):
         sm = lm.strokes(*(tr["phi"][k] - h * tr["dphi"][k]))
         for fn in ("boom", "bucket"):
             assert out[f"stroke_velocity_{fn}"][i] == pytest.approx((sp[fn] - sm[fn]) / (2 * h), abs=1e-6)
+            # the levers ∂stroke/∂(φ_BM, φ_4), by finite differences of the strokes along each angle
+            for j, e in enumerate(np.eye(2)):
+                d = (lm.strokes(*(tr["phi"][k] + h * e))[fn] - lm.strokes(*(tr["phi"][k] - h * e))[fn]) / (2 * h)
+                assert out[f"lever_j{j + 1}_{fn}"][i] == pytest.approx(d, abs=1e-5)
 
 
 def _noisy(rec, seed=2):

@@ -412,6 +412,35 @@ def test_batch_equals_per_sample_loop(lm):
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-9, abs=1e-9)
 
 
+def test_given_kinematics_equal_solving_the_chain_and_flag_what_does_not_assemble(lm):
+    """The weigher hands the position detector's strokes and levers to the static model instead of
+    solving the chain twice: same torques and flags as solving, a NaN lever (the chain did not
+    assemble there) flags the pose unknown, an end stroke is still found from the given strokes."""
+    sm = StaticModel(lm, end_stroke_margin=0.01)
+    phi_bm, phi_4, p, v = _batch_inputs(lm, n=10, seed=11)
+    c_bm, c_bu = lm.spec.cylinders_of("boom")[0], lm.spec.cylinders_of("bucket")[0]
+    phi_bm[2], phi_4[2] = lm.angles_from_strokes(c_bm.stroke_min + 0.004, 0.5 * (c_bu.stroke_min + c_bu.stroke_max))
+    # per-sample kinematics as PositionDetector.run stacks them (stroke_<fn>, lever_j1/j2_<fn>)
+    kin = {f"{w}_{fn}": np.full(10, np.nan) for fn in lm.functions for w in ("stroke", "lever_j1", "lever_j2")}
+    for i in range(10):
+        q = lm.solve(phi_bm[i], phi_4[i], check_limits=False)
+        lev = lm.function_levers(q)
+        for k, fn in enumerate(lm.functions):
+            kin[f"stroke_{fn}"][i] = lm.strokes(0, 0, q=q)[fn]
+            kin[f"lever_j1_{fn}"][i], kin[f"lever_j2_{fn}"][i] = lev[:, k]
+    kin["lever_j2_bucket"][7] = np.nan
+    r = sm.torques_batch(phi_bm, phi_4, p, v)
+    rk = sm.torques_batch(phi_bm, phi_4, p, v, kinematics=kin)
+    assert r.flags[2] == int(SampleFlag.END_STROKE) == rk.flags[2]
+    assert rk.flags[7] == int(SampleFlag.POSITION_UNKNOWN) and r.flags[7] == 0 and np.isnan(rk.tq1_meas[7])
+    keep = np.arange(10) != 7
+    assert np.array_equal(r.flags[keep], rk.flags[keep])
+    np.testing.assert_allclose(rk.tq1_meas[keep], r.tq1_meas[keep], rtol=1e-10, atol=1e-6)
+    np.testing.assert_allclose(rk.tq2_meas[keep], r.tq2_meas[keep], rtol=1e-10, atol=1e-6)
+    with pytest.raises(ValueError, match="lever_j1_boom"):
+        sm.torques_batch(phi_bm, phi_4, p, v, kinematics={**kin, "lever_j1_boom": np.zeros(3)})
+
+
 def test_single_sample_none_values_and_constructor_errors(lm):
     sm = StaticModel(lm)
     r = sm.torques(0.0, 0.0, {"boom_a": None, "boom_b": 5 * BAR, "bucket_a": 1e6, "bucket_b": 1e6},
