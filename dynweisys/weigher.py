@@ -22,6 +22,7 @@ numbers.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections import deque
 from collections.abc import Mapping
@@ -307,7 +308,47 @@ class Weigher:
 
         Returns a :class:`WeighResult` with one row per input row.
         """
-        time, ch, pos, pressures, sv, temp = self._prepare(recording)
+        return self._weigh(*self._prepare(recording), angle_sensitivities=angle_sensitivities,
+                           sensitivity_step=sensitivity_step)
+
+    def run_delays(self, recording, pressure_delays) -> list[WeighResult]:
+        """Weigh one recording once per pressure delay (the time-lag calibration's grid, thesis 2.5).
+
+        Each result equals ``Weigher(…, pressure_delay=d).run(recording)`` with this weigher's
+        other settings; the pose, which no pressure enters, is detected once for all of them.
+
+        Parameters
+        ----------
+        recording : Recording or mapping with ``t``
+        pressure_delays : sequence of float
+            Delays of the pressures behind the IMUs [s], each finite and >= 0.
+
+        Returns
+        -------
+        list of WeighResult
+            One per delay, in their order.
+        """
+        return list(self.iter_delays(recording, pressure_delays))
+
+    def iter_delays(self, recording, pressure_delays):
+        """:meth:`run_delays` one result at a time (a long recording's results need not all be
+        held at once)."""
+        delays = [float(d) for d in np.atleast_1d(np.asarray(pressure_delays, dtype=float))]
+        bad = [d for d in delays if not (math.isfinite(d) and d >= 0.0)]
+        if bad:
+            raise ValueError(f"pressure delays must be finite and >= 0, got {bad}")
+        time, raw = self._channels(recording)
+        zeroed = self._zero_pressures(raw)
+        _, ch, pos, _, sv, temp = self._prepare(recording)
+        for d in delays:
+            w = copy.copy(self)
+            w.pressure_delay = d
+            ch_d = {**ch, **{k: v for k, v in w._delay_channels(time, zeroed).items() if k.startswith("p_")}}
+            yield w._weigh(time, ch_d, pos, w._pressures(ch_d, len(time)), sv, temp)
+
+    def _weigh(self, time, ch, pos, pressures, sv, temp, *, angle_sensitivities: bool = False,
+               sensitivity_step: float = 1.0e-3) -> WeighResult:
+        """Static model, payload solver, flags and signals of a prepared recording (:meth:`_prepare`)."""
         n = len(time)
         # the detector solved the chain at these poses already: its strokes and levers
         st = self.static.torques_batch(pos["phi_bm"], pos["phi_4"], pressures, sv, temp, kinematics=pos)
@@ -359,20 +400,27 @@ class Weigher:
     def _prepare(self, recording):
         """Channels after zero/span and delay correction, the detected pose, pressures, stroke
         velocities and oil temperature of a recording (or mapping with ``t``)."""
-        if hasattr(recording, "channels"):
-            time = np.asarray(recording.time, dtype=float)
-            ch = dict(recording.channels)
-        else:
-            ch = {k: np.asarray(v) for k, v in recording.items()}
-            time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
+        time, ch = self._channels(recording)
         n = len(time)
         ch = self._delay_channels(time, self._zero_pressures(ch))
         pos = self._detector().run({**ch, "t": time})
-        pressures = {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
-                     for fn in self.functions for s in ("a", "b")}
         sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
         temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
-        return time, ch, pos, pressures, sv, temp
+        return time, ch, pos, self._pressures(ch, n), sv, temp
+
+    @staticmethod
+    def _channels(recording) -> tuple[np.ndarray, dict]:
+        """Time [s] and channels of a Recording or of a mapping with ``t`` (or ``time``)."""
+        if hasattr(recording, "channels"):
+            return np.asarray(recording.time, dtype=float), dict(recording.channels)
+        ch = {k: np.asarray(v) for k, v in recording.items()}
+        time = np.asarray(ch.pop("t", ch.pop("time", np.arange(len(next(iter(ch.values())))) * 0.01)), dtype=float)
+        return time, ch
+
+    def _pressures(self, ch: Mapping, n: int) -> dict[str, np.ndarray]:
+        """The static model's pressure inputs ``<function>_<side>`` from the channels ``p_…`` [Pa]."""
+        return {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
+                for fn in self.functions for s in ("a", "b")}
 
     def angle_sensitivities(self, recording, delta: float = 1.0e-3) -> dict[str, np.ndarray]:
         """How the payload numerator and denominator move with the angles the IMUs give.

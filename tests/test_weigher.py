@@ -118,6 +118,32 @@ def test_delays_streaming_equals_batch(plant_lift, delays):
     assert batch.meta["derivative_delay"] == delays.get("derivative_delay", 0.0)
 
 
+def test_run_delays_equals_one_weigher_per_delay(plant_lift):
+    """The time-lag calibration's grid: one pose detection for every pressure delay gives what a
+    weigher built with that delay gives (with a derivative delay and a record's pressure offset
+    on the way); bad delays raise before anything is weighed."""
+    from dynweisys.calibration import CalibrationEntry, CalibrationRecord
+
+    rec, _ = plant_lift
+    sl = slice(300, 600)
+    sub = Recording(rec.time[sl], {k: v[sl] for k, v in rec.channels.items()}, {})
+    cal = CalibrationRecord(Weigher().lm.spec.name)
+    cal.add("pressure_offsets", CalibrationEntry("test", {"p_boom_a": (1.0e5, "Pa")}))
+    w = Weigher(calibration=cal, derivative_delay=0.01, pressure_delay=0.02)
+    delays = [0.0, 0.015, 0.04]
+    many = w.run_delays(sub, delays)
+    assert [r.meta["pressure_delay"] for r in many] == delays
+    for d, r in zip(delays, many, strict=True):
+        one = Weigher(calibration=cal, derivative_delay=0.01, pressure_delay=d).run(sub)
+        np.testing.assert_array_equal(r.flags, one.flags)
+        np.testing.assert_allclose(r.mass, one.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+        np.testing.assert_allclose(r.signals["tq1_meas"], one.signals["tq1_meas"], rtol=1e-9, equal_nan=True)
+    assert not np.allclose(many[0].mass, many[2].mass, equal_nan=True)  # the delay really differs
+    assert w.pressure_delay == 0.02  # the weigher itself is left as it was
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        w.run_delays(sub, [0.01, -0.01])
+
+
 def test_derivative_delay_delays_every_channel_but_the_derived_accelerations():
     w = Weigher(pressure_delay=0.02, derivative_delay=0.01)
     t = np.arange(0, 2, 0.01)

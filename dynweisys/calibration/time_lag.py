@@ -118,17 +118,17 @@ class TimeLagCalibration(CalibrationProcedure):
         delays = np.asarray(self.delays if self.delays is not None else np.arange(0.0, 0.0601, 0.0025), dtype=float)
         spreads, counts, warnings = [], [], []
         self.derivative_delay_ = derivative_delay(recs, default=0.0)
-        for d in delays:
-            w = Weigher(lm, self.calibration, pressure_delay=float(d), derivative_delay=self.derivative_delay_)
-            errs = []
-            for rec in recs:
-                res = w.run(rec)
+        w = Weigher(lm, self.calibration, derivative_delay=self.derivative_delay_)
+        errs = [[] for _ in delays]
+        for rec in recs:
+            for k, res in enumerate(w.iter_delays(rec, delays)):  # the pose is detected once per recording
                 moving = np.zeros(len(res), dtype=bool)
                 for fn in lm.functions:
                     moving |= np.abs(np.nan_to_num(res.signals[f"stroke_velocity_{fn}"])) > self.min_speed
                 ok = res.valid & moving
-                errs.append(res.mass[ok] - self.payload)
-            e = np.concatenate(errs) if errs else np.array([])
+                errs[k].append(res.mass[ok] - self.payload)
+        for ek in errs:
+            e = np.concatenate(ek) if ek else np.array([])
             counts.append(e.size)
             spreads.append(1.4826 * np.median(np.abs(e - np.median(e))) if e.size else np.nan)
         spreads = np.array(spreads)
