@@ -458,9 +458,9 @@ class Weigher:
         n = len(pos["phi_bm"])
         pb, p4 = np.asarray(pos["phi_bm"], float), np.asarray(pos["phi_4"], float)
 
-        def solve(pb, p4, base, st=None, rates=(0.0, 0.0), v=sv):
+        def solve(pb, p4, base, st=None, rates=(0.0, 0.0), v=sv, kinematics=None):
             if st is None:
-                st = self.static.torques_batch(pb, p4, pressures, v, temp)
+                st = self.static.torques_batch(pb, p4, pressures, v, temp, kinematics=kinematics)
             est = self.solver.solve_batch(st.tq1_meas, st.tq2_meas, pb, p4, pos["dphi_bm"] + rates[0],
                                           pos["dphi_4"] + rates[1], pos["ddphi_bm"], pos["ddphi_4"], base)
             return np.asarray(est.numerator, float), np.asarray(est.denominator, float)
@@ -471,7 +471,7 @@ class Weigher:
             h = RATE_SENSITIVITY_STEP
             lev = st0.lever_j1 if j == 0 else st0.lever_j2
             v = {fn: np.asarray(sv[fn], float) + np.nan_to_num(np.asarray(lev[fn], float)) * h for fn in sv}
-            nn, dd = solve(pb, p4, base0, rates=(h, 0.0) if j == 0 else (0.0, h), v=v)
+            nn, dd = solve(pb, p4, base0, rates=(h, 0.0) if j == 0 else (0.0, h), v=v, kinematics=pos)
             return (nn - n0) / h, (dd - d0) / h
 
         n0, d0 = np.asarray(est0.numerator, float), np.asarray(est0.denominator, float)
