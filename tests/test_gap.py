@@ -900,20 +900,18 @@ def test_plant_sensor_time_lag_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: with the inertia error as the reduced model's "
-                   "first moment and inertia (December 21, morning) an extra boom mass at the top of its "
-                   "range was named as the inertia error (same group); since the extra boom mass has "
-                   "the inertia term too and the inertia error the parts behind J2 (evening), a saved "
-                   "focused run names it first again, but this test has not been run since")
 def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     """An extra boom mass alone is named first, and the fitted coefficients of the specific
-    force at J1 give its static moment m·|r| about J1 (K3's origin) to 20 % (measured: 216 kg·m
-    for 212 with the gravity lever)."""
+    force at J1 give its static moment m·|r| about J1 (K3's origin) to 20 %. It failed while the
+    inertia error was a superset of its columns (named as the inertia error) and passes since
+    the two signatures differ by the parts behind J2 (run on December 21, evening; the figure
+    is printed with ``-s``)."""
     d, _ = plant_run("extra_boom_mass")
     assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
     p = _top_of_range("extra_boom_mass")
     c = d.magnitudes[0]["coefficients"]
     fitted = float(np.hypot(c["f_J1,z"], c["f_J1,x"]))
+    print(f"extra boom mass: static moment {fitted:.1f} kg·m for {p['mass'] * np.hypot(p['x'], p['z']):.1f}")
     assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)
 
 
