@@ -982,32 +982,6 @@ def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_on
     assert _parsimonious(scores, gains, transfer) == "extra_boom_mass"  # stribeck is not near the best gain
 
 
-def test_one_standard_error_rule_only_between_nested_signatures():
-    """_nested: a lean signature whose columns lie in a rich one's span (the extra boom mass in the
-    inertia error, which adds D) is nested, a different explanation is not. _parsimonious lets the
-    leaner candidate within one standard error win only when it is nested in the best one; else
-    the best gain names the effect."""
-    from dynweisys.gap.diagnose import CandidateScore, _nested, _parsimonious
-
-    rng = np.random.default_rng(1)
-    n = 500
-    phi = np.linspace(-0.6, 0.9, n)
-    lean = np.column_stack([np.cos(phi), np.sin(phi)])
-    rich = np.column_stack([lean, rng.normal(size=n)])
-    other = np.column_stack([phi ** 2, rng.normal(size=n)])
-    assert _nested(lean, rich) and not _nested(rich, lean)
-    assert not _nested(other, rich)
-    assert _nested(lean + rng.normal(0, 0.01, lean.shape), rich)     # nearly in the span: nested
-    scores = [CandidateScore("rich", {}, 0.30, 1e-4, True, 3), CandidateScore("lean", {}, 0.29, 1e-4, True, 2),
-              CandidateScore("other", {}, 0.295, 1e-4, True, 2)]
-    gains = {"rich": np.full(12, 0.05), "lean": np.full(12, 0.05), "other": np.full(12, 0.05)}
-    cols = {"rich": rich, "lean": lean, "other": other}
-    assert _parsimonious(scores, gains) in ("lean", "other")     # without columns: fewest columns
-    assert _parsimonious(scores, gains, columns=cols) == "lean"
-    cols["lean"] = np.column_stack([np.cos(3 * phi), rng.normal(size=n)])   # not nested any more
-    assert _parsimonious(scores, gains, columns=cols) == "rich"
-
-
 def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added(tmp_path):
     """After a first effect, a candidate that fits the time blocks only by trading its
     payload-proportional columns against each other (a fit on one payload level mispredicts the

@@ -17,9 +17,9 @@ Which
     guard band of ``guard_s`` seconds around them (derivatives and filters reach across block
     edges). A greedy forward selection adds, at each step, the candidate with the largest
     held-out gain if it is significant — or, by the one-standard-error rule, a candidate with
-    fewer columns, nested in it, whose block gains are not clearly below it (so that a
-    superset signature does not win on noise). A backward pass then drops effects that the
-    others make redundant and swaps in leaner nested equivalents (:func:`_swap_pass`). Indistinguishable candidates and unexplained residual
+    fewer columns whose block gains are not clearly below it (so that a superset signature
+    does not win on noise). A backward pass then drops effects that the others make
+    redundant and swaps in leaner equivalents (:func:`_swap_pass`). Indistinguishable candidates and unexplained residual
     are reported.
 How far
     :class:`~dynweisys.gap.signatures.Correction` of the selected effects (fitted on all
@@ -555,28 +555,6 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
     return b / s
 
 
-#: A leaner candidate replaces a richer one by the one-standard-error rule only if each of its
-#: columns lies in the richer one's column space to this uncentered R² (:func:`_nested`).
-NESTED_R2 = 0.95
-
-
-def _nested(x_lean: np.ndarray, x_rich: np.ndarray, r2: float = NESTED_R2) -> bool:
-    """True if every column of ``x_lean`` is explained by the span of ``x_rich`` to ``r2``
-    (uncentered R², least squares): the lean signature is (nearly) a special case of the rich
-    one, so the rich one can only win on noise and the one-standard-error rule applies. Two
-    candidates that are not nested are different explanations: the better held-out gain names
-    the effect, and the report lists the other as indistinguishable when its columns
-    reproduce the named one's contribution."""
-    if x_lean.shape[1] == 0:
-        return True
-    if x_rich.shape[1] == 0:
-        return False
-    fit = x_rich @ np.column_stack([_lstsq(x_rich, x_lean[:, j]) for j in range(x_lean.shape[1])])
-    ss = np.sum(x_lean ** 2, axis=0)
-    res = np.sum((x_lean - fit) ** 2, axis=0)
-    return bool(np.all(res <= (1.0 - r2) * np.where(ss > 0, ss, 1.0)))
-
-
 RIDGE = 1e-6
 """Ridge of the least-squares fits on unit-energy columns (project choice: shrinks the directions
 the data hold with less than about 1e-6 of a column's energy, leaves the others alone)."""
@@ -800,8 +778,8 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
                transfer: Callable[[list], float] | None = None,
                transfer_tolerance: float = 0.05) -> list:
     """Backward elimination, then swaps: drop a selected effect, or replace it by a candidate
-    with fewer columns nested in it (:func:`_nested`), when the joint model's held-out block
-    errors are not clearly worse (one-standard-error rule).
+    with fewer columns, when the joint model's held-out block errors are not clearly worse
+    (one-standard-error rule).
 
     Greedy selection with an effect still missing can prefer a superset signature that soaks
     up part of the missing effect; with all effects in, the leaner one is as good.
@@ -856,7 +834,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
             if any(d.name == name for d in selected):
                 continue
             d_new = cv.best_design([d.X for d in others], cand)
-            if d_new.X.shape[1] >= selected[i].X.shape[1] or not _nested(d_new.X, selected[i].X):
+            if d_new.X.shape[1] >= selected[i].X.shape[1]:
                 continue
             trial = selected[:i] + [d_new] + selected[i + 1:]
             diff = block_sse(trial) - base
@@ -880,16 +858,10 @@ def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray) -> float:
 
 def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarray],
                   transfer: Callable[[str], float] | Mapping[str, float] | None = None,
-                  near_gain: float = 0.10, transfer_tolerance: float = 0.05,
-                  columns: Mapping[str, np.ndarray] | None = None) -> str:
+                  near_gain: float = 0.10, transfer_tolerance: float = 0.05) -> str:
     """One-standard-error rule: the significant candidate with the fewest columns among
     those whose block gains are not clearly below the best significant one's (mean difference < its standard
-    error over blocks); ties by gain. With ``columns`` (candidate → its design columns) only
-    candidates nested in the best one (:func:`_nested`) compete with it: the rule keeps a
-    superset signature from winning on noise, and it has nothing to say between two different
-    explanations. On session 15's seed-11 plant runs (diagnosis protocol) without the nesting
-    test the IMU bias lost to the hose forces, the IMU scale error to the pressure-sensor
-    errors and the IMU misalignment to the extra boom mass, each ranked first by its gain.
+    error over blocks); ties by gain.
 
     With ``transfer`` (candidate → :func:`_transfer_sse`, a mapping or a function evaluated only
     for the candidates near the best; two or more known payloads), the
@@ -914,8 +886,6 @@ def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarr
     pool = []
     for c in scores:
         if not c.significant:
-            continue
-        if columns is not None and c.effect != best.effect and not _nested(columns[c.effect], columns[best.effect]):
             continue
         diff = gb - gains[c.effect]
         se = float(np.std(diff, ddof=1) / np.sqrt(diff.size)) if diff.size > 1 else 0.0
@@ -1212,8 +1182,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         if not eligible or len(selected) >= max_effects:
             break
         top = _parsimonious(eligible, {k: v[2] for k, v in preds.items()}, transfer,
-                            transfer_tolerance=transfer_tolerance,
-                            columns={k: v[1].X for k, v in preds.items()})
+                            transfer_tolerance=transfer_tolerance)
         pred_sel, best, _ = preds[top]
         selected.append(best)
         cumulative.append((top, pred_sel.copy()))
