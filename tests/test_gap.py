@@ -904,7 +904,7 @@ def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     """An extra boom mass alone is named first, and the fitted coefficients of the specific
     force at J1 give its static moment m·|r| about J1 (K3's origin) to 20 %. It failed while the
     inertia error was a superset of its columns (named as the inertia error) and passes since
-    the two signatures differ by the parts behind J2 (run on December 21, evening; the figure
+    the two signatures differ by the parts behind J2 (run on December 21 around 11:00 UTC; the figure
     is printed with ``-s``)."""
     d, _ = plant_run("extra_boom_mass")
     assert d.selected and d.selected[0] == "extra_boom_mass", (d.selected, d.top[:3])
