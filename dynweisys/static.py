@@ -318,12 +318,14 @@ class StaticModel:
         tq1, tq2 = nan.copy(), nan.copy()
         lm = self.loader_model
         if kinematics is not None:
-            names = [f"{what}_{fn}" for fn in lm.functions for what in ("stroke", "lever_j1", "lever_j2")]
-            kin = {k: series(kinematics[k], f"kinematics {k!r}") for k in names}
+            def given(k):
+                return series(kinematics[k], f"kinematics {k!r}")
+            kin_strokes = {fn: given(f"stroke_{fn}") for fn in lm.functions}
+            kin_levers = np.array([[given(f"lever_j{j}_{fn}") for fn in lm.functions] for j in (1, 2)])  # (2, nf, n)
         for i in np.flatnonzero(pose_ok):
             if kinematics is not None:
-                strokes = {fn: kin[f"stroke_{fn}"][i] for fn in lm.functions}
-                levers = np.array([[kin[f"lever_j{j}_{fn}"][i] for fn in lm.functions] for j in (1, 2)])
+                strokes = {fn: kin_strokes[fn][i] for fn in lm.functions}
+                levers = kin_levers[:, :, i]
                 if not np.all(np.isfinite(levers)):
                     flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
                     continue

@@ -339,11 +339,12 @@ class Weigher:
             raise ValueError(f"pressure delays must be finite and >= 0, got {bad}")
         time, raw = self._channels(recording)
         zeroed = self._zero_pressures(raw)
-        _, ch, pos, _, sv, temp = self._prepare(recording)
+        _, ch, pos, _, sv, temp = self._prepare_zeroed(time, zeroed)
+        pressures = {k: v for k, v in zeroed.items() if k.startswith("p_")}   # only these differ per delay
         for d in delays:
             w = copy.copy(self)
             w.pressure_delay = d
-            ch_d = {**ch, **{k: v for k, v in w._delay_channels(time, zeroed).items() if k.startswith("p_")}}
+            ch_d = {**ch, **w._delay_channels(time, pressures)}
             yield w._weigh(time, ch_d, pos, w._pressures(ch_d, len(time)), sv, temp)
 
     def _weigh(self, time, ch, pos, pressures, sv, temp, *, angle_sensitivities: bool = False,
@@ -401,8 +402,12 @@ class Weigher:
         """Channels after zero/span and delay correction, the detected pose, pressures, stroke
         velocities and oil temperature of a recording (or mapping with ``t``)."""
         time, ch = self._channels(recording)
+        return self._prepare_zeroed(time, self._zero_pressures(ch))
+
+    def _prepare_zeroed(self, time: np.ndarray, zeroed: dict):
+        """:meth:`_prepare` from the time and the zero-corrected channels."""
         n = len(time)
-        ch = self._delay_channels(time, self._zero_pressures(ch))
+        ch = self._delay_channels(time, zeroed)
         pos = self._detector().run({**ch, "t": time})
         sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
         temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
@@ -419,8 +424,7 @@ class Weigher:
 
     def _pressures(self, ch: Mapping, n: int) -> dict[str, np.ndarray]:
         """The static model's pressure inputs ``<function>_<side>`` from the channels ``p_…`` [Pa]."""
-        return {f"{fn}_{s}": np.asarray(ch.get(f"p_{fn}_{s}", np.full(n, np.nan)), dtype=float)
-                for fn in self.functions for s in ("a", "b")}
+        return {k: np.asarray(ch.get(f"p_{k}", np.full(n, np.nan)), dtype=float) for k in self.static.pressure_keys()}
 
     def angle_sensitivities(self, recording, delta: float = 1.0e-3) -> dict[str, np.ndarray]:
         """How the payload numerator and denominator move with the angles the IMUs give.
