@@ -983,11 +983,11 @@ def test_payload_transfer_tells_a_constant_effect_from_a_payload_proportional_on
 
 
 def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added(tmp_path):
-    """After a first effect, a candidate that fits the time blocks only by trading its
-    payload-proportional columns against each other (a fit on one payload level mispredicts the
-    other) is not selected, although it is significant: an effect is a physical constant, the
-    same with and without a test weight (:attr:`CandidateScore.transfers`; the default
-    ``transfer_gate``). Without the gate it is added second, flagged."""
+    """After a first effect, a candidate that fits the time blocks only with a coefficient that
+    changes with the payload (a fit on one payload level mispredicts the other) is not
+    selected, although it is significant: an effect is a physical constant, the same with and
+    without a test weight (:attr:`CandidateScore.transfers`; the default ``transfer_gate``).
+    Without the gate it is added second, flagged."""
     from dynweisys.gap.signatures import Signature
 
     tb = synthetic_table(seed=4, n_recordings=4, duration=60.0, payloads=(0.0, 1024.0))
@@ -1000,9 +1000,8 @@ def test_a_candidate_that_does_not_transfer_between_payloads_is_not_added(tmp_pa
     def mass(table):
         return np.column_stack([np.cos(pg), np.sin(pg)]), ["cos", "sin"]
 
-    def mixed(table):   # the left-over only as a difference of payload-scaled columns
-        return (np.column_stack([shape * (1.0 + m / 300.0), m / 1024.0 * shape]),
-                ["shape*(1+m/300)", "m*shape"])
+    def mixed(table):   # the left-over's shape, scaled with the payload: 2000 empty, 453 loaded
+        return shape[:, None] * (1.0 + m / 300.0)[:, None], ["shape*(1+m/300)"]
 
     cands = {"mass": Signature("mass", mass), "mixed": Signature("mixed", mixed)}
     d = diagnose(tb, 2000.0, candidates=cands)
@@ -1049,8 +1048,9 @@ def test_cross_validation_does_not_extrapolate_nearly_collinear_columns():
 def test_elimination_keeps_the_effect_that_transfers_between_payloads():
     """_swap_pass: of two selected candidates that each alone fit the time blocks about as well
     as both, the elimination drops the one whose remaining partner predicts each payload level
-    from a fit on the other; without the payload-transfer test it keeps the payload-scaled
-    surrogate, whose blocks fit a hair better."""
+    from a fit on the other; without the payload-transfer test it keeps the surrogate, whose
+    blocks fit a hair better. (The transfer errors are given here: a surrogate that fits the
+    pooled blocks this well transfers under :func:`_transfer_sse`, see the next test.)"""
     import importlib
 
     dg = importlib.import_module("dynweisys.gap.diagnose")
@@ -1070,11 +1070,37 @@ def test_elimination_keeps_the_effect_that_transfers_between_payloads():
     designs = {"mass": [a], "scaled": [b]}
 
     def transfer(ds):
-        return dg._transfer_sse(y, np.column_stack([d.X for d in ds]), m)
+        return 1.0 if [d.name for d in ds] == ["mass"] else 10.0
 
-    assert transfer([a]) < 1e-3 * transfer([b])
     assert [d.name for d in dg._swap_pass(cv, y, blocks, [a, b], designs)] == ["scaled"]
     assert [d.name for d in dg._swap_pass(cv, y, blocks, [a, b], designs, transfer)] == ["mass"]
+
+
+def test_payload_transfer_keeps_what_the_other_level_cannot_tell():
+    """_transfer_sse: a gravity-magnitude (IMU scale) error adds s·(TQ_model + m·D) to the
+    residual, fitted by the columns TQ_model and m·D. On the empty loader m·D vanishes, so a
+    plain fit there gives it a coefficient of 0 and mispredicts the loaded level; the ridge
+    toward the pooled fit keeps its pooled coefficient, and the effect transfers (error ≈ the
+    noise). A candidate whose coefficient has to change with the payload still does not."""
+    import importlib
+
+    dg = importlib.import_module("dynweisys.gap.diagnose")
+    rng = np.random.default_rng(3)
+    n = 500
+    phi = np.concatenate([np.linspace(-0.6, 0.9, n)] * 2)
+    m = np.repeat([0.0, 1024.0], n)
+    tq_model = 2.0e4 * np.cos(phi)
+    den = 30.0 * np.cos(phi + 0.3)
+    noise = 20.0
+    y = -0.01 * (tq_model + m * den) + rng.normal(0.0, noise, 2 * n)
+    X = np.column_stack([tq_model, m * den])
+    sse = dg._transfer_sse(y, X, m)
+    assert sse < 1.3 * 2 * n * noise ** 2
+    empty = m == 0   # the plain fit on the empty level alone: m·D gets 0
+    b0 = np.linalg.lstsq(X[empty], y[empty], rcond=None)[0]
+    assert np.sum((y[~empty] - X[~empty] @ b0) ** 2) > 100 * n * noise ** 2
+    wrong = (tq_model * (1.0 + m / 300.0))[:, None]   # one coefficient for both: it must change
+    assert dg._transfer_sse(y, wrong, m) > 10 * sse
 
 
 def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them(base):

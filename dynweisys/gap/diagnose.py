@@ -556,6 +556,9 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 RIDGE = 1e-6
+#: Ridge weight (relative to a column's mean square) that keeps a coefficient the other
+#: payload levels cannot tell at its pooled value in :func:`_transfer_sse`.
+TRANSFER_UNSEEN = 1e-3
 """Ridge of the least-squares fits on unit-energy columns (project choice: shrinks the directions
 the data hold with less than about 1e-6 of a column's energy, leaves the others alone)."""
 
@@ -845,13 +848,32 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     return selected
 
 
-def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray) -> float:
+def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray,
+                  unseen: float = TRANSFER_UNSEEN) -> float:
     """Squared error of predicting each payload level from a fit on the others: an effect's
-    parameters are physical constants, the same with and without a test weight."""
+    parameters are physical constants, the same with and without a test weight.
+
+    What the other levels cannot tell is not held against a candidate: a column that (nearly)
+    vanishes there, such as the payload's own term m·D on the empty loader, keeps the
+    coefficient of the fit on all levels. The fit on the others is a ridge toward that pooled
+    fit, each coefficient weighted by ``unseen`` × its column's mean square over all levels, so
+    it moves freely where the other levels carry the column and stays at the pooled value where
+    they do not. Without it a fit on the empty loader gave such a column a coefficient of 0 and
+    mispredicted the loaded recordings whatever the effect: on the plant's diagnosis protocol
+    the IMU scale error's own signature (10 columns, two of them ∝ m) transferred 7× worse
+    than a pressure-sensor gain's and was never named for itself.
+    """
+    b_all = _lstsq(X, y)
+    w = unseen * np.mean(X ** 2, axis=0)
     sse = 0.0
     for g in np.unique(groups):
         test = groups == g
-        b = _lstsq(X[~test], y[~test])
+        Xt, yt = X[~test], y[~test]
+        s = np.sqrt(np.mean(X ** 2, axis=0))
+        s[s == 0] = 1.0
+        G = (Xt.T @ Xt + np.diag(w * Xt.shape[0])) / np.outer(s, s)
+        rhs = (Xt.T @ yt + w * Xt.shape[0] * b_all) / s
+        b = np.linalg.lstsq(G, rhs, rcond=1e-12)[0] / s
         sse += float(np.sum((y[test] - X[test] @ b) ** 2))
     return sse
 
