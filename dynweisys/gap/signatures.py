@@ -53,8 +53,7 @@ swinging_payload          the hinge force a hanging load adds, ΔF = m·l·(θ̇
                           to φ̈_BM
 standstill_settling       per fn: exp(−t_since_stop/τ)·sign(last move)·L at standstill, τ in a grid
 bearing_friction          tanh(φ̇_BM/ω_eps)·|TQ1_meas|, tanh(φ̇_4/ω_eps)·|TQ2_meas|
-pressure_sensor_errors    per fn: L, th(v)·L (offset, in the force and in the friction compensation's
-                          seal loads); TQ_model diff + m·D (gain of the measured torque)
+pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the measured torque)
 oil_temperature           per fn: v·L, th(v)·L (viscosity shifts viscous and Coulomb levels)
 ========================  ===================================================================
 
@@ -430,20 +429,14 @@ def _hose_forces(table):
             ["1", "phi_bm", "phi_4", "phi_bm^2", "phi_bm*phi_4", "phi_4^2"])
 
 
-def _pressure_sensor_errors(table, v_eps=V_EPS):
+def _pressure_sensor_errors(table):
     # The gain term uses the *expected* measured torque TQ_model + m·D, not the pressures:
     # the measured pressures contain the residual itself, and a signature that contains the
     # residual "explains" it in combination with the model-torque columns.
-    # A zero offset enters twice: in the cylinder force (L) and in the seal loads the friction
-    # compensation reads from the same pressures (eq. 4.7, 4.8, 4.10/4.11), which shifts the
-    # compensated friction by a constant times th(v). On the plant's diagnosis protocol (seed
-    # 11) the th(v)·L columns raised the share of a withheld sensor error these columns explain
-    # from 0.70 to 0.82 (twin difference, in-sample).
     cols, names = [], []
     for fn in table.functions:
-        L = _lever(table, fn)
-        cols += [L, np.tanh(table.stroke_velocity[fn] / v_eps) * L]
-        names += [f"{fn}:L", f"{fn}:th*L"]
+        cols.append(_lever(table, fn))
+        names.append(f"{fn}:L")
     cols.append(table.tq1_model - table.tq2_model + table.load * table.denominator)
     names.append("TQ_model+m*D")
     return _stack(cols, names, len(table))
