@@ -1076,12 +1076,13 @@ def test_elimination_keeps_the_effect_that_transfers_between_payloads():
     assert [d.name for d in dg._swap_pass(cv, y, blocks, [a, b], designs, transfer)] == ["mass"]
 
 
-def test_payload_transfer_keeps_what_the_other_level_cannot_tell():
+def test_payload_transfer_predicts_the_lighter_payload_from_the_heavier():
     """_transfer_sse: a gravity-magnitude (IMU scale) error adds s·(TQ_model + m·D) to the
-    residual, fitted by the columns TQ_model and m·D. On the empty loader m·D vanishes, so a
-    plain fit there gives it a coefficient of 0 and mispredicts the loaded level; the ridge
-    toward the pooled fit keeps its pooled coefficient, and the effect transfers (error ≈ the
-    noise). A candidate whose coefficient has to change with the payload still does not."""
+    residual, fitted by the columns TQ_model and m·D. Fitted on the loaded level, it predicts
+    the empty one (error ≈ the noise). The other way round, the fit on the empty loader gives
+    m·D (which vanishes there) a coefficient of 0 and mispredicts the loaded level: the
+    two-way test held that against every payload-scaled signature. A candidate whose
+    coefficient has to change with the payload still does not transfer."""
     import importlib
 
     dg = importlib.import_module("dynweisys.gap.diagnose")
@@ -1095,8 +1096,8 @@ def test_payload_transfer_keeps_what_the_other_level_cannot_tell():
     y = -0.01 * (tq_model + m * den) + rng.normal(0.0, noise, 2 * n)
     X = np.column_stack([tq_model, m * den])
     sse = dg._transfer_sse(y, X, m)
-    assert sse < 1.3 * 2 * n * noise ** 2
-    empty = m == 0   # the plain fit on the empty level alone: m·D gets 0
+    assert sse < 1.3 * n * noise ** 2          # n empty samples predicted at the noise
+    empty = m == 0   # upward: the fit on the empty level alone gives m·D 0
     b0 = np.linalg.lstsq(X[empty], y[empty], rcond=None)[0]
     assert np.sum((y[~empty] - X[~empty] @ b0) ** 2) > 100 * n * noise ** 2
     wrong = (tq_model * (1.0 + m / 300.0))[:, None]   # one coefficient for both: it must change

@@ -556,8 +556,8 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 RIDGE = 1e-6
-#: Ridge weight (relative to a column's mean square) that keeps a coefficient the other
-#: payload levels cannot tell at its pooled value in :func:`_transfer_sse`.
+#: Ridge weight (relative to a column's mean square) toward the pooled fit in
+#: :func:`_transfer_sse`.
 TRANSFER_UNSEEN = 1e-3
 """Ridge of the least-squares fits on unit-energy columns (project choice: shrinks the directions
 the data hold with less than about 1e-6 of a column's energy, leaves the others alone)."""
@@ -683,7 +683,7 @@ class CandidateScore:
     n_columns : int
     transfers : bool
         With two or more known payloads, from the second step on: the current model with this
-        candidate added predicts each payload level from a fit on the others no worse than
+        candidate added predicts each lighter payload level from a fit on the heavier ones no worse than
         without it (within the tolerance of :func:`_parsimonious`; :func:`_transfer_sse`). An
         effect is a physical constant, the same with and without a test weight; a candidate
         that only fits by trading columns against the ones already chosen does not transfer.
@@ -788,7 +788,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
     up part of the missing effect; with all effects in, the leaner one is as good.
 
     With ``transfer`` (a set of designs → :func:`_transfer_sse`; two or more known payloads) a
-    drop or swap must also predict each payload level from the others within
+    drop or swap must also predict each lighter payload level from the heavier ones within
     ``transfer_tolerance`` of the set it replaces, the test the greedy step applied
     (:func:`_parsimonious`), and of several admissible drops the one leaving the set that
     transfers best is made. Without it the elimination undid that test: on a withheld extra
@@ -850,30 +850,39 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
 
 def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray,
                   unseen: float = TRANSFER_UNSEEN) -> float:
-    """Squared error of predicting each payload level from a fit on the others: an effect's
-    parameters are physical constants, the same with and without a test weight.
+    """Squared error of predicting each lighter payload level from a fit on the heavier ones:
+    an effect's parameters are physical constants, the same with and without a test weight.
 
-    What the other levels cannot tell is not held against a candidate: a column that (nearly)
-    vanishes there, such as the payload's own term m·D on the empty loader, keeps the
-    coefficient of the fit on all levels. The fit on the others is a ridge toward that pooled
-    fit, each coefficient weighted by ``unseen`` × its column's mean square over all levels, so
-    it moves freely where the other levels carry the column and stays at the pooled value where
-    they do not. Without it a fit on the empty loader gave such a column a coefficient of 0 and
-    mispredicted the loaded recordings whatever the effect: on the plant's diagnosis protocol
-    the IMU scale error's own signature (10 columns, two of them ∝ m) transferred 7× worse
-    than a pressure-sensor gain's and was never named for itself.
+    Only downward: a fit on the loaded recordings sees every column, the payload's own terms
+    (m·D, m·∂D/∂θ) at their largest, and the lighter levels then test the part that does not
+    scale with the payload. The other way round a fit on the empty loader cannot see a column
+    that vanishes there (m·D: coefficient 0) and extrapolates the payload-scaled ones from
+    where they are smallest, multiplying their noise by the payload ratio, so every
+    payload-scaled signature mispredicted the loaded recordings whatever the effect. On the
+    plant's diagnosis protocol (seed 11, 23 saved runs) the two-way test named the withheld
+    IMU scale error, IMU bias and pressure-sensor error as something else (extra boom mass,
+    hose forces); downward only, all three for themselves (first choice right in 8 of the 9
+    runs whose effect added ≥ 10 kg, against 5).
+
+    The fit on the heavier levels is a ridge toward the fit on all levels, each coefficient
+    weighted by ``unseen`` × its column's mean square over all levels: where the heavier levels
+    determine a combination of columns poorly (nearly collinear there, or vanishing) it stays
+    at the pooled value instead of extrapolating their noise onto the lighter level. Without
+    it the IMU scale error's 10 columns (gyro-rate and angle sensitivities) mispredicted the
+    empty loader, and its run was named as a pressure-sensor error again.
     """
     b_all = _lstsq(X, y)
+    s = np.sqrt(np.mean(X ** 2, axis=0))
+    s[s == 0] = 1.0
     w = unseen * np.mean(X ** 2, axis=0)
     sse = 0.0
-    for g in np.unique(groups):
-        test = groups == g
-        Xt, yt = X[~test], y[~test]
-        s = np.sqrt(np.mean(X ** 2, axis=0))
-        s[s == 0] = 1.0
-        G = (Xt.T @ Xt + np.diag(w * Xt.shape[0])) / np.outer(s, s)
-        rhs = (Xt.T @ yt + w * Xt.shape[0] * b_all) / s
-        b = np.linalg.lstsq(G, rhs, rcond=1e-12)[0] / s
+    levels = np.unique(groups)
+    for g in levels[:-1]:
+        test, train = groups == g, groups > g
+        Xt, yt = X[train], y[train]
+        k = Xt.shape[0]
+        G = (Xt.T @ Xt + np.diag(w * k)) / np.outer(s, s)
+        b = np.linalg.lstsq(G, (Xt.T @ yt + w * k * b_all) / s, rcond=1e-12)[0] / s
         sse += float(np.sum((y[test] - X[test] @ b) ** 2))
     return sse
 
@@ -888,11 +897,12 @@ def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarr
     With ``transfer`` (candidate → :func:`_transfer_sse`, a mapping or a function evaluated only
     for the candidates near the best; two or more known payloads), the
     significant candidates whose gain is within ``near_gain`` (relative) of the best are told
-    apart by it first: only those that predict each payload level from a fit on the others
+    apart by it first: only those that predict each lighter payload level from a fit on the heavier ones
     within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
     plant's diagnosis protocol an extra boom mass (payload-independent) and an IMU scale error
     (∝ the model torque, payload included) explained the table to 0.413 and 0.423; fitted on the
-    empty loader only the mass predicted the loaded one (transfer error 2.85e6 against 3.53e6).
+    empty loader only the mass predicted the loaded one (transfer error 2.85e6 against 3.53e6;
+    that was the two-way test of before December 21, see :func:`_transfer_sse`).
     """
     best = next(c for c in scores if c.significant)
     gb = gains[best.effect]
@@ -1065,8 +1075,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         number per recording from its sample-to-sample differences (white noise, not the slow
         shapes the candidates fit); no fit sees a held-out sample's value.
     payload_transfer : bool
-        Tell candidates that fit about equally well apart by whether a fit on one known payload
-        predicts the others (:func:`_parsimonious`), keep the elimination and swaps after the
+        Tell candidates that fit about equally well apart by whether a fit on the heavier known
+        payloads predicts the lighter ones (:func:`_transfer_sse`, :func:`_parsimonious`), keep the elimination and swaps after the
         greedy steps to the same test (:func:`_swap_pass`), and say for each later step's
         candidate whether adding it keeps that prediction (:attr:`CandidateScore.transfers`);
         only with two or more payload levels.

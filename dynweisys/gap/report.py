@@ -300,8 +300,8 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
     later = [(k, [c for c in sc if c.significant]) for k, sc in enumerate(d.steps) if k > 0]
     if any(sig for _, sig in later):
         L += ["Later steps of the forward selection (significant candidates on top of the ones "
-              "before; *transfers*: the model with it still predicts each known payload from a "
-              "fit on the others" + (", else it is not selected" if st.get("transfer_gate") else "")
+              "before; *transfers*: the model with it still predicts each lighter known payload "
+              "from a fit on the heavier ones" + (", else it is not selected" if st.get("transfer_gate") else "")
               + "):", ""]
         L += _md_table(["step", "effect", "held-out EV gain [%]", "p", "transfers"],
                        [[k + 1, c.effect, f"{100 * c.gain:.2f}", f"{c.p_value:.2g}",
