@@ -556,11 +556,11 @@ def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 RIDGE = 1e-6
-#: Ridge weight (relative to a column's mean square) toward the pooled fit in
-#: :func:`_transfer_sse`.
-TRANSFER_UNSEEN = 1e-3
 """Ridge of the least-squares fits on unit-energy columns (project choice: shrinks the directions
 the data hold with less than about 1e-6 of a column's energy, leaves the others alone)."""
+TRANSFER_UNSEEN = 1e-3
+"""Ridge weight (relative to a column's mean square over all payload levels) toward the pooled
+fit in :func:`_transfer_sse` (project choice, made before the benchmark replays)."""
 
 
 class _CrossValidator:
@@ -683,10 +683,11 @@ class CandidateScore:
     n_columns : int
     transfers : bool
         With two or more known payloads, from the second step on: the current model with this
-        candidate added predicts each lighter payload level from a fit on the heavier ones no worse than
-        without it (within the tolerance of :func:`_parsimonious`; :func:`_transfer_sse`). An
-        effect is a physical constant, the same with and without a test weight; a candidate
-        that only fits by trading columns against the ones already chosen does not transfer.
+        candidate added predicts each lighter payload level from a fit on the heavier ones no
+        worse than without it (within the tolerance of :func:`_parsimonious`;
+        :func:`_transfer_sse`). An effect is a physical constant, the same with and without a
+        test weight; a candidate that only fits by trading columns against the ones already
+        chosen does not transfer.
         With ``diagnose(transfer_gate=True)`` only candidates that transfer are selected. True
         when not tested.
     """
@@ -897,8 +898,8 @@ def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarr
     With ``transfer`` (candidate → :func:`_transfer_sse`, a mapping or a function evaluated only
     for the candidates near the best; two or more known payloads), the
     significant candidates whose gain is within ``near_gain`` (relative) of the best are told
-    apart by it first: only those that predict each lighter payload level from a fit on the heavier ones
-    within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
+    apart by it first: only those that predict each lighter payload level from a fit on the
+    heavier ones within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
     plant's diagnosis protocol an extra boom mass (payload-independent) and an IMU scale error
     (∝ the model torque, payload included) explained the table to 0.413 and 0.423; fitted on the
     empty loader only the mass predicted the loaded one (transfer error 2.85e6 against 3.53e6;
@@ -1076,10 +1077,10 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         shapes the candidates fit); no fit sees a held-out sample's value.
     payload_transfer : bool
         Tell candidates that fit about equally well apart by whether a fit on the heavier known
-        payloads predicts the lighter ones (:func:`_transfer_sse`, :func:`_parsimonious`), keep the elimination and swaps after the
-        greedy steps to the same test (:func:`_swap_pass`), and say for each later step's
-        candidate whether adding it keeps that prediction (:attr:`CandidateScore.transfers`);
-        only with two or more payload levels.
+        payloads predicts the lighter ones (:func:`_transfer_sse`, :func:`_parsimonious`), keep
+        the elimination and swaps after the greedy steps to the same test (:func:`_swap_pass`),
+        and say for each later step's candidate whether adding it keeps that prediction
+        (:attr:`CandidateScore.transfers`); only with two or more payload levels.
     transfer_tolerance : float
         Relative slack of those payload-transfer comparisons.
     near_miss_gain : float
