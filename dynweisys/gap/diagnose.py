@@ -872,19 +872,18 @@ def _transfer_sse(y: np.ndarray, X: np.ndarray, groups: np.ndarray,
     it the IMU scale error's 10 columns (gyro-rate and angle sensitivities) mispredicted the
     empty loader, and its run was named as a pressure-sensor error again.
     """
-    b_all = _lstsq(X, y)
     s = np.sqrt(np.mean(X ** 2, axis=0))
     s[s == 0] = 1.0
-    w = unseen * np.mean(X ** 2, axis=0)
+    Z = X / s                      # unit mean square over all levels: the ridge is unseen·I
+    b_all = _lstsq(X, y) * s       # the pooled fit, on that scale
+    ridge = unseen * np.eye(Z.shape[1])
     sse = 0.0
-    levels = np.unique(groups)
-    for g in levels[:-1]:
+    for g in np.unique(groups)[:-1]:
         test, train = groups == g, groups > g
-        Xt, yt = X[train], y[train]
-        k = Xt.shape[0]
-        G = (Xt.T @ Xt + np.diag(w * k)) / np.outer(s, s)
-        b = np.linalg.lstsq(G, (Xt.T @ yt + w * k * b_all) / s, rcond=1e-12)[0] / s
-        sse += float(np.sum((y[test] - X[test] @ b) ** 2))
+        Zt, k = Z[train], int(np.count_nonzero(train))
+        b = np.linalg.lstsq(Zt.T @ Zt + k * ridge, Zt.T @ y[train] + k * unseen * b_all,
+                            rcond=1e-12)[0]
+        sse += float(np.sum((y[test] - Z[test] @ b) ** 2))
     return sse
 
 
@@ -899,8 +898,8 @@ def _parsimonious(scores: Sequence[CandidateScore], gains: Mapping[str, np.ndarr
     for the candidates near the best; two or more known payloads), the
     significant candidates whose gain is within ``near_gain`` (relative) of the best are told
     apart by it first: only those that predict each lighter payload level from a fit on the
-    heavier ones within ``transfer_tolerance`` of the best do, and the rule above picks among them. On the
-    plant's diagnosis protocol an extra boom mass (payload-independent) and an IMU scale error
+    heavier ones within ``transfer_tolerance`` of the best do, and the rule above picks among
+    them. On the plant's diagnosis protocol an extra boom mass (payload-independent) and an IMU scale error
     (∝ the model torque, payload included) explained the table to 0.413 and 0.423; fitted on the
     empty loader only the mass predicted the loaded one (transfer error 2.85e6 against 3.53e6;
     that was the two-way test of before December 21, see :func:`_transfer_sse`).
