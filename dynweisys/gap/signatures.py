@@ -44,7 +44,7 @@ extra_boom_mass           f_J1,z, f_J1,x, ω̇_boom: the specific force at J1 in
 inertia_error             f_J1,z, f_J1,x, ω̇_boom, D: the boom's first moment and inertia (eq. 4.48)
                           and the mass of the parts behind J2 (weighed as payload, eq. 4.42);
                           without the boom motion φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
-hose_forces               1, φ_BM, φ_4, φ_BM², φ_BM·φ_4, φ_4²
+hose_forces               1, φ_BM, φ_4: joint springs at J1 and J2 (4.5.2.3)
 oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
 swinging_payload          the hinge force a hanging load adds, ΔF = m·l·(θ̇²·n − θ̈·t), in boom axes
@@ -424,9 +424,13 @@ def _inertia_error(table):
 
 
 def _hose_forces(table):
+    # Hoses bent by the motion act as joint springs (4.5.2.3: their bending forces act on TQ1 at
+    # J1 and TQ2 at J2): −k1 (φ_BM − φ_BM,0) at J1 and −k2 (φ_4 − φ_4,0) at J2, whose
+    # difference r_diff = res1 − res2 is linear in the two joint angles. A quadratic in the
+    # angles (six columns, before December 21) also fits any smooth pose function (an oil
+    # mass, an extra boom mass at rest) and lost the hose runs to the leaner oil-mass columns.
     a, b = table.phi_bm, table.phi_4
-    return (np.column_stack([np.ones(len(table)), a, b, a * a, a * b, b * b]),
-            ["1", "phi_bm", "phi_4", "phi_bm^2", "phi_bm*phi_4", "phi_4^2"])
+    return np.column_stack([np.ones(len(table)), a, b]), ["1", "phi_bm", "phi_4"]
 
 
 def _pressure_sensor_errors(table):
@@ -727,8 +731,8 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               "the boom's first moment (× the specific force at J1) and inertia (× its angular "
               "acceleration), the mass of the parts behind J2 (weighed as payload)",
               separated_by="fast boom accelerations with and without a test weight"),
-    Signature("hose_forces", _hose_forces, description="hose bending forces: smooth function "
-              "of the pose",
+    Signature("hose_forces", _hose_forces, description="hose bending forces: joint springs at J1 "
+              "and J2 (linear in the joint angles)",
               separated_by="standstill over the whole range of boom and bucket angles, empty"),
     Signature("oil_mass", _oil_mass, description="oil mass in the cylinders: stroke × gravity "
               "lever",
