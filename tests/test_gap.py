@@ -232,6 +232,34 @@ def test_two_effects_selected_and_unexplained_flag(base):
     assert d2.left_unexplained and d2.selected == []
 
 
+def test_a_residual_at_standstill_is_said_to_sit_there(base):
+    """A payload error that only the standstill samples carry (a friction level held by
+    stiction, which no candidate describes) is reported where it sits: its share of the
+    remaining mean square against the standstill samples' share, and a message; the same
+    error spread over all samples is not."""
+    from dynweisys.gap.diagnose import regimes
+
+    still = regimes(base)["state"] == "standstill"
+    assert 0.05 < still.mean() < 0.6               # the synthetic moves do stop
+    rng = np.random.default_rng(3)
+    level = np.repeat(rng.choice([-25.0, 25.0], len(base) // 200 + 1), 200)[:len(base)]
+    cands = ["inertia_error", "stribeck", "oil_temperature"]
+
+    def with_error(err):
+        tb = ResidualTable.concat([base]).with_payload_est(base.payload_est + err)
+        tb.tq1_meas = tb.tq1_meas + err * tb.denominator
+        return diagnose(tb, candidates=cands)
+
+    d = with_error(np.where(still, level, 0.0))
+    s = d.standstill
+    assert s["share_samples"] == pytest.approx(still[d.settings["usable_index"]].mean())
+    assert s["share_residual"] > 0.5 and s["concentration"] > 2.0
+    assert any("at standstill" in m for m in d.messages)
+    d2 = with_error(level * np.sqrt(still.mean()))  # the same mean square, everywhere
+    assert d2.standstill["concentration"] < 1.5
+    assert not any("at standstill" in m for m in d2.messages)
+
+
 def test_outlier_option_keeps_spikes_out_of_the_fit(base):
     # ±400 kg spikes at 1 % of the samples swamp a 6 kg offset; a MAD cut lets it through
     rng = np.random.default_rng(8)

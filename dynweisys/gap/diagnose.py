@@ -92,6 +92,7 @@ __all__ = [
     "CandidateScore",
     "Diagnosis",
     "diagnose",
+    "standstill_share",
     "error_metrics",
 ]
 
@@ -973,6 +974,9 @@ class Diagnosis:
         Plain-language findings.
     shrink : list of dict
         Held-out payload errors before/after per effect alone and cumulatively.
+    standstill : dict
+        :func:`standstill_share` of the remaining held-out residual (after the selected
+        corrections): ``share_samples``, ``share_residual``, ``concentration``.
     series : dict
         ``time``, ``recording_id``, ``e``, ``e_fit`` (the error as fitted: low-passed if
         ``lowpass_hz``), ``e_corrected`` (``e_fit`` minus the held-out prediction of the
@@ -1003,6 +1007,7 @@ class Diagnosis:
     shrink: list
     series: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
+    standstill: dict = field(default_factory=dict)
 
     @property
     def top(self) -> list[str]:
@@ -1017,6 +1022,29 @@ def _white_noise_var(e: np.ndarray, ok: np.ndarray, rid: np.ndarray) -> float:
     return float(np.mean(d[good] ** 2) / 2) if good.any() else 0.0
 
 
+def standstill_share(table: ResidualTable, rows: np.ndarray, r: np.ndarray) -> dict:
+    """How much of a residual sits where every cylinder stands (:func:`regimes`' ``state``).
+
+    Returns ``share_samples`` (of ``rows``), ``share_residual`` (of Σr² over ``rows``) and
+    their ratio ``concentration`` (1 = spread like the samples; NaN if undefined). At
+    standstill the seal friction is stiction or pre-sliding: its level depends on how the
+    cylinder came to rest and how the load changed since (thesis 4.1.2.1 and A.6), the steady
+    friction model (eq. 4.11) does not describe it and neither pressures nor IMUs observe it.
+    On the plant's diagnosis protocol with 1024 kg (no-effect runs, after the baseline
+    correction, low-passed at 2 Hz) 12 % of the samples carried 32–34 % of the residual's mean
+    square, and the difference between the estimator's and the plant's own friction explained
+    R² 0.885 of that recording's error.
+    """
+    still = regimes(table)["state"][rows] == "standstill"
+    tot = float(np.sum(r ** 2))
+    n = int(rows.size)
+    if n == 0 or tot <= 0:
+        return {"share_samples": float(still.mean()) if n else np.nan, "share_residual": np.nan,
+                "concentration": np.nan}
+    a, b = float(still.mean()), float(np.sum(r[still] ** 2)) / tot
+    return {"share_samples": a, "share_residual": b, "concentration": b / a if a > 0 else np.nan}
+
+
 def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 2000.0, *,
              candidates: Mapping[str, Signature] | Iterable[str] | None = None,
              block_s: float = 5.0, n_folds: int = 5, guard_s: float = 1.0, alpha: float = 0.01,
@@ -1026,7 +1054,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              cycle_s: float = 20.0, seed: int = 0, fit_log: list | None = None,
              payload_transfer: bool = True, transfer_tolerance: float = 0.05,
              transfer_gate: bool = True, weight_recordings: bool = True,
-             near_miss_gain: float = 0.2, min_usable_share: float = 0.5) -> Diagnosis:
+             near_miss_gain: float = 0.2, min_usable_share: float = 0.5,
+             standstill_factor: float = 2.0, standstill_share_min: float = 0.25) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -1093,6 +1122,11 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         in the messages with the reasons: the diagnosis would otherwise just not see it (on
         the plant a swinging load that dropped onto the ground at start-up once left the
         position detection on a wrong branch for a whole recording).
+    standstill_factor, standstill_share_min : float
+        The messages say that the remaining residual sits at standstill
+        (:func:`standstill_share`, :attr:`Diagnosis.standstill`) when that is at least
+        ``standstill_share_min`` of its mean square and ``standstill_factor`` times the
+        standstill samples' share.
     transfer_gate : bool
         Select only candidates that transfer (default). On the plant's diagnosis protocol an
         extra boom mass was named first either way; without the gate the IMU scale error came
@@ -1312,6 +1346,15 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             messages.append(f"{k} cannot be told apart from " + ", ".join(
                 f"{n} (R²={r:.2f})" for n, r in v) + " on these data."
                 + (" Recordings that would tell them apart: " + "; ".join(hints) + "." if hints else ""))
+    still = standstill_share(table, rows, y_kg - pred_kg)
+    if still["share_residual"] >= standstill_share_min and still["concentration"] >= standstill_factor:
+        messages.append(
+            f"{100 * still['share_residual']:.0f} % of the remaining residual's mean square sits at "
+            f"standstill ({100 * still['share_samples']:.0f} % of the samples, "
+            f"{still['concentration']:.1f}× their share). There the seal friction is stiction or "
+            "pre-sliding, which the friction model (eq. 4.11) leaves out (thesis 4.1.2.1, A.6) and "
+            "these sensors cannot observe: judge the weighing on the move, or take the standstill "
+            "samples as the floor of what any correction can reach.")
     xc = cross_correlations(table, e_all, ok_all)
     spec = residual_spectrum(table, e_all, where_mask)
     if outliers.any():
@@ -1360,7 +1403,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         indistinguishable=indist, collinear_groups=groups, cca=cca, cca_names=names,
         unexplained_fraction=unexpl, structured_unexplained_fraction=struct,
         noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
-        messages=messages, shrink=shrink,
+        messages=messages, shrink=shrink, standstill=still,
         series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
                 "e_fit": e_fit, "e_corrected": e_corr, "usable": where_mask,
                 "recording_names": table.recording_names},

@@ -209,7 +209,7 @@ def diagnosis_summary(diagnosis: Diagnosis) -> dict:
         "unexplained_fraction": d.unexplained_fraction,
         "structured_unexplained_fraction": d.structured_unexplained_fraction,
         "noise_floor_kg": d.noise_floor_kg, "left_unexplained": d.left_unexplained,
-        "torque_lag_s": d.torque_lag_s,
+        "torque_lag_s": d.torque_lag_s, "standstill": d.standstill,
         "spectrum": {k: d.spectrum.get(k) for k in ("peak_hz", "pendulum_band_power",
                                                      "pendulum_length_m", "pendulum_excess")},
         "xcorr": [{k: r[k] for k in ("input", "best_lag_s", "rho_best", "rho_0", "misaligned")}
