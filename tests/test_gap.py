@@ -323,6 +323,9 @@ def test_report_builds(tmp_path, base):
     assert [[c["effect"] for c in sc] for sc in summary["steps"]] == [[c.effect for c in sc] for sc in d.steps]
     assert d.collinear_groups and d.collinear_groups[0][0] == "extra_boom_mass"   # oil_mass ≈ it
     assert "to single out extra_boom_mass: standstill at several boom angles" in text
+    share = d.standstill["share_residual"]
+    assert 0.0 < share < 1.0 and summary["standstill"]["share_residual"] == pytest.approx(share)
+    assert f"{100 * share:.0f} % of the remaining mean square" in text
     for f in FIGURES:
         p = tmp_path / "rep" / f
         assert p.stat().st_size > 5000 and p.read_bytes()[:4] == b"\x89PNG"

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .diagnose import Diagnosis, diagnose
+from .diagnose import REGIME_THRESHOLDS, Diagnosis, diagnose
 from .residuals import ResidualTable
 from .signatures import SIGNATURES
 
@@ -268,6 +268,12 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
              + (" — **left unexplained**." if d.left_unexplained else "."))
     L.append(f"- Lag of the measured vs the modelled torque rate: "
              f"{1000 * d.torque_lag_s:+.1f} ms.")
+    ss = d.standstill or {}
+    if np.isfinite(ss.get("share_residual", np.nan)):
+        L.append(f"- At standstill (every cylinder slower than "
+                 f"{1000 * REGIME_THRESHOLDS['v_still']:g} mm/s): "
+                 f"{100 * ss['share_samples']:.0f} % of the samples, "
+                 f"{100 * ss['share_residual']:.0f} % of the remaining mean square.")
     L += ["", "## Where", ""]
     L += _md_table(["stage", "RMS"], [[k, _f(v) + (" kg" if k in ("e", "payload_error")
                                                   else " N m")] for k, v in d.stages.items()])
