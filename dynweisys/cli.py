@@ -146,6 +146,11 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .recording import load_recording
     from .weigher import Weigher
 
+    if len(args.payload) not in (1, len(args.recordings)):
+        print(f"error: --payload takes one value for all recordings or one per recording "
+              f"({len(args.recordings)}), got {len(args.payload)}", file=sys.stderr)
+        return 2
+
     def make_table(path, machine, calibration, payload):
         rec = load_recording(path)
         w = Weigher(machine, calibration)
@@ -158,7 +163,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .model import LoaderModel
 
     cap = LoaderModel(args.machine).spec.capacity
-    diagnose_main(args.recordings, args.machine, args.calibration, args.payload, args.output,
+    payload = args.payload[0] if len(args.payload) == 1 else args.payload
+    diagnose_main(args.recordings, args.machine, args.calibration, payload, args.output,
                   make_table=make_table, capacity=cap, lowpass_hz=args.lowpass)
     return 0
 
@@ -327,7 +333,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("recordings", nargs="+")
     s.add_argument("--machine", default=None)
     s.add_argument("--calibration", default=None)
-    s.add_argument("--payload", type=float, required=True, help="known payload of the recordings [kg] (0 = empty)")
+    s.add_argument("--payload", type=float, nargs="+", required=True, metavar="KG",
+                   help="known payload of the recordings [kg] (0 = empty): one value for all, or one per "
+                        "recording in their order (e.g. an empty and a loaded recording: --payload 0 1024; "
+                        "two or more payloads let the diagnosis test that a fitted effect is the same with "
+                        "and without the test weight)")
     s.add_argument("-o", "--output", default="diagnosis", type=Path)
     s.add_argument("--lowpass", type=float, default=None, metavar="HZ",
                    help="low-pass the payload error and the signatures before fitting (slow effects judged as a "

@@ -981,6 +981,23 @@ def test_cli_passes_the_plant_benchmark_options(monkeypatch):
     assert seen["effects"] and seen["n_null"] == 1
 
 
+def test_cli_diagnose_takes_a_payload_per_recording(monkeypatch, capsys):
+    """``dynweisys diagnose A B --payload 0 1024``: one known payload per recording, in their
+    order (the payload-transfer test needs two levels); one value is for all; any other count
+    is refused before anything is weighed."""
+    import dynweisys.gap.report as report
+    from dynweisys.cli import main
+
+    seen = []
+    monkeypatch.setattr(report, "diagnose_main", lambda recs, m, c, payload, out, **kw: seen.append((recs, payload)))
+    assert main(["diagnose", "empty.csv", "loaded.csv", "--payload", "0", "1024", "-o", "x"]) == 0
+    assert seen[-1] == (["empty.csv", "loaded.csv"], [0.0, 1024.0])
+    assert main(["diagnose", "a.csv", "b.csv", "--payload", "500"]) == 0
+    assert seen[-1] == (["a.csv", "b.csv"], 500.0)
+    assert main(["diagnose", "a.csv", "b.csv", "c.csv", "--payload", "0", "1024"]) == 2
+    assert "one per recording (3), got 2" in capsys.readouterr().err and len(seen) == 2
+
+
 def test_plant_benchmark_protocol_is_checked():
     """An unknown recording protocol is refused before anything is simulated."""
     from dynweisys.gap.harness import plant_benchmark_main
