@@ -1030,10 +1030,10 @@ def standstill_share(table: ResidualTable, rows: np.ndarray, r: np.ndarray) -> d
     standstill the seal friction is stiction or pre-sliding: its level depends on how the
     cylinder came to rest and how the load changed since (thesis 4.1.2.1 and A.6), the steady
     friction model (eq. 4.11) does not describe it and neither pressures nor IMUs observe it.
-    On the plant's diagnosis protocol with 1024 kg (no-effect runs, after the baseline
-    correction, low-passed at 2 Hz) 12 % of the samples carried 32–34 % of the residual's mean
-    square, and the difference between the estimator's and the plant's own friction explained
-    R² 0.885 of that recording's error.
+    On the plant's diagnosis protocol (the two seed-11 no-effect runs, empty and 1024 kg, after
+    the baseline correction, low-passed at 2 Hz) 11 % of the samples carried 27 % and 31 % of
+    the residual's mean square, and on the loaded recording the difference between the
+    estimator's and the plant's own friction explained R² 0.885 of the error.
     """
     still = regimes(table)["state"][rows] == "standstill"
     tot = float(np.sum(r ** 2))
