@@ -428,7 +428,9 @@ def _hose_forces(table):
     # J1 and TQ2 at J2): −k1 (φ_BM − φ_BM,0) at J1 and −k2 (φ_4 − φ_4,0) at J2, whose
     # difference r_diff = res1 − res2 is linear in the two joint angles. A quadratic in the
     # angles (six columns, before December 21) also fits any smooth pose function (an oil
-    # mass, an extra boom mass at rest) and lost the hose runs to the leaner oil-mass columns.
+    # mass, an extra boom mass at rest). Either way the seed-11 plant run names a withheld hose
+    # force as the oil mass (R² 0.99 of its twin difference there; the oil-mass fit on the
+    # loaded recording predicts the empty one better, by 2.2 standard errors over the blocks).
     a, b = table.phi_bm, table.phi_4
     return np.column_stack([np.ones(len(table)), a, b]), ["1", "phi_bm", "phi_4"]
 
