@@ -335,7 +335,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--calibration", default=None)
     s.add_argument("--payload", type=float, nargs="+", required=True, metavar="KG",
                    help="known payload of the recordings [kg] (0 = empty): one value for all, or one per "
-                        "recording in their order (e.g. an empty and a loaded recording: --payload 0 1024; "
+                        "recording in their order, given after the recordings (e.g. an empty and a loaded "
+                        "recording: dynweisys diagnose empty.csv loaded.csv --payload 0 1024; "
                         "two or more payloads let the diagnosis test that a fitted effect is the same with "
                         "and without the test weight)")
     s.add_argument("-o", "--output", default="diagnosis", type=Path)
