@@ -259,15 +259,22 @@ REGIME_THRESHOLDS = {"v_still": 0.003, "v_fast": 0.05, "acc_low": 0.2, "acc_high
                      "tilt_small": np.radians(2.0), "tilt_large": np.radians(5.0)}
 
 
+def _moving(table: ResidualTable) -> np.ndarray:
+    """True where some cylinder moves at least ``REGIME_THRESHOLDS['v_still']`` (the regimes'
+    ``state``: motion, else standstill)."""
+    moving = np.zeros(len(table), bool)
+    for fn in table.functions:
+        moving |= np.abs(table.stroke_velocity[fn]) >= REGIME_THRESHOLDS["v_still"]
+    return moving
+
+
 def regimes(table: ResidualTable) -> dict[str, np.ndarray]:
     """Operating-regime labels per sample (factor → array of str labels)."""
     th = REGIME_THRESHOLDS
     out: dict[str, np.ndarray] = {}
-    moving = np.zeros(len(table), bool)
     for fn in table.functions:
         v = table.stroke_velocity[fn]
         mv = np.abs(v) >= th["v_still"]
-        moving |= mv
         out[f"{fn} direction"] = np.where(~mv, "still", np.where(v > 0, "extend", "retract"))
         out[f"{fn} speed"] = np.where(~mv, "still", np.where(np.abs(v) < th["v_fast"], "slow",
                                                              "fast"))
@@ -284,7 +291,7 @@ def regimes(table: ResidualTable) -> dict[str, np.ndarray]:
     ti = np.abs(table.tilt)
     out["tilt"] = np.where(ti < th["tilt_small"], "<2 deg",
                            np.where(ti < th["tilt_large"], "2-5 deg", ">5 deg"))
-    out["state"] = np.where(moving, "motion", "standstill")
+    out["state"] = np.where(_moving(table), "motion", "standstill")
     return out
 
 
@@ -1023,7 +1030,8 @@ def _white_noise_var(e: np.ndarray, ok: np.ndarray, rid: np.ndarray) -> float:
 
 
 def standstill_share(table: ResidualTable, rows: np.ndarray, r: np.ndarray) -> dict:
-    """How much of a residual sits where every cylinder stands (:func:`regimes`' ``state``).
+    """How much of a residual sits where every cylinder stands (:func:`regimes`' ``state``
+    standstill).
 
     Returns ``share_samples`` (of ``rows``), ``share_residual`` (of Σr² over ``rows``) and
     their ratio ``concentration`` (1 = spread like the samples; NaN if undefined). At
@@ -1035,7 +1043,7 @@ def standstill_share(table: ResidualTable, rows: np.ndarray, r: np.ndarray) -> d
     the residual's mean square, and on the loaded recording the difference between the
     estimator's and the plant's own friction explained R² 0.885 of the error.
     """
-    still = regimes(table)["state"][rows] == "standstill"
+    still = ~_moving(table)[rows]
     tot = float(np.sum(r ** 2))
     n = int(rows.size)
     if n == 0 or tot <= 0:
