@@ -505,6 +505,19 @@ class _Design:
     params: dict
     X: np.ndarray          # (n_usable, k) payload domain [kg per coefficient unit]
     names: list
+    bound: np.ndarray | None = None   # (k,) |coefficient| bound (Signature.coef_bound), or none
+
+
+def _stack(items: Sequence) -> tuple[np.ndarray, np.ndarray | None]:
+    """The joint design of arrays (unbounded coefficients) and :class:`_Design` (their
+    ``bound``): the columns side by side and the per-column bounds (None when there is none)."""
+    Xs = [it.X if isinstance(it, _Design) else it for it in items]
+    Z = np.hstack(Xs) if len(Xs) > 1 else Xs[0]
+    bs = [it.bound if isinstance(it, _Design) else None for it in items]
+    if all(b is None for b in bs):
+        return Z, None
+    return Z, np.concatenate([np.full(X.shape[1], np.inf) if b is None else b
+                              for X, b in zip(Xs, bs, strict=True)])
 
 
 def _lowpass_masked(table: ResidualTable, A: np.ndarray, mask: np.ndarray, cutoff_hz: float
@@ -544,11 +557,24 @@ def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Si
             keep = np.sqrt(np.mean(X ** 2, axis=0)) > 0 if X.size else np.zeros(0, bool)
             if not keep.any():
                 continue
+            bound = sig.bounds([n for n, k in zip(names, keep, strict=True) if k])
+            bound = bound if np.isfinite(bound).any() else None
             lst.append(_Design(name, dict(params), X[:, keep], [n for n, k in zip(
-                names, keep, strict=True) if k]))
+                names, keep, strict=True) if k], bound))
         if lst:
             out[name] = lst
     return out
+
+
+def _bounded_quadratic(G: np.ndarray, g: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """argmin bᵀGb − 2gᵀb subject to |b_j| ≤ bound_j (G positive definite; bound may hold inf):
+    the bounded-variable least squares on the Cholesky factor, G = LLᵀ, ‖Lᵀb − L⁻¹g‖²."""
+    from scipy.linalg import cholesky, solve_triangular
+    from scipy.optimize import lsq_linear
+
+    U = cholesky(G, lower=False)                 # G = UᵀU
+    rhs = solve_triangular(U, g, trans="T")      # U⁻ᵀ g
+    return lsq_linear(U, rhs, bounds=(-bound, bound), method="bvls").x
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -607,7 +633,7 @@ class _CrossValidator:
         return G, g
 
     @staticmethod
-    def _solve(G, g):
+    def _solve(G, g, bound=None):
         """Least squares from a Gram matrix, the columns scaled to unit energy and a ridge of
         :data:`RIDGE` on that scale: two columns that are nearly one in a fold's training
         samples get opposite coefficients of thousands that cancel there and not on the
@@ -619,18 +645,21 @@ class _CrossValidator:
         Gs = G / np.outer(d, d)
         Gs[np.diag_indices_from(Gs)] += RIDGE
         b, *_ = np.linalg.lstsq(Gs, g / d, rcond=1e-12)
+        if bound is not None and np.any(np.abs(b) > bound * d):
+            b = _bounded_quadratic(Gs, g / d, bound * d)
         return b / d
 
     def predict(self, Xs: Sequence[np.ndarray]):
-        """Out-of-fold predictions and the summed training SSE of the joint design."""
-        Z = np.hstack(Xs) if len(Xs) > 1 else Xs[0]
+        """Out-of-fold predictions and the summed training SSE of the joint design (arrays, or
+        :class:`_Design` whose coefficients are bounded)."""
+        Z, bound = _stack(Xs)
         G, g = self._stats(Z)
         pred = np.zeros(self.y.size)
         sse = 0.0
         for k in range(self.K):
             w = self.atom_in_train[:, k]
             Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
-            b = self._solve(Gk, gk)
+            b = self._solve(Gk, gk, bound)
             if self.fit_log is not None:
                 self.fit_log.append(self._used(w))
             pred[self.test[k]] = Z[self.test[k]] @ b
@@ -639,26 +668,26 @@ class _CrossValidator:
 
     def fit_all(self, Xs: Sequence[np.ndarray]):
         """Coefficients and SSE of the joint design on all usable samples."""
-        Z = np.hstack(Xs) if len(Xs) > 1 else Xs[0]
+        Z, bound = _stack(Xs)
         G, g = self._stats(Z)
         Ga, ga = G.sum(axis=0), g.sum(axis=0)
-        b = self._solve(Ga, ga)
+        b = self._solve(Ga, ga, bound)
         return b, float(self.yy.sum() - 2 * b @ ga + b @ Ga @ b)
 
     def cv_candidate(self, fixed: Sequence[np.ndarray], cand: Sequence[_Design]):
         """Out-of-fold predictions of fixed + candidate, the grid value chosen per fold on the
         training data (training SSE)."""
         if len(cand) == 1:
-            return self.predict(list(fixed) + [cand[0].X])[0]
+            return self.predict(list(fixed) + [cand[0]])[0]
         best_pred = np.zeros(self.y.size)
         best_sse = np.full(self.K, np.inf)
         for d in cand:
-            Z = np.hstack(list(fixed) + [d.X])
+            Z, bound = _stack(list(fixed) + [d])
             G, g = self._stats(Z)
             for k in range(self.K):
                 w = self.atom_in_train[:, k]
                 Gk, gk = G[w].sum(axis=0), g[w].sum(axis=0)
-                b = self._solve(Gk, gk)
+                b = self._solve(Gk, gk, bound)
                 if self.fit_log is not None:
                     self.fit_log.append(self._used(w))
                 sse = float(self.yy[w].sum() - 2 * b @ gk + b @ Gk @ b)
@@ -671,7 +700,7 @@ class _CrossValidator:
         """The grid value with the smallest SSE on all usable samples."""
         if len(cand) == 1:
             return cand[0]
-        return min(cand, key=lambda d: self.fit_all(list(fixed) + [d.X])[1])
+        return min(cand, key=lambda d: self.fit_all(list(fixed) + [d])[1])
 
 
 @dataclass
@@ -815,7 +844,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
         return t_trial <= (1.0 + transfer_tolerance) * t_base
 
     def block_sse(ds):
-        p = cv.predict([d.X for d in ds])[0] if ds else np.zeros(y.size)
+        p = cv.predict(list(ds))[0] if ds else np.zeros(y.size)
         ub, inv = np.unique(blocks, return_inverse=True)
         return np.bincount(inv, weights=(y - p) ** 2, minlength=ub.size)
 
@@ -845,7 +874,7 @@ def _swap_pass(cv: _CrossValidator, y, blocks, selected: list, designs,
         for name, cand in designs.items():
             if any(d.name == name for d in selected):
                 continue
-            d_new = cv.best_design([d.X for d in others], cand)
+            d_new = cv.best_design(others, cand)
             if d_new.X.shape[1] >= selected[i].X.shape[1]:
                 continue
             trial = selected[:i] + [d_new] + selected[i + 1:]
@@ -1221,7 +1250,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         def set_transfer(ds):
             return _transfer_sse(y, np.column_stack([d.X for d in ds]), levels)
     for step in range(max(1, max_effects)):
-        fixed = [d.X for d in selected]
+        fixed = list(selected)
         scores, preds = [], {}
         for name, cand in designs.items():
             if any(d.name == name for d in selected):
@@ -1265,13 +1294,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         selected = _swap_pass(cv, y, blocks, selected, designs, set_transfer, transfer_tolerance)
         cumulative = []
         for i in range(len(selected)):
-            p, _ = cv.predict([d.X for d in selected[:i + 1]])
+            p, _ = cv.predict(selected[:i + 1])
             cumulative.append((selected[i].name, p))
         pred_sel = cumulative[-1][1]
 
     # -- final joint fit -------------------------------------------------------------------
-    Xs = [d.X for d in selected]
-    beta = cv.fit_all(Xs)[0] if Xs else np.zeros(0)
+    beta = cv.fit_all(selected)[0] if selected else np.zeros(0)
     terms, magnitudes, k0 = [], [], 0
     full_cols = {}
     for d in selected:

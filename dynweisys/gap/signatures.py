@@ -30,7 +30,7 @@ line_pressure_drop        per fn: v·L, v|v|·L (flow A·v through a throttle, A
 imu_bias                  per angle θ: cos θ_s·(∂N/∂θ − m·∂D/∂θ), sin θ_s·(…) with θ_s the pitch of
                           the IMU behind it (an accelerometer offset turns its inclination by
                           ≈ b/g, depending on the pitch); without sensitivities 1, m
-imu_scale                 TQ1_model − TQ2_model, m·D (gravity magnitude error); with
+imu_scale                 TQ1_model − TQ2_model + m·D (gravity magnitude error); with
                           sensitivities also, per moving IMU (S3, S4), sin 2θ_s·(∂N/∂θ −
                           m·∂D/∂θ) per angle it enters (x/z scales), and per IMU its gyro rate
                           × (∂N/∂q̇ − m·∂D/∂q̇) per joint rate it enters (gyro scale)
@@ -108,6 +108,12 @@ V_EPS = 0.005
 V_STILL = 0.003
 #: Angular-rate scale of the tanh sign approximation at the joints [rad/s].
 W_EPS = 0.01
+#: Largest change of a seal friction coefficient (of F_sealPiston, F_sealRod; eq. 4.10 has 0.12
+#: and 0.07) the diagnosis fits: polymer seals on steel do not reach 0.5.
+SEAL_MU_BOUND = 0.5
+#: Largest IMU scale error the diagnosis fits (accelerometer and gyro, fraction): a datasheet
+#: bound, above the ≈4 % deviation from gravity the thesis saw at standstill (3.6).
+IMU_SCALE_BOUND = 0.1
 
 
 @dataclass(frozen=True)
@@ -131,6 +137,12 @@ class Signature:
     batch : callable, optional
         ``batch(table, grid) -> [(X, names), …]``: the columns for every grid entry at once,
         the same as ``columns`` entry by entry (a faster path, :func:`grid_columns`).
+    coef_bound : mapping of str to float
+        Physical bounds on the magnitude of coefficients, by column-name pattern (``fnmatch``;
+        the first match counts; in the columns' own units, e.g. a sensor's scale error as a
+        fraction): the diagnosis fits within them (bounded least squares), so that columns
+        which together mimic another effect at an impossible size cannot take it up. Columns
+        that match no pattern are unbounded.
     """
 
     name: str
@@ -139,6 +151,13 @@ class Signature:
     description: str = ""
     separated_by: str = ""
     batch: Callable[..., list] | None = None
+    coef_bound: Mapping[str, float] = field(default_factory=dict)
+
+    def bounds(self, names: Sequence[str]) -> np.ndarray:
+        """The |coefficient| bound of each named column (inf: unbounded)."""
+        from fnmatch import fnmatchcase
+        return np.array([next((b for pat, b in self.coef_bound.items() if fnmatchcase(n, pat)),
+                              np.inf) for n in names], float)
 
 
 def _lever(table: ResidualTable, fn: str) -> np.ndarray:
@@ -319,9 +338,15 @@ def _imu_scale(table):
     # 2 Hz), without the gyro terms 0.71 and 0.74, the former columns (TQ_model, m·D, sin 2θ per
     # angle with θ from the angles) 0.45 and 0.76. The chassis IMU's pitch, cos 2θ and the boom
     # IMU's magnitude × 2θ took it to 0.96 on both but fitted other effects as well (a swinging
-    # load's error 0.78 instead of 0.18): left out. Without sensitivities: TQ_model and m·D.
+    # load's error 0.78 instead of 0.18): left out. Without sensitivities: TQ_model + m·D.
+    # One column, not TQ_model and m·D apart: the boom IMU's specific force scales the gravity
+    # of the machine and of the payload alike (r_diff moves by −s·(TQ_model + m·D)). Apart, the
+    # model-torque column alone is nearly an extra boom mass and took a withheld one (seed 13,
+    # extra boom mass + IMU delay named as IMU scale + delay). Every coefficient is bounded by
+    # IMU_SCALE_BOUND: unbounded, the four gyro columns fitted a seal-friction change as joint
+    # rates 0.7–4 times too large (a viscous term), and took an IMU bias on seed 12.
     tqm = table.tq1_model - table.tq2_model
-    out, names = [tqm, table.load * table.denominator], ["TQ_model", "m*D"]
+    out, names = [tqm + table.load * table.denominator], ["TQ_model+m*D"]
     cols = _angle_columns(table)
     if cols is None:
         return np.column_stack(out), names
@@ -699,7 +724,8 @@ def _bearing_friction(table, w_eps=W_EPS):
 SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("seal_friction", _seal_friction, description="seal friction coefficients off "
               "(eq. 4.10): tanh(v)·seal loads per function",
-              separated_by="lifting and lowering at two or more speeds with two test weights (its level follows the seal load, not the speed)"),
+              separated_by="lifting and lowering at two or more speeds with two test weights (its level follows the seal load, not the speed)",
+              coef_bound={"*F_p*": SEAL_MU_BOUND, "*F_r*": SEAL_MU_BOUND}),
     Signature("stribeck", _stribeck, tuple({"v_s": v} for v in (0.005, 0.01, 0.02, 0.05)),
               "Stribeck rise at low stroke velocity: tanh(v)·exp(−(v/v_s)²)",
               separated_by="very slow lifting and lowering (below about 0.02 m/s) against normal speed"),
@@ -718,7 +744,8 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("imu_scale", _imu_scale, description="IMU scale errors: model gravity torque and "
               "payload torque scale, sin 2θ × angle sensitivities per IMU, gyro rate × rate "
               "sensitivities",
-              separated_by="the IMU output calibration on a dividing head (thesis 3.6)"),
+              separated_by="the IMU output calibration on a dividing head (thesis 3.6)",
+              coef_bound={"*": IMU_SCALE_BOUND}),
     Signature("imu_misalignment", _imu_misalignment, description="IMU mounting angle: the angle "
               "sensitivities (without them rotated gravity, quadrature torques)",
               separated_by="standstill at several poses against a reference inclinometer (the mounting calibration)"),
