@@ -695,16 +695,19 @@ def test_swinging_payload_signature_explains_the_plants_hanging_load():
 
 def _twin_fit(a, b, cutoff_hz=2.0):
     """What a plant effect added (table ``a``) against its twin without it (``b``): its RMS in
-    kg and ``fit(X) -> (R², coefficients)`` of columns X to the added r_diff, both low-passed."""
-    from dynweisys.gap.diagnose import _lowpass_masked
+    kg and ``fit(X, bound=None) -> (R², coefficients)`` of columns X to the added r_diff, both
+    low-passed (``bound``: |coefficient| bounds, the diagnosis's bounded least squares)."""
+    from dynweisys.gap.diagnose import _bounded_quadratic, _lowpass_masked
 
     ok = a.valid & b.valid & (np.abs(a.denominator) > 1.0) & (np.abs(b.denominator) > 1.0)
     y = np.nan_to_num(stage_residuals(a)["r_diff"] - stage_residuals(b)["r_diff"])
     yf = _lowpass_masked(a, y, ok, cutoff_hz)
 
-    def fit(X):
+    def fit(X, bound=None):
         Xf = _lowpass_masked(a, X, ok, cutoff_hz)
         coef, *_ = np.linalg.lstsq(Xf[ok], yf[ok], rcond=None)
+        if bound is not None:
+            coef = _bounded_quadratic(Xf[ok].T @ Xf[ok], Xf[ok].T @ yf[ok], bound)
         return 1 - np.sum((yf[ok] - Xf[ok] @ coef) ** 2) / np.sum(yf[ok] ** 2), coef
     return float(np.sqrt(np.mean((y / a.denominator)[ok] ** 2))), fit
 
@@ -715,7 +718,7 @@ def test_imu_scale_signature_explains_the_plants_scale_errors():
     with 1024 kg (46 kg RMS), below 2 Hz, is explained by the signature (sin 2θ of each moving
     IMU's own pitch × the angle sensitivities, the gyro rates × the rate sensitivities) to
     R² > 0.85, where the former columns (sin 2θ from the joint angles, no gyro terms) explain
-    0.3 less; measured 0.90 and 0.47."""
+    0.3 less; measured 0.90 and 0.47 (0.86 with the diagnosis's coefficient bound)."""
     from dynweisys.gap.residuals import from_weigh_result
     from dynweisys.gap.signatures import SENSITIVITY_ANGLES, _angle_columns, _sensor_pitch
     from dynweisys.sim import scenarios
@@ -741,6 +744,11 @@ def test_imu_scale_signature_explains_the_plants_scale_errors():
                                 for k, c in zip(SENSITIVITY_ANGLES, _angle_columns(a), strict=True)])
     old = r2(former)
     assert new > 0.85 and new > old + 0.3, (new, old)
+    # within the diagnosis's bound (|ε| ≤ 0.1) the signature still explains a real ≤ 6 % scale
+    # error (measured 0.86; unbounded the gyro columns fit at 0.65–0.91 in cancelling pairs)
+    X, names = signature_columns("imu_scale", a)
+    bounded, coef = fit(X, SIGNATURES["imu_scale"].bounds(names))
+    assert bounded > 0.8 and np.all(np.abs(coef) <= 0.1 + 1e-9), (bounded, coef)
 
 
 def test_imu_pitches_and_rates_come_from_each_imus_own_channels():
@@ -1314,3 +1322,66 @@ def test_plant_tables_carry_the_gyro_rates_and_the_boom_motion():
     assert new > 0.95 and new > old + 0.01, (new, old)
     assert float(np.hypot(*coef[:2])) == pytest.approx(mass * np.hypot(x, z), rel=0.05)
     assert coef[2] == pytest.approx(mass * (x * x + z * z), rel=0.2)
+
+
+def test_bounded_fit_is_the_constrained_least_squares_of_an_independent_optimiser():
+    """_bounded_quadratic (bounded-variable least squares on the Cholesky factor of the Gram
+    matrix) against L-BFGS-B on ‖Xb − y‖² with the same box; inside the box the plain solution."""
+    import importlib
+
+    from scipy.optimize import minimize
+
+    dg = importlib.import_module("dynweisys.gap.diagnose")
+    rng = np.random.default_rng(4)
+    X = rng.normal(size=(400, 4)) @ np.array([[1, 0.9, 0, 0], [0, 0.4, 0, 0], [0, 0, 1, 0.2],
+                                              [0, 0, 0, 1.0]])
+    y = X @ np.array([0.8, -0.5, 0.05, 2.0]) + rng.normal(0, 0.1, 400)
+    bound = np.array([0.1, 0.1, 0.1, np.inf])
+    b = dg._bounded_quadratic(X.T @ X, X.T @ y, bound)
+    ref = minimize(lambda c: np.sum((X @ c - y) ** 2), np.zeros(4),
+                   jac=lambda c: 2 * X.T @ (X @ c - y), method="L-BFGS-B",
+                   bounds=[(-0.1, 0.1)] * 3 + [(None, None)], options={"ftol": 1e-15, "gtol": 1e-12})
+    assert np.all(np.abs(b[:3]) <= 0.1 + 1e-12)
+    np.testing.assert_allclose(b, ref.x, atol=1e-5)
+    wide = dg._bounded_quadratic(X.T @ X, X.T @ y, np.full(4, 10.0))
+    np.testing.assert_allclose(wide, np.linalg.lstsq(X, y, rcond=None)[0], atol=1e-9)
+
+
+def test_cross_validation_fits_a_bounded_design_within_its_bound():
+    """A design whose coefficient is bounded at 0.1 (Signature.coef_bound) cannot take up a
+    residual it fits only at 0.8: every fold's fit, the joint fit and the held-out prediction
+    stay at the bound; the same columns unbounded take it all."""
+    import importlib
+
+    dg = importlib.import_module("dynweisys.gap.diagnose")
+    rng = np.random.default_rng(2)
+    n = 1000
+    x = np.sin(np.linspace(0, 40, n))
+    y = 0.8 * x + rng.normal(0, 0.05, n)
+    blocks = np.arange(n) // 100
+    ub = np.unique(blocks)
+    folds = [(np.flatnonzero(~np.isin(blocks, ub[k::5])), np.flatnonzero(np.isin(blocks, ub[k::5])))
+             for k in range(5)]
+    cv = dg._CrossValidator(y, folds)
+    free = dg._Design("free", {}, x[:, None], ["c"])
+    held = dg._Design("held", {}, x[:, None], ["c"], np.array([0.1]))
+    assert cv.fit_all([free])[0][0] == pytest.approx(0.8, abs=0.01)
+    assert cv.fit_all([held])[0][0] == pytest.approx(0.1, abs=1e-9)
+    np.testing.assert_allclose(cv.predict([held])[0], 0.1 * x, atol=1e-9)
+    np.testing.assert_allclose(cv.cv_candidate([], [held]), 0.1 * x, atol=1e-9)
+    # next to an unbounded array the bound holds for its own column only
+    b = cv.fit_all([np.ones((n, 1)), held])[0]
+    assert b[1] == pytest.approx(0.1, abs=1e-9)
+
+
+def test_signature_bounds_are_physical_and_per_column():
+    """The IMU scale errors are bounded as fractions (all columns), the seal friction's
+    coefficients of the seal loads as friction coefficients, its constant level not."""
+    from dynweisys.gap.signatures import IMU_SCALE_BOUND, SEAL_MU_BOUND
+
+    sf = SIGNATURES["seal_friction"]
+    b = sf.bounds(["boom:th*F_p*L", "boom:th*F_r*L", "boom:th*L"])
+    assert b[0] == b[1] == SEAL_MU_BOUND and np.isinf(b[2])
+    assert np.all(SIGNATURES["imu_scale"].bounds(["TQ_model+m*D", "w(s3)*d/ddphi_bm"]) == IMU_SCALE_BOUND)
+    assert np.all(np.isinf(SIGNATURES["extra_boom_mass"].bounds(["f_J1,z"])))
+    assert 0.06 < IMU_SCALE_BOUND <= 0.2 and 0.12 < SEAL_MU_BOUND <= 1.0
