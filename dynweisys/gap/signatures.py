@@ -57,6 +57,10 @@ pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the 
 oil_temperature           per fn: v·L, th(v)·L (viscosity shifts viscous and Coulomb levels)
 ========================  ===================================================================
 
+Coefficients with a physical range are fitted within it (:attr:`Signature.coef_bound`, bounded
+least squares): the IMU scale errors within ±:data:`IMU_SCALE_BOUND`, the seal friction's
+coefficients of the seal loads within ±:data:`SEAL_MU_BOUND`.
+
 ``imu_noise`` has no signature (noise has no deterministic shape: the diagnosis must blame
 nothing for it).
 
