@@ -376,7 +376,8 @@ def test_twin_gap_leaves_out_samples_the_twin_cannot_use():
 def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path):
     """Twin runs (same seed, no withheld effect) measure what the effect added: on the fake plant
     exactly the RMS payload contribution it was told to inject (the magnitude draw); a pair adds
-    two such contributions (√2·magnitude for uncorrelated ones, within their correlation). A
+    two such contributions (√2·magnitude for uncorrelated ones, within their correlation), and
+    the runs without each member say that each added its own magnitude on top of the other. A
     correctly named effect's held-out correction closes most of that gap (the fake plant's
     signatures are exact: > 80 %), a result the noise-diluted ``shrink`` understates. Two
     forked workers give the same runs as one process."""
@@ -389,6 +390,7 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
             assert r.injected_kg == pytest.approx(r.magnitude, rel=0.02)
         elif r.kind == "pair":
             assert r.magnitude < r.injected_kg < 2 * r.magnitude
+            np.testing.assert_allclose(r.member_kg, r.magnitude, rtol=0.02)
         else:
             assert np.isnan(r.injected_kg)
         if r.kind == "single" and r.top1:
@@ -397,6 +399,8 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
     assert s["top1"] == 1.0 and s["gap_shrink_min"] > 0.8
     n_det = sum(r.kind == "single" and r.injected_kg >= 12.0 for r in res.runs)
     assert s["n_detectable"] == n_det
+    pair = next(r for r in res.runs if r.kind == "pair")
+    assert s["n_pairs_detectable"] == float(min(pair.member_kg) >= 12.0)
     par = run_benchmark(sim, weigh, jobs=2, save_dir=tmp_path / "runs", **kw)
 
     def key(runs):
@@ -414,6 +418,22 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
     (tmp_path / "runs" / "run001.pkl").unlink()
     with pytest.raises(FileNotFoundError, match="run001.pkl"):
         replay_benchmark(tmp_path / "runs")
+
+
+def test_pairs_are_scored_over_those_whose_members_both_matter():
+    """``pairs_top2_detectable`` counts the pairs each of whose members added at least the
+    detectable RMS on top of the other; ``pairs_top2`` counts them all."""
+    from dynweisys.gap.harness import BenchmarkResult, BenchmarkRun
+
+    def run(sel, members):
+        return BenchmarkRun("pair", ("a", "b"), 0.5, sel, sel, [], 0.3, 1.0, 30.0, 10.0,
+                            member_kg=members)
+    res = BenchmarkResult(runs=[run(["a"], [25.0, 4.0]), run(["a", "b"], [20.0, 12.0]),
+                                run(["b", "c"], [11.0, 10.5])], names=["a", "b"], detectable_kg=10.0)
+    s = res.summary()
+    assert s["pairs_top2"] == pytest.approx(1 / 3)
+    assert s["n_pairs_detectable"] == 2.0 and s["pairs_top2_detectable"] == 0.5
+    assert "pairs_top2_detectable" not in BenchmarkResult(runs=[run(["a"], [])]).summary()
 
 
 def test_signature_adequacy_on_exact_injections(tmp_path, capsys):

@@ -260,7 +260,9 @@ def fake_plant(duration: float = 60.0, n_recordings: int = 3, rate: float = 100.
 
     ``simulate(effects, magnitude, seed)`` injects each effect's signature (random coefficient
     direction and grid parameter, drawn from ``seed``) with an RMS payload contribution of
-    ``magnitude`` [kg] and returns the table; ``weigh`` is the identity.
+    ``magnitude`` [kg] and returns the table; ``weigh`` is the identity. Each effect's draws
+    come from ``seed`` and its place in the registry, so that a run with fewer of the effects
+    on injects the others exactly as before (the harness's runs without a pair member).
     """
     names = list(registry) if registry is not None else list(SIGNATURES)
 
@@ -272,10 +274,11 @@ def fake_plant(duration: float = 60.0, n_recordings: int = 3, rate: float = 100.
         for eff in effects:
             if eff not in names:
                 raise KeyError(eff)
+            r = np.random.default_rng([seed, names.index(eff)])
             grid = SIGNATURES[eff].grid
-            params = grid[int(rng.integers(len(grid)))]
+            params = grid[int(r.integers(len(grid)))]
             tb = inject(tb, eff, params=params, magnitude_kg=magnitude,
-                        seed=int(rng.integers(1 << 31)))
+                        seed=int(r.integers(1 << 31)))
         return tb
 
     def weigh(recording):
@@ -411,6 +414,11 @@ class BenchmarkRun:
     warnings : list of str
         The diagnosis's messages on recordings it could hardly use (``min_usable_share``):
         the added and left figures cover only the samples it used.
+    member_kg : list of float
+        Pair runs with twins: what each member added on top of the other, RMS [kg], against
+        the same run with only the other member on (same machine, seed and noise); empty
+        otherwise. A pair whose smaller member adds less than the noise lets any diagnosis see
+        cannot be named in full.
     """
 
     kind: str
@@ -424,6 +432,7 @@ class BenchmarkRun:
     injected_kg: float = float("nan")
     gap_kg_after: float = float("nan")
     warnings: list = field(default_factory=list)
+    member_kg: list = field(default_factory=list)
 
     @property
     def gap_shrink(self) -> float:
@@ -474,7 +483,10 @@ class BenchmarkResult:
 
     def detectable(self, run: BenchmarkRun) -> bool:
         """The withheld effect added at least :attr:`detectable_kg` RMS to the payload error
-        (twin runs only; without twins every run counts)."""
+        (twin runs only; without twins every run counts); a pair with member figures only
+        when each member added that much on top of the other."""
+        if run.member_kg:
+            return bool(np.all(np.asarray(run.member_kg) >= self.detectable_kg))
         return not np.isfinite(run.injected_kg) or run.injected_kg >= self.detectable_kg
 
     def summary(self) -> dict[str, float]:
@@ -482,7 +494,9 @@ class BenchmarkResult:
         ``null_clean`` (NaN where no run of that kind); with twin runs also ``gap_shrink``
         (median :attr:`BenchmarkRun.gap_shrink` of the single runs named first) and its
         minimum ``gap_shrink_min``, and ``top1_detectable`` over the single runs whose effect
-        added ≥ ``detectable_kg``, their count ``n_detectable``."""
+        added ≥ ``detectable_kg``, their count ``n_detectable``; with member figures
+        (:attr:`BenchmarkRun.member_kg`) ``pairs_top2_detectable`` over the pairs each of whose
+        members added that much on top of the other, their count ``n_pairs_detectable``."""
         def frac(kind, attr, runs=None):
             rs = [getattr(r, attr) for r in (self.runs if runs is None else runs) if r.kind == kind]
             return float(np.mean(rs)) if rs else np.nan
@@ -497,6 +511,11 @@ class BenchmarkResult:
             det = [r for r in self.runs if r.kind == "single" and self.detectable(r)]
             out["top1_detectable"] = frac("single", "top1", det)
             out["n_detectable"] = float(len(det))
+        pairs = [r for r in self.runs if r.kind == "pair" and r.member_kg]
+        if pairs:
+            det = [r for r in pairs if self.detectable(r)]
+            out["pairs_top2_detectable"] = frac("pair", "pair_top2", det)
+            out["n_pairs_detectable"] = float(len(det))
         return out
 
     def confusion(self) -> tuple[list[str], np.ndarray]:
@@ -624,7 +643,8 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         Also simulate every single and pair run with no withheld effect (same seed: the same
         machine, noise and operator) and record the payload error the effect added
         (:attr:`BenchmarkRun.injected_kg`): a realistic magnitude may move the payload by less
-        than the noise lets any diagnosis see.
+        than the noise lets any diagnosis see. A pair is also simulated without each of its
+        members (:attr:`BenchmarkRun.member_kg`: what each adds on top of the other).
     detectable_kg : float
         Injected RMS [kg] from which a run counts as detectable (summary
         ``top1_detectable``).
@@ -677,6 +697,8 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         tables = [weigh(simulate(truth, mag, s))]
         if twins and truth:
             tables.append(weigh(simulate((), mag, s)))
+            if len(truth) > 1:   # each member's share: the run without it
+                tables += [weigh(simulate(tuple(e for e in truth if e != m), mag, s)) for m in truth]
         if save is not None:
             _dump(save / f"run{i:03d}.pkl", tables)
         return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0)
@@ -779,7 +801,7 @@ def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResul
 
 def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> BenchmarkRun:
     """Diagnose one run's first table (after the baseline correction) and score it; a second
-    table is its twin."""
+    table is its twin, further ones the run without each member of its truth, in order."""
     if base_corr is not None and base_corr.terms:
         tables = [[base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
                   else base_corr.apply(tb) for tb in tables]
@@ -788,10 +810,13 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
     shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
     gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)) if len(tables) > 1
            else (float("nan"), float("nan")))
+    members = [_twin_gap(d, t, dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0))[0]
+               for t in tables[2:2 + len(truth)]] if len(tables) >= 2 + len(truth) > 2 else []
     return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
                         [list(g) for g in d.collinear_groups], float(shrink),
                         _time.perf_counter() - t0, *gap,
-                        warnings=[m for m in d.messages if m.startswith("Recording ")])
+                        warnings=[m for m in d.messages if m.startswith("Recording ")],
+                        member_kg=members)
 
 
 def _read_index(save_dir: str | Path) -> tuple[Path, dict]:
@@ -977,12 +1002,18 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
         print_fn(f"{'top1_detect':<12} {s['top1_detectable']:7.2f} {TARGETS['top1']:7.2f}  "
                  f"{'yes' if s['top1_detectable'] >= TARGETS['top1'] else 'NO'}  (the "
                  f"{s['n_detectable']:.0f} single runs whose effect added ≥ {res.detectable_kg:g} kg RMS)")
+    if "pairs_top2_detectable" in s:
+        v = s["pairs_top2_detectable"]
+        print_fn(f"{'pairs_detect':<12} {v:7.2f} {TARGETS['pairs_top2']:7.2f}  "
+                 f"{'yes' if v >= TARGETS['pairs_top2'] else 'NO'}  (the {s['n_pairs_detectable']:.0f} "
+                 f"pairs each of whose members added ≥ {res.detectable_kg:g} kg RMS on top of the other)")
     print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and left after "
              "the held-out correction [kg]):")
     for r in res.runs:
         print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
                  f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
-                 f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}")
+                 f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}"
+                 + (f"  members added {' / '.join(f'{m:.1f}' for m in r.member_kg)}" if r.member_kg else ""))
         for w in r.warnings:
             print_fn(f"      ! {w}")
     if res.background:
@@ -1034,7 +1065,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
 
     ``twins`` (default on) simulates each run a second time without the withheld effect and
     reports what the effect added to the payload error, and the scores over the runs where
-    that is at least 10 kg RMS; ``jobs`` runs that many simulations in parallel; ``save_dir``
+    that is at least 10 kg RMS (a pair also without each of its members: what each adds on top
+    of the other, and the pair score over the pairs where both do); ``jobs`` runs that many simulations in parallel; ``save_dir``
     keeps the runs' tables for :func:`replay_benchmark`; ``baseline_kwargs`` are the baseline
     fit's own settings (e.g. :data:`RICH_BASELINE`).
 
