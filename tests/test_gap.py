@@ -1365,6 +1365,10 @@ def test_bounded_fit_is_the_constrained_least_squares_of_an_independent_optimise
     np.testing.assert_allclose(b, ref.x, atol=1e-5)
     wide = dg._bounded_quadratic(X.T @ X, X.T @ y, np.full(4, 10.0))
     np.testing.assert_allclose(wide, np.linalg.lstsq(X, y, rcond=None)[0], atol=1e-9)
+    # a singular Gram matrix (a column twice) takes the eigenvalue path to the same fit
+    X2 = np.column_stack([X, X[:, 3]])
+    b2 = dg._bounded_quadratic(X2.T @ X2, X2.T @ y, np.append(bound, np.inf))
+    np.testing.assert_allclose(X2 @ b2, X @ ref.x, atol=1e-4)
 
 
 def test_cross_validation_fits_a_bounded_design_within_its_bound():

@@ -567,14 +567,21 @@ def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Si
 
 
 def _bounded_quadratic(G: np.ndarray, g: np.ndarray, bound: np.ndarray) -> np.ndarray:
-    """argmin bᵀGb − 2gᵀb subject to |b_j| ≤ bound_j (G positive definite; bound may hold inf):
-    the bounded-variable least squares on the Cholesky factor, G = LLᵀ, ‖Lᵀb − L⁻¹g‖²."""
-    from scipy.linalg import cholesky, solve_triangular
+    """argmin bᵀGb − 2gᵀb subject to |b_j| ≤ bound_j (G symmetric positive semi-definite; bound
+    may hold inf): the bounded-variable least squares ‖Ub − c‖² with G = UᵀU and Uᵀc = g (the
+    Cholesky factor; a square root from the eigenvalues where G is numerically singular)."""
+    from scipy.linalg import LinAlgError, cholesky, solve_triangular
     from scipy.optimize import lsq_linear
 
-    U = cholesky(G, lower=False)                 # G = UᵀU
-    rhs = solve_triangular(U, g, trans="T")      # U⁻ᵀ g
-    return lsq_linear(U, rhs, bounds=(-bound, bound), method="bvls").x
+    try:
+        U = cholesky(G, lower=False)
+        c = solve_triangular(U, g, trans="T")
+    except LinAlgError:
+        w, V = np.linalg.eigh(G)
+        keep = w > w.max() * 1e-12
+        U = np.sqrt(w[keep])[:, None] * V[:, keep].T
+        c = (V[:, keep].T @ g) / np.sqrt(w[keep])
+    return lsq_linear(U, c, bounds=(-bound, bound), method="bvls").x
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -810,8 +810,10 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
     shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
     gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)) if len(tables) > 1
            else (float("nan"), float("nan")))
-    members = [_twin_gap(d, t, dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0))[0]
-               for t in tables[2:2 + len(truth)]] if len(tables) >= 2 + len(truth) > 2 else []
+    members = []            # a pair's runs without each member: what that member added
+    if len(truth) > 1 and len(tables) >= 2 + len(truth):
+        members = [_twin_gap(d, t, dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0))[0]
+                   for t in tables[2:2 + len(truth)]]
     return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
                         [list(g) for g in d.collinear_groups], float(shrink),
                         _time.perf_counter() - t0, *gap,
