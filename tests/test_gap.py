@@ -1398,6 +1398,33 @@ def test_cross_validation_fits_a_bounded_design_within_its_bound():
     assert b[1] == pytest.approx(0.1, abs=1e-9)
 
 
+def test_a_gravity_scale_beyond_any_imu_goes_to_the_pressure_gain_and_the_bound_is_said(base):
+    """The same column, TQ_model + m·D, is the IMU scale error (bounded at 0.1) and the
+    pressure sensors' gain (unbounded). A 3 % scale is named as the IMU scale error at its size;
+    a 30 % one, which no IMU has, as the sensor gain; the IMU scale alone then fits at its bound
+    and the diagnosis says so."""
+    from dynweisys.gap.signatures import IMU_SCALE_BOUND
+
+    col = base.tq1_model - base.tq2_model + base.load * base.denominator
+
+    def scaled(s):       # the model and D computed with gravity ×(1 + s): r_diff − s·col
+        tb = inject(base, "imu_scale", [-s])
+        np.testing.assert_allclose(np.nan_to_num(stage_residuals(tb)["r_diff"] - stage_residuals(base)["r_diff"]),
+                                   np.nan_to_num(-s * col), rtol=1e-9, atol=1e-6)
+        return tb
+    small = diagnose(scaled(0.03), 2000.0)
+    assert small.selected[0] == "imu_scale"
+    assert small.magnitudes[0]["coefficients"]["TQ_model+m*D"] == pytest.approx(-0.03, rel=0.2)
+    assert not small.magnitudes[0]["at_bound"]
+    large = diagnose(scaled(0.3), 2000.0)
+    assert large.selected[0] == "pressure_sensor_errors", large.selected
+    only = diagnose(scaled(0.3), 2000.0, candidates=["imu_scale"])
+    m = only.magnitudes[0]
+    assert m["coefficients"]["TQ_model+m*D"] == pytest.approx(-IMU_SCALE_BOUND, rel=1e-6)
+    assert m["at_bound"] == ["TQ_model+m*D"]
+    assert any("at the physical bound" in msg for msg in only.messages)
+
+
 def test_signature_bounds_are_physical_and_per_column():
     """The IMU scale errors are bounded as fractions (all columns), the seal friction's
     coefficients of the seal loads as friction coefficients, its constant level not."""

@@ -999,7 +999,8 @@ class Diagnosis:
         Fitted on all usable data (jointly for the selected effects).
     magnitudes : list of dict
         Per selected effect: ``effect``, ``params``, ``coefficients`` (dict column → value),
-        ``rms_kg`` and ``max_kg`` of its contribution to the payload error.
+        ``rms_kg`` and ``max_kg`` of its contribution to the payload error, ``at_bound`` the
+        columns whose coefficient sits at its physical bound (:attr:`Signature.coef_bound`).
     indistinguishable : dict
         Selected effect → list of (candidate, R²) whose columns reproduce its contribution.
     collinear_groups : list of list of str
@@ -1319,10 +1320,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             coef[names_full.index(nm)] = b
         terms.append(CorrectionTerm(d.name, d.params, coef, tuple(names_full)))
         contrib = d.X @ b_sel / sw
+        at_bound = ([nm for nm, b, lim in zip(d.names, b_sel, d.bound, strict=True)
+                     if np.isfinite(lim) and abs(b) >= lim * (1 - 1e-6)] if d.bound is not None else [])
         magnitudes.append({"effect": d.name, "params": d.params,
                            "coefficients": dict(zip(names_full, coef.tolist(), strict=True)),
                            "rms_kg": float(np.sqrt(np.mean(contrib ** 2))),
-                           "max_kg": float(np.max(np.abs(contrib)))})
+                           "max_kg": float(np.max(np.abs(contrib))), "at_bound": at_bound})
     correction = Correction(tuple(terms))
 
     # -- indistinguishable candidates ------------------------------------------------------
@@ -1378,6 +1381,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                 + ("; with so few blocks no test of them can reach it)" if few else ")")
                 + ". Record more of what shows it to confirm or rule it out"
                 + (f" ({hint})." if hint else "."))
+    for m in magnitudes:
+        if m["at_bound"]:
+            messages.append(
+                f"{m['effect']}: {', '.join(m['at_bound'])} at the physical bound of the fit "
+                "(Signature.coef_bound): the effect would have to be larger than it can be to "
+                "explain this residual, so part of it is likely another effect.")
     left = struct > unexplained_threshold
     if left:
         messages.append(f"{100 * struct:.0f} % of the residual's mean square is structured "

@@ -327,7 +327,8 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
         params = ", ".join(f"{k}={v:g}" for k, v in m["params"].items()) or "no parameters"
         coefs = ", ".join(f"{k} = {v:.4g}" for k, v in m["coefficients"].items())
         L.append(f"- **{m['effect']}** ({params}): contribution RMS {m['rms_kg']:.1f} kg, "
-                 f"max {m['max_kg']:.1f} kg; coefficients {coefs}")
+                 f"max {m['max_kg']:.1f} kg; coefficients {coefs}"
+                 + (f" (at its physical bound: {', '.join(m['at_bound'])})" if m.get("at_bound") else ""))
     L += ["", "Held-out payload error (per cycle: worst |median| over working cycles):", ""]
     L += _md_table(["correction", "mode", "RMS [kg]", "RMS [% cap]", "worst cycle [kg]",
                     "worst cycle [% cap]", "closed [kg]", "closed [%]"],
