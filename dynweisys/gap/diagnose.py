@@ -508,7 +508,7 @@ class _Design:
     bound: np.ndarray | None = None   # (k,) |coefficient| bound (Signature.coef_bound), or none
 
 
-def _stack(items: Sequence) -> tuple[np.ndarray, np.ndarray | None]:
+def _joint_design(items: Sequence) -> tuple[np.ndarray, np.ndarray | None]:
     """The joint design of arrays (unbounded coefficients) and :class:`_Design` (their
     ``bound``): the columns side by side and the per-column bounds (None when there is none)."""
     Xs = [it.X if isinstance(it, _Design) else it for it in items]
@@ -557,10 +557,10 @@ def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Si
             keep = np.sqrt(np.mean(X ** 2, axis=0)) > 0 if X.size else np.zeros(0, bool)
             if not keep.any():
                 continue
-            bound = sig.bounds([n for n, k in zip(names, keep, strict=True) if k])
-            bound = bound if np.isfinite(bound).any() else None
-            lst.append(_Design(name, dict(params), X[:, keep], [n for n, k in zip(
-                names, keep, strict=True) if k], bound))
+            kept = [n for n, k in zip(names, keep, strict=True) if k]
+            bound = sig.bounds(kept)
+            lst.append(_Design(name, dict(params), X[:, keep], kept,
+                               bound if np.isfinite(bound).any() else None))
         if lst:
             out[name] = lst
     return out
@@ -659,7 +659,7 @@ class _CrossValidator:
     def predict(self, Xs: Sequence[np.ndarray]):
         """Out-of-fold predictions and the summed training SSE of the joint design (arrays, or
         :class:`_Design` whose coefficients are bounded)."""
-        Z, bound = _stack(Xs)
+        Z, bound = _joint_design(Xs)
         G, g = self._stats(Z)
         pred = np.zeros(self.y.size)
         sse = 0.0
@@ -675,7 +675,7 @@ class _CrossValidator:
 
     def fit_all(self, Xs: Sequence[np.ndarray]):
         """Coefficients and SSE of the joint design on all usable samples."""
-        Z, bound = _stack(Xs)
+        Z, bound = _joint_design(Xs)
         G, g = self._stats(Z)
         Ga, ga = G.sum(axis=0), g.sum(axis=0)
         b = self._solve(Ga, ga, bound)
@@ -689,7 +689,7 @@ class _CrossValidator:
         best_pred = np.zeros(self.y.size)
         best_sse = np.full(self.K, np.inf)
         for d in cand:
-            Z, bound = _stack(list(fixed) + [d])
+            Z, bound = _joint_design(list(fixed) + [d])
             G, g = self._stats(Z)
             for k in range(self.K):
                 w = self.atom_in_train[:, k]

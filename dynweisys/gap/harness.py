@@ -1068,9 +1068,9 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     ``twins`` (default on) simulates each run a second time without the withheld effect and
     reports what the effect added to the payload error, and the scores over the runs where
     that is at least 10 kg RMS (a pair also without each of its members: what each adds on top
-    of the other, and the pair score over the pairs where both do); ``jobs`` runs that many simulations in parallel; ``save_dir``
-    keeps the runs' tables for :func:`replay_benchmark`; ``baseline_kwargs`` are the baseline
-    fit's own settings (e.g. :data:`RICH_BASELINE`).
+    of the other, and the pair score over the pairs where both do); ``jobs`` runs that many
+    simulations in parallel; ``save_dir`` keeps the runs' tables for :func:`replay_benchmark`;
+    ``baseline_kwargs`` are the baseline fit's own settings (e.g. :data:`RICH_BASELINE`).
 
     ``protocol``: ``"sweeps"`` (the default) records
     :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two speeds and two bucket

@@ -329,6 +329,12 @@ def _imu_rates(table: ResidualTable) -> dict[str, np.ndarray]:
     return out
 
 
+def _expected_measured_torque(table: ResidualTable) -> np.ndarray:
+    """TQ1_model − TQ2_model + m·D: the difference torque the pressures should give. A common
+    scale of it is both an IMU's gravity-magnitude error and the pressure sensors' gain."""
+    return table.tq1_model - table.tq2_model + table.load * table.denominator
+
+
 def _imu_scale(table):
     # Scale errors (1 + ε_x, 1 + ε_z) of an accelerometer at pitch θ turn the inclination it gives
     # by (ε_x − ε_z)/2·sin 2θ and scale the specific force it reads. So: the model's gravity torque
@@ -349,8 +355,7 @@ def _imu_scale(table):
     # extra boom mass + IMU delay named as IMU scale + delay). Every coefficient is bounded by
     # IMU_SCALE_BOUND: unbounded, the four gyro columns fitted a seal-friction change as joint
     # rates 0.7–4 times too large (a viscous term), and took an IMU bias on seed 12.
-    tqm = table.tq1_model - table.tq2_model
-    out, names = [tqm + table.load * table.denominator], ["TQ_model+m*D"]
+    out, names = [_expected_measured_torque(table)], ["TQ_model+m*D"]
     cols = _angle_columns(table)
     if cols is None:
         return np.column_stack(out), names
@@ -413,7 +418,7 @@ def _sensor_time_lag(table):
         return c[:, None], ["sum L*dF/dt"]
     tqm = table.tq1_model - table.tq2_model     # no forces: the torques' rates
     d1 = time_derivative(table, tqm)
-    d2 = time_derivative(table, tqm + table.load * table.denominator)
+    d2 = time_derivative(table, _expected_measured_torque(table))
     return np.column_stack([d1, d2]), ["d/dt TQ_model", "d/dt TQ_meas~"]
 
 
@@ -472,7 +477,7 @@ def _pressure_sensor_errors(table):
     for fn in table.functions:
         cols.append(_lever(table, fn))
         names.append(f"{fn}:L")
-    cols.append(table.tq1_model - table.tq2_model + table.load * table.denominator)
+    cols.append(_expected_measured_torque(table))
     names.append("TQ_model+m*D")
     return _stack(cols, names, len(table))
 
