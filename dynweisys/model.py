@@ -487,6 +487,53 @@ class LoaderModel:
         Jp = Jj[:3] - pin.skew(r) @ Jj[3:]
         return Jp.T @ (mass * np.asarray(specific_force_k2, dtype=float))
 
+    def oil_torques(self, q: np.ndarray, specific_force_k2=(0.0, 0.0, GRAVITY)) -> tuple[float, float]:
+        """(TQ1, TQ2) that the cylinders' oil needs per unit of its density [N m per kg/m³].
+
+        The oil of a cylinder fills its chambers, V = A_A (s − s_min) + A_B (s_max − s) at the
+        pin-to-pin length s (dead volumes unknown, left out), and moves with the barrel (thesis
+        4.5.2.2: a model whose parts were weighed drained lacks it). Placed at the barrel's
+        centre of gravity (the body that carries the cylinder's prismatic joint; its pivot when
+        the machine description gives it no mass) and held against a uniform specific force f
+        of the chassis (K2; (0, 0, g) at rest on level ground): τ = Σ J_cogᵀ V f, reduced to
+        J1 and J2 by Sᵀ like every other generalized force.
+        """
+        m, d = self.model, self.data
+        S = self.reduction(q)
+        pin.computeJointJacobians(m, d, q)
+        f = np.asarray(specific_force_k2, dtype=float)
+        tau = np.zeros(m.nv)
+        for c in self.spec.cylinders:
+            s = float(q[self._vidx[c.joint]])
+            vol = c.area_a * (s - c.stroke_min) + c.area_b * (c.stroke_max - s)
+            jb = m.parents[self._jid[c.joint]]
+            if jb == 0:
+                raise MachineDescriptionError(f"cylinder {c.name!r}: its prismatic joint hangs from the root")
+            oMi = d.oMi[jb]
+            r = oMi.rotation @ m.inertias[jb].lever
+            J = pin.getJointJacobian(m, d, jb, _LWA)
+            tau += (J[:3] - pin.skew(r) @ J[3:]).T @ (vol * f)
+        t = S.T @ tau
+        return float(t[0]), float(t[1])
+
+    def oil_torques_batch(self, phi_bm, phi_4, specific_force_k2=None) -> np.ndarray:
+        """:meth:`oil_torques` sample by sample (n, 2); NaN where the chain does not assemble
+        or an angle is missing. ``specific_force_k2`` (n, 3), default (0, 0, g)."""
+        pb, p4 = np.asarray(phi_bm, dtype=float), np.asarray(phi_4, dtype=float)
+        n = pb.shape[0]
+        f = (np.tile([0.0, 0.0, GRAVITY], (n, 1)) if specific_force_k2 is None
+             else np.asarray(specific_force_k2, dtype=float).reshape(n, 3))
+        out = np.full((n, 2), np.nan)
+        for i in range(n):
+            if not (np.isfinite(pb[i]) and np.isfinite(p4[i]) and np.all(np.isfinite(f[i]))):
+                continue
+            try:
+                q = self.solve(float(pb[i]), float(p4[i]), check_limits=False)
+            except UnreachablePoseError:
+                continue
+            out[i] = self.oil_torques(q, f[i])
+        return out
+
     def static_equilibrium(self, phi_bm: float, phi_4: float, payload_mass: float = 0.0,
                            payload_cog_k4=(0.0, 0.0, 0.0), gravity_k2=(0.0, 0.0, -GRAVITY)) -> dict[str, float]:
         """Cylinder forces per function (both cylinders summed) that hold the loader still [N].

@@ -140,6 +140,35 @@ def test_gravity_torques_equal_potential_energy_gradient(lm):
         np.testing.assert_allclose(tq, grad, rtol=1e-6, atol=1e-3)
 
 
+def test_oil_torques_equal_the_gradient_of_the_oil_weight(lm):
+    """The oil's holding torques per unit density (Jacobian transpose at the barrels' CoGs) =
+    d/d(φ_BM, φ_4) of Σ V_i g z_i with the oil volumes V_i frozen at the pose (finite
+    differences of the barrels' heights from forward kinematics); on a slope, the specific
+    force turned by the pitch, the same with z along it."""
+    m, d = lm.model, lm.data
+    barrels = [m.parents[lm._jid[c.joint]] for c in lm.spec.cylinders]
+
+    def cogs(q):
+        pin.forwardKinematics(m, d, q)
+        return np.array([d.oMi[j].act(m.inertias[j].lever) for j in barrels])
+
+    for k, (a, b, q) in enumerate(random_poses(lm, 6, seed=11)):
+        vol = np.array([c.area_a * (q[lm._vidx[c.joint]] - c.stroke_min)
+                        + c.area_b * (c.stroke_max - q[lm._vidx[c.joint]]) for c in lm.spec.cylinders])
+        assert np.all(vol > 0)
+        tilt = 0.1 * k
+        f = GRAVITY * np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+        tq = lm.oil_torques(q, f)
+        h = 1e-6
+        grad = []
+        for da, db in ((h, 0), (0, h)):
+            zp = cogs(lm.solve(a + da, b + db, check_limits=False)) @ f
+            zm = cogs(lm.solve(a - da, b - db, check_limits=False)) @ f
+            grad.append(float(vol @ (zp - zm)) / (2 * h))
+        np.testing.assert_allclose(tq, grad, rtol=1e-6, atol=1e-6)
+        assert abs(tq[0]) > 1e-3    # the boom cylinders' oil needs a torque at J1
+
+
 def test_static_equilibrium_balances_payload(ref):
     """Cylinder forces from the equilibrium query reproduce the needed J1/J2 torques, and a payload
     adds exactly m·[r × f]_y at J1 and J2 (hand computation in K2)."""
