@@ -154,7 +154,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     def make_table(path, machine, calibration, payload):
         rec = load_recording(path)
         w = Weigher(machine, calibration)
-        res = w.run(rec, angle_sensitivities=True)
+        res = w.run(rec, angle_sensitivities=True, oil_torques=True)
         table = from_weigh_result(res, payload, rec, recording_name=Path(path).stem)
         if payload > 0:  # a test weight: only its lifted phases (the weighing logic's lifts) count
             table.valid &= _lifted(res, w.lm)

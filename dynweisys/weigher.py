@@ -299,17 +299,21 @@ class Weigher:
         return PositionDetector(self.lm, corrections=self.corrections or None, **self._position_kw)
 
     # -------------------------------------------------------------------------------- batch
-    def run(self, recording, *, angle_sensitivities: bool = False, sensitivity_step: float = 1.0e-3) -> WeighResult:
+    def run(self, recording, *, angle_sensitivities: bool = False, sensitivity_step: float = 1.0e-3,
+            oil_torques: bool = False) -> WeighResult:
         """Weigh a whole recording (:class:`~dynweisys.recording.Recording` or mapping with ``t``).
 
         With ``angle_sensitivities`` the signals also hold :meth:`angle_sensitivities`
         (``sens_num_<angle>``, ``sens_den_<angle>``; five more solver passes), for the gap
-        diagnosis.
+        diagnosis. With ``oil_torques`` they hold ``oil_torque_j1``, ``oil_torque_j2``: the
+        torques the cylinders' oil needs per unit of its density under the chassis' specific
+        force (:meth:`~dynweisys.model.LoaderModel.oil_torques`, thesis 4.5.2.2; one more chain
+        solve per sample), the diagnosis' oil-mass signature.
 
         Returns a :class:`WeighResult` with one row per input row.
         """
         return self._weigh(*self._prepare(recording), angle_sensitivities=angle_sensitivities,
-                           sensitivity_step=sensitivity_step)
+                           sensitivity_step=sensitivity_step, oil_torques=oil_torques)
 
     def run_delays(self, recording, pressure_delays) -> list[WeighResult]:
         """Weigh one recording once per pressure delay (the time-lag calibration's grid, thesis 2.5).
@@ -348,7 +352,7 @@ class Weigher:
             yield w._weigh(time, ch_d, pos, w._pressures(ch_d, len(time)), sv, temp)
 
     def _weigh(self, time, ch, pos, pressures, sv, temp, *, angle_sensitivities: bool = False,
-               sensitivity_step: float = 1.0e-3) -> WeighResult:
+               sensitivity_step: float = 1.0e-3, oil_torques: bool = False) -> WeighResult:
         """Static model, payload solver, flags and signals of a prepared recording (:meth:`_prepare`)."""
         n = len(time)
         # the detector solved the chain at these poses already: its strokes and levers
@@ -392,6 +396,9 @@ class Weigher:
         signals["common"] = self._common_batch(signals)
         if angle_sensitivities:
             signals.update(self._sensitivities(ch, pos, pressures, sv, temp, st, base, est, sensitivity_step))
+        if oil_torques:
+            oil = self.lm.oil_torques_batch(pos["phi_bm"], pos["phi_4"], np.atleast_2d(base.specific_force))
+            signals["oil_torque_j1"], signals["oil_torque_j2"] = oil[:, 0], oil[:, 1]
         meta = {"machine": self.lm.spec.name, "model": self.model_kind, "source": self.source,
                 "use_imu": self.use_imu, "friction": self.friction is not None,
                 "capacity": self.lm.spec.capacity, "pressure_delay": self.pressure_delay,

@@ -379,7 +379,7 @@ def plant_weigher(weigher=None) -> Callable:
             clip = {"cavitation_pressure": cav.cavitation_pressure_, "pressure_floor": cav.pressure_floor_} \
                 if np.isfinite(cav.pressure_floor_) else {}
             w = Weigher(derivative_delay=derivative_delay([rec], default=0.0), **clip)
-        res = w.run(rec, angle_sensitivities=True)
+        res = w.run(rec, angle_sensitivities=True, oil_torques=True)
         m = np.asarray(truth.channels["payload_mass"], float)
         sup = np.asarray(truth.channels.get("payload_supported", np.ones_like(m)), float)
         known = np.where(m == 0, 0.0, np.where(sup > 0.5, m, np.nan))

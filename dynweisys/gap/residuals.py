@@ -70,7 +70,8 @@ _SCALARS = (
     "denominator", "phi_bm", "phi_4", "dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4", "tilt",
 )
 _OPTIONAL_SCALARS = ("payload_torque_j1", "payload_torque_j2", "specific_force_x", "specific_force_z",
-                     "boom_specific_force_x", "boom_specific_force_z", "boom_omega", "boom_domega")
+                     "boom_specific_force_x", "boom_specific_force_z", "boom_omega", "boom_domega",
+                     "oil_torque_j1", "oil_torque_j2")
 _DICTS = {
     # from_dict prefix -> attribute
     "stroke_": "stroke",
@@ -154,6 +155,9 @@ class ResidualTable:
         The boom's motion the estimator's model torques came from, in K3 axes: specific force
         at J1 [m/s²], absolute pitch rate [rad/s] and acceleration [rad/s²] (eq. 2.16, 4.23), if
         it provides them (the mass signatures: a mass on the boom adds h × f_J1 + I·ω̇).
+    oil_torque_j1, oil_torque_j2 : ndarray (n,) or None
+        TQ1, TQ2 that the cylinders' oil needs per unit of its density [N m per kg/m³], from
+        the estimator's model (``Weigher.run(..., oil_torques=True)``; the oil-mass signature).
     """
 
     time: np.ndarray
@@ -192,6 +196,8 @@ class ResidualTable:
     boom_specific_force_z: np.ndarray | None = None
     boom_omega: np.ndarray | None = None
     boom_domega: np.ndarray | None = None
+    oil_torque_j1: np.ndarray | None = None
+    oil_torque_j2: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = np.asarray(self.time).shape[0]
@@ -230,7 +236,8 @@ class ResidualTable:
             ``lever_j1_fn``, ``lever_j2_fn`` [m], ``force_fn`` [N], ``p_fn_a``, ``p_fn_b``
             [Pa]; ``sens_num_<angle>``, ``sens_den_<angle>`` (:attr:`sensitivity`). IMU channels
             ``s2_ax`` … ``s4_gy`` [m/s², rad/s]. ``valid`` (bool), ``payload_torque_j1``,
-            ``payload_torque_j2`` [N m/kg], ``specific_force_x``, ``specific_force_z`` [m/s²].
+            ``payload_torque_j2`` [N m/kg], ``specific_force_x``, ``specific_force_z`` [m/s²],
+            ``oil_torque_j1``, ``oil_torque_j2`` [N m per kg/m³].
         recording_id : int or array_like, optional
             Recording index per sample (default: ``data["recording_id"]`` or 0).
         recording_name : str, optional
@@ -563,6 +570,8 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d[k] = np.nan_to_num(np.asarray(v, float))
         elif k in ("specific_force_x", "specific_force_z"):   # f_L in K3 (eq. 4.25)
             d[k] = np.asarray(v, float)
+        elif k in ("oil_torque_j1", "oil_torque_j2"):   # Weigher.run(..., oil_torques=True)
+            d[k] = _filled_nan(np.asarray(v, float))     # smooth in the pose
         elif k.startswith("boom_") or k in ("dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4"):
             d[k] = _filled_nan(np.asarray(v, float))   # the boom's motion (K3), gyro rates (2.6.5)
     if recording is not None:
