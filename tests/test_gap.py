@@ -732,6 +732,45 @@ def _twin_fit(a, b, cutoff_hz=2.0):
     return float(np.sqrt(np.mean((y / a.denominator)[ok] ** 2))), fit
 
 
+def test_oil_mass_signature_is_the_models_oil_torque_and_not_a_hose_force():
+    """The oil-mass signature is one column, the torques the model's cylinders' oil needs
+    (``Weigher.run(..., oil_torques=True)``), whose coefficient is the density. On the plant
+    (oil added to the barrels, 870 kg/m³; a lift and lower, empty) against its twin without oil,
+    it explains the residual the oil adds, with the density to 20 %; hose forces at the top of
+    the registry's range, which the former four gravity-lever columns fitted to R² 0.99 on the
+    diagnosis protocol, it explains much less, and only with a density no fluid has."""
+    from dynweisys.gap.residuals import from_weigh_result
+    from dynweisys.gap.signatures import OIL_DENSITY_BOUND
+    from dynweisys.sim import scenarios
+    from dynweisys.sim.effects import PlantEffects
+    from dynweisys.sim.plant import Plant
+    from dynweisys.weigher import Weigher
+
+    sc = scenarios.configuration_1(0.0, speeds=(0.09,), seed=3)
+    w = Weigher()
+    tabs = {}
+    for name, pe in (("oil", PlantEffects().enable("oil_mass")),
+                     ("hose", PlantEffects().enable(hose_forces={"j1_stiffness": 400.0, "j2_stiffness": 150.0})),
+                     ("none", PlantEffects())):
+        rec, _ = Plant(effects=pe, payload=sc.payload, seed=3, unit=2).run(sc, progress=False)
+        tabs[name] = from_weigh_result(w.run(rec, oil_torques=True), 0.0, rec)
+    X, names = signature_columns("oil_mass", tabs["none"])
+    assert names == ["rho"]
+    kg, fit = _twin_fit(tabs["oil"], tabs["none"])
+    r2, coef = fit(X)
+    print(f"oil: {kg:.1f} kg RMS, R² {r2:.3f}, density {coef[0]:.0f} kg/m³")
+    assert kg > 1.0 and r2 > 0.85
+    assert coef[0] == pytest.approx(870.0, rel=0.2)
+    kg, fit = _twin_fit(tabs["hose"], tabs["none"])
+    r2_hose, _ = fit(signature_columns("hose_forces", tabs["none"])[0])
+    r2, coef = fit(X)
+    r2_b, _ = fit(X, bound=np.array([OIL_DENSITY_BOUND]))
+    print(f"hose: {kg:.1f} kg RMS, hose R² {r2_hose:.3f}, oil R² {r2:.3f} (density {coef[0]:.0f}), "
+          f"{r2_b:.3f} within the bound")
+    assert kg > 5.0 and r2_hose > 0.95
+    assert r2 < 0.8 and abs(coef[0]) > OIL_DENSITY_BOUND and r2_b < 0.5
+
+
 def test_imu_scale_signature_explains_the_plants_scale_errors():
     """The plant with per-axis IMU scale errors drawn in ±6 % (accelerometers and gyros) against
     the same unit without them, same noise (seed): the residual they add to a lift and lower
@@ -972,6 +1011,24 @@ def test_plant_extra_boom_mass_named_first_and_sized(plant_run):
     fitted = float(np.hypot(c["f_J1,z"], c["f_J1,x"]))
     print(f"extra boom mass: static moment {fitted:.1f} kg·m for {p['mass'] * np.hypot(p['x'], p['z']):.1f}")
     assert fitted == pytest.approx(p["mass"] * np.hypot(p["x"], p["z"]), rel=0.2)
+
+
+@pytest.mark.slow
+@SLOW
+def test_plant_hose_forces_named_first_and_sized(plant_run):
+    """Hose forces alone (joint springs at the top of the registry's range) are named first,
+    and the coefficients of φ_BM and φ_4 are the spring rates at J1 and J2 to 20 % (r_diff =
+    ΔTQ1 − ΔTQ2: ±k1 and ∓k2). While the oil mass had four free gravity-lever columns, they
+    took the hose forces on seeds 11, 12 and 13 of the plant benchmark."""
+    d, _ = plant_run("hose_forces")
+    assert d.selected and d.selected[0] == "hose_forces", (d.selected, d.top[:3])
+    p = _top_of_range("hose_forces")
+    c = d.magnitudes[0]["coefficients"]
+    print(f"hose forces: {c['phi_bm']:.0f} / {c['phi_4']:.0f} N m/rad for "
+          f"{p['j1_stiffness']:.0f} / {p['j2_stiffness']:.0f}")
+    assert np.sign(c["phi_bm"]) == -np.sign(c["phi_4"])
+    assert abs(c["phi_bm"]) == pytest.approx(p["j1_stiffness"], rel=0.2)
+    assert abs(c["phi_4"]) == pytest.approx(p["j2_stiffness"], rel=0.2)
 
 
 @pytest.mark.slow

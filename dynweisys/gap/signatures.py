@@ -45,7 +45,10 @@ inertia_error             f_J1,z, f_J1,x, ω̇_boom, D: the boom's first moment 
                           and the mass of the parts behind J2 (weighed as payload, eq. 4.42);
                           without the boom motion φ̈_BM (J1), φ̈_BM + φ̈_4 (J2)
 hose_forces               1, φ_BM, φ_4: joint springs at J1 and J2 (4.5.2.3)
-oil_mass                  per fn: s·g·cos φ_g, s·g·sin φ_g
+oil_mass                  TQ1_oil − TQ2_oil: the torques the cylinders' oil needs per unit
+                          density, from the estimator's model (:attr:`ResidualTable.oil_torque_j1`;
+                          coefficient = density [kg/m³]); without them per fn: s·g·cos φ_g,
+                          s·g·sin φ_g
 elastic_deflection        m·cos φ_BM, m·sin φ_BM
 swinging_payload          the hinge force a hanging load adds, ΔF = m·l·(θ̇²·n − θ̈·t), in boom axes
                           K3 (x, z): θ a pendulum (ω = √(g/l), l and ζ in a grid) following the
@@ -59,7 +62,8 @@ oil_temperature           per fn: v·L, th(v)·L (viscosity shifts viscous and C
 
 Coefficients with a physical range are fitted within it (:attr:`Signature.coef_bound`, bounded
 least squares): the IMU scale errors within ±:data:`IMU_SCALE_BOUND`, the seal friction's
-coefficients of the seal loads within ±:data:`SEAL_MU_BOUND`.
+coefficients of the seal loads within ±:data:`SEAL_MU_BOUND`, the oil density within
+±:data:`OIL_DENSITY_BOUND`.
 
 ``imu_noise`` has no signature (noise has no deterministic shape: the diagnosis must blame
 nothing for it).
@@ -118,6 +122,9 @@ SEAL_MU_BOUND = 0.5
 #: Largest IMU scale error the diagnosis fits (accelerometer and gyro, fraction): a datasheet
 #: bound, above the ≈4 % deviation from gravity the thesis saw at standstill (3.6).
 IMU_SCALE_BOUND = 0.1
+#: Largest oil density the diagnosis fits [kg/m³]: mineral oils ≈ 870, water-glycol fluids
+#: ≈ 1 050–1 080.
+OIL_DENSITY_BOUND = 1100.0
 
 
 @dataclass(frozen=True)
@@ -492,6 +499,15 @@ def _oil_temperature(table, v_eps=V_EPS):
 
 
 def _oil_mass(table):
+    # With the model's oil torques (thesis 4.5.2.2: oil volume from the strokes and the areas,
+    # at the barrels' CoGs, under the chassis' specific force) the shape is known and one
+    # coefficient, the density, is left. The four free gravity-lever columns of the fallback
+    # also fit other smooth pose functions: withheld hose forces went to them on the plant's
+    # diagnosis protocol (R² 0.99 of the hose's twin difference, seeds 11, 12, 13), where the
+    # model's column explains 0.61 of it, with a density of 3 900 kg/m³.
+    if table.oil_torque_j1 is not None and table.oil_torque_j2 is not None:
+        col = np.nan_to_num(table.oil_torque_j1 - table.oil_torque_j2)
+        return col[:, None], ["rho"]
     ph = table.phi_gravity
     cols, names = [], []
     for fn in sorted(table.stroke):
@@ -772,8 +788,9 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
     Signature("hose_forces", _hose_forces, description="hose bending forces: joint springs at J1 "
               "and J2 (linear in the joint angles)",
               separated_by="standstill over the whole range of boom and bucket angles, empty"),
-    Signature("oil_mass", _oil_mass, description="oil mass in the cylinders: stroke × gravity "
-              "lever",
+    Signature("oil_mass", _oil_mass, description="oil mass in the cylinders: the model's oil "
+              "torques × density (without them stroke × gravity lever)",
+              coef_bound={"rho": OIL_DENSITY_BOUND},
               separated_by="standstill at one boom angle with different bucket strokes"),
     Signature("elastic_deflection", _elastic_deflection, description="elastic deflection "
               "under load: load × pose",
@@ -900,11 +917,14 @@ class Correction:
         for term in self.terms:
             X, names = signature_columns(term.effect, table, term.params)
             if term.column_names and tuple(names) != tuple(term.column_names):
+                lacks = [what for what, gone in (
+                    ("the angle sensitivities: weigh with Weigher.run(..., angle_sensitivities=True)",
+                     not table.sensitivity),
+                    ("the oil torques: weigh with Weigher.run(..., oil_torques=True)",
+                     "rho" in term.column_names and table.oil_torque_j1 is None)) if gone]
                 raise ValueError(
                     f"the {term.effect} correction was fitted on columns {list(term.column_names)}, "
-                    f"this table gives {list(names)}"
-                    + (" (it lacks the angle sensitivities: weigh with "
-                       "Weigher.run(..., angle_sensitivities=True))" if not table.sensitivity else ""))
+                    f"this table gives {list(names)}" + "".join(f" (it lacks {w})" for w in lacks))
             out += X @ np.asarray(term.coefficients, float)
         return out
 
