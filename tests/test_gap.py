@@ -1255,6 +1255,25 @@ def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them
         corr.torque(base)
 
 
+def test_oil_mass_uses_the_models_oil_torques_and_its_correction_needs_them(base):
+    """With the Weigher's oil torques the oil-mass signature is their difference at J1 − J2
+    (coefficient: the density); without them the four gravity-lever columns of before, and a
+    correction fitted on the oil column refuses such a table with a message that says why."""
+    from dynweisys.gap.signatures import Correction, CorrectionTerm
+
+    rng = np.random.default_rng(6)
+    j1, j2 = rng.normal(size=len(base)), rng.normal(size=len(base))
+    tb = replace(base, oil_torque_j1=j1, oil_torque_j2=j2)
+    X, names = signature_columns("oil_mass", tb)
+    assert names == ["rho"]
+    np.testing.assert_allclose(X[:, 0], j1 - j2)
+    assert len(signature_columns("oil_mass", base)[1]) == 2 * len(base.functions)
+    corr = Correction((CorrectionTerm("oil_mass", {}, np.array([870.0]), ("rho",)),))
+    np.testing.assert_allclose(corr.torque(tb), 870.0 * (j1 - j2))
+    with pytest.raises(ValueError, match="oil torques"):
+        corr.torque(base)
+
+
 def test_imu_bias_signature_explains_a_gyro_offset(plant_lift):
     """End to end: a constant offset on the frame gyro (re-weighed through the position
     observer, the stroke velocities and the friction compensation) changes the difference-torque
