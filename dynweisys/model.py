@@ -504,7 +504,7 @@ class LoaderModel:
         f = np.asarray(specific_force_k2, dtype=float)
         tau = np.zeros(m.nv)
         for c in self.spec.cylinders:
-            s = float(q[self._vidx[c.joint]])
+            s = min(max(float(q[self._vidx[c.joint]]), c.stroke_min), c.stroke_max)   # at the stops
             vol = c.area_a * (s - c.stroke_min) + c.area_b * (c.stroke_max - s)
             jb = m.parents[self._jid[c.joint]]
             if jb == 0:
