@@ -507,8 +507,8 @@ class LoaderModel:
             s = min(max(float(q[self._vidx[c.joint]]), c.stroke_min), c.stroke_max)   # at the stops
             vol = c.area_a * (s - c.stroke_min) + c.area_b * (c.stroke_max - s)
             jb = m.parents[self._jid[c.joint]]
-            if jb == 0:
-                raise MachineDescriptionError(f"cylinder {c.name!r}: its prismatic joint hangs from the root")
+            if jb == 0:         # a barrel fixed to the chassis: its oil loads neither joint
+                continue
             oMi = d.oMi[jb]
             r = oMi.rotation @ m.inertias[jb].lever
             J = pin.getJointJacobian(m, d, jb, _LWA)

@@ -503,8 +503,8 @@ def _oil_mass(table):
     # at the barrels' CoGs, under the chassis' specific force) the shape is known and one
     # coefficient, the density, is left. The four free gravity-lever columns of the fallback
     # also fit other smooth pose functions: withheld hose forces went to them on the plant's
-    # diagnosis protocol (R² 0.99 of the hose's twin difference, seeds 11, 12, 13), where the
-    # model's column explains 0.61 of it, with a density of 3 900 kg/m³.
+    # diagnosis protocol (R² 0.99 of the hose's twin difference, seeds 11, 12, 13), of which
+    # the model's column explains 0.60–0.61, with densities of 3 500–3 900 kg/m³.
     if table.oil_torque_j1 is not None and table.oil_torque_j2 is not None:
         col = np.nan_to_num(table.oil_torque_j1 - table.oil_torque_j2)
         return col[:, None], ["rho"]
