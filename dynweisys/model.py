@@ -478,14 +478,17 @@ class LoaderModel:
     def point_mass_tau(self, q: np.ndarray, mass: float, point_k4, specific_force_k2) -> np.ndarray:
         """Generalized forces (nv,) needed to hold a point mass on the tool carrier under a uniform
         specific force (e.g. f = −g) [N m]: τ = J_pᵀ m f (static)."""
-        m, d = self.model, self.data
-        jid = self._jid[self.spec.j2]
-        pin.computeJointJacobians(m, d, q)
-        oMp = d.oMi[jid] * pin.SE3(np.eye(3), np.asarray(point_k4, dtype=float))
-        Jj = pin.getJointJacobian(m, d, jid, _LWA)
-        r = oMp.translation - d.oMi[jid].translation
-        Jp = Jj[:3] - pin.skew(r) @ Jj[3:]
+        pin.computeJointJacobians(self.model, self.data, q)
+        Jp = self._point_jacobian(self._jid[self.spec.j2], point_k4)
         return Jp.T @ (mass * np.asarray(specific_force_k2, dtype=float))
+
+    def _point_jacobian(self, jid: int, point_local) -> np.ndarray:
+        """(3, nv) linear Jacobian, world axes, of a point fixed in joint ``jid``'s frame
+        (after ``computeJointJacobians``): v_p = v_o + ω × r."""
+        d = self.data
+        r = d.oMi[jid].rotation @ np.asarray(point_local, dtype=float)
+        J = pin.getJointJacobian(self.model, d, jid, _LWA)
+        return J[:3] - pin.skew(r) @ J[3:]
 
     def oil_torques(self, q: np.ndarray, specific_force_k2=(0.0, 0.0, GRAVITY)) -> tuple[float, float]:
         """(TQ1, TQ2) that the cylinders' oil needs per unit of its density [N m per kg/m³].
@@ -498,9 +501,9 @@ class LoaderModel:
         of the chassis (K2; (0, 0, g) at rest on level ground): τ = Σ J_cogᵀ V f, reduced to
         J1 and J2 by Sᵀ like every other generalized force.
         """
-        m, d = self.model, self.data
+        m = self.model
         S = self.reduction(q)
-        pin.computeJointJacobians(m, d, q)
+        pin.computeJointJacobians(m, self.data, q)
         f = np.asarray(specific_force_k2, dtype=float)
         tau = np.zeros(m.nv)
         for c in self.spec.cylinders:
@@ -509,10 +512,7 @@ class LoaderModel:
             jb = m.parents[self._jid[c.joint]]
             if jb == 0:         # a barrel fixed to the chassis: its oil loads neither joint
                 continue
-            oMi = d.oMi[jb]
-            r = oMi.rotation @ m.inertias[jb].lever
-            J = pin.getJointJacobian(m, d, jb, _LWA)
-            tau += (J[:3] - pin.skew(r) @ J[3:]).T @ (vol * f)
+            tau += self._point_jacobian(jb, m.inertias[jb].lever).T @ (vol * f)
         t = S.T @ tau
         return float(t[0]), float(t[1])
 

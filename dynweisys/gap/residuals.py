@@ -570,10 +570,11 @@ def from_weigh_result(result, payload, recording=None, *, recording_name: str | 
             d[k] = np.nan_to_num(np.asarray(v, float))
         elif k in ("specific_force_x", "specific_force_z"):   # f_L in K3 (eq. 4.25)
             d[k] = np.asarray(v, float)
-        elif k in ("oil_torque_j1", "oil_torque_j2"):   # Weigher.run(..., oil_torques=True)
-            d[k] = _filled_nan(np.asarray(v, float))     # smooth in the pose
-        elif k.startswith("boom_") or k in ("dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4"):
-            d[k] = _filled_nan(np.asarray(v, float))   # the boom's motion (K3), gyro rates (2.6.5)
+        elif k.startswith("boom_") or k in ("dphi_bm", "dphi_4", "ddphi_bm", "ddphi_4",
+                                            "oil_torque_j1", "oil_torque_j2"):
+            # the boom's motion (K3), gyro rates (2.6.5), the oil torques
+            # (Weigher.run(..., oil_torques=True)): smooth, gaps filled
+            d[k] = _filled_nan(np.asarray(v, float))
     if recording is not None:
         for k, v in recording.channels.items():
             if (k.startswith("p_") and k[-2:] in ("_a", "_b")) or k[:1] == "s" and "_" in k:
