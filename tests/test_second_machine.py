@@ -118,19 +118,16 @@ def test_gap_diagnosis_report_builds(short_cycle, record, tmp_path):
 @pytest.mark.slow
 @pytest.mark.skipif(not os.environ.get("DYNWEISYS_SLOW"), reason="slow: set DYNWEISYS_SLOW=1")
 @pytest.mark.parametrize("fraction,travel_time,cycles", [
-    (0.3, 8.0, 2), (0.6, 8.0, 2),
-    pytest.param(0.9, 8.0, 2, marks=pytest.mark.xfail(
-        reason="measured -1.23 % (2026-12-13, fourth session; -1.09 % in the third): with the corrected IMU calibration the "
-               "wheel loader reads about -1.2 % of the payload (-0.31 / -0.75 / -1.09 % of capacity at "
-               "30 / 60 / 90 %); the earlier record's IMU errors had compensated it. Cause not found yet",
-        strict=False)),
-    (0.3, 2.0, 1), (0.9, 2.0, 1)])
+    (0.3, 8.0, 2), (0.6, 8.0, 2), (0.9, 8.0, 2), (0.3, 2.0, 1), (0.9, 2.0, 1)])
 def test_working_cycles_within_one_percent_of_capacity(record, capacity, fraction, travel_time, cycles):
     """Working cycles over bumps with 30-90 % of the capacity: two full cycles (8-s travel legs)
     and single short ones (2-s legs, where the dump phase weighs more in the median).
 
-    Measured with the record of 2026-12-13 19:10: −0.31 / −0.75 / −1.09 % of capacity (two cycles,
-    750 / 1500 / 2250 kg), −0.60 / −0.80 % (short, 750 / 2250 kg)."""
+    Measured with the record of December 21 (derivative delay, range floor): −0.22 / −0.35 /
+    −0.69 % of capacity (two cycles, 750 / 1500 / 2250 kg), −0.42 / −0.45 % (short, 750 /
+    2250 kg). The 2250 kg case was an ``xfail`` with the record of 2026-12-13 (−1.09 %); its
+    median passes now because its samples with the boom standing read high (+13.7 kg) and
+    those with the boom moving low (−31.1 kg, −1.24 %)."""
     payload = float(round(fraction * capacity))
     rec, truth = simulate_cycle(payload, calibrated_seed(record), travel_time=travel_time, cycles=cycles)
     med, valid = cycle_median(rec, truth, record)
