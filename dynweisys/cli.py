@@ -233,23 +233,38 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
     if args.replay is not None and args.adequacy:
         from .gap.harness import print_adequacy, signature_adequacy
 
-        try:
-            rows = signature_adequacy(args.replay, jobs=args.jobs)
-        except FileNotFoundError as exc:
-            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
-            return 2
-        print_adequacy(rows)
+        for d in args.replay:
+            try:
+                rows = signature_adequacy(d, jobs=args.jobs)
+            except FileNotFoundError as exc:
+                print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+                return 2
+            if len(args.replay) > 1:
+                print(f"== {d}")
+            print_adequacy(rows)
         return 0
     if args.replay is not None:
-        from .gap.harness import print_benchmark, replay_benchmark
+        from .gap.harness import print_benchmark, print_pooled, replay_benchmark
 
         t0 = time.perf_counter()
+        results = []
+        for d in args.replay:
+            try:
+                results.append(replay_benchmark(d, jobs=args.jobs, baseline_kwargs=baseline_kwargs))
+            except FileNotFoundError as exc:
+                print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+                return 2
+        if len(results) == 1:
+            print_benchmark(results[0], time.perf_counter() - t0)
+            return 0
+        for d, res in zip(args.replay, results, strict=True):
+            print(f"== {d}")
+            print_benchmark(res)
         try:
-            res = replay_benchmark(args.replay, jobs=args.jobs, baseline_kwargs=baseline_kwargs)
-        except FileNotFoundError as exc:
+            print_pooled(results, [str(d) for d in args.replay], time.perf_counter() - t0)
+        except ValueError as exc:
             print(f"dynweisys benchmark: {exc}", file=sys.stderr)
             return 2
-        print_benchmark(res, time.perf_counter() - t0)
         return 0
     if args.gap == "fake":
         from .gap.harness import benchmark_main
@@ -378,9 +393,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "as a diagnosis (greedy: significance-tested; the default) or rich (forward selection "
                         "while the held-out gain is positive, up to eight effects: absorbs more of the "
                         "chain's own gap); --replay keeps the saved runs' setting unless given")
-    s.add_argument("--replay", type=Path, default=None, metavar="DIR",
+    s.add_argument("--replay", type=Path, nargs="+", default=None, metavar="DIR",
                    help="instead: re-diagnose and score the runs a --gap --save DIR kept (minutes, no "
-                        "simulation)")
+                        "simulation); several DIRs (e.g. other seeds): each, then all their runs pooled")
     s.add_argument("--adequacy", action="store_true",
                    help="with --replay: instead of scoring, how well each signature explains what each "
                         "withheld effect added (its twin difference; R² per candidate): which signatures "

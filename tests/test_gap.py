@@ -436,6 +436,47 @@ def test_pairs_are_scored_over_those_whose_members_both_matter():
     assert "pairs_top2_detectable" not in BenchmarkResult(runs=[run(["a"], [])]).summary()
 
 
+def test_benchmarks_pool_into_one_score(tmp_path, capsys):
+    """Two kept benchmarks (other seeds) replayed together: each is scored as alone, and the
+    pooled summary counts every run once (each fraction the run-weighted mean of the two, the
+    confusion the sum); through the CLI each is printed, then the pooled table. Benchmarks
+    with another detectable bar are refused."""
+    from dynweisys.cli import main
+    from dynweisys.gap.harness import BenchmarkResult, pool_results
+
+    sim, weigh = fake_plant(duration=60.0, n_recordings=2)
+    kw = dict(effects=["extra_boom_mass", "sensor_time_lag"], pairs=[], n_null=1,
+              magnitude_range=(3.0, 20.0), twins=True,
+              diagnose_kwargs={"candidates": ["extra_boom_mass", "sensor_time_lag", "hose_forces"]})
+    a = run_benchmark(sim, weigh, seed=5, save_dir=tmp_path / "a", **kw)
+    b = run_benchmark(sim, weigh, seed=6, save_dir=tmp_path / "b", **kw)
+    pooled = pool_results([a, b])
+    assert len(pooled.runs) == len(a.runs) + len(b.runs) == 6
+    sa, sb, sp = a.summary(), b.summary(), pooled.summary()
+    for key, kind in (("top1", "single"), ("top1_group", "single"), ("null_clean", "none")):
+        na = sum(r.kind == kind for r in a.runs)
+        nb = sum(r.kind == kind for r in b.runs)
+        assert sp[key] == pytest.approx((na * sa[key] + nb * sb[key]) / (na + nb))
+    nd = sa["n_detectable"] + sb["n_detectable"]
+    assert sp["n_detectable"] == nd
+    if nd:
+        assert sp["top1_detectable"] == pytest.approx(
+            (np.nan_to_num(sa["top1_detectable"]) * sa["n_detectable"]
+             + np.nan_to_num(sb["top1_detectable"]) * sb["n_detectable"]) / nd)
+    np.testing.assert_array_equal(pooled.confusion()[1], a.confusion()[1] + b.confusion()[1])
+    with pytest.raises(ValueError, match="detectable_kg"):
+        pool_results([a, BenchmarkResult(detectable_kg=5.0)])
+    with pytest.raises(ValueError):
+        pool_results([])
+    assert main(["benchmark", "--replay", str(tmp_path / "a"), str(tmp_path / "b")]) == 0
+    out = capsys.readouterr().out
+    assert out.count("== ") == 2 and "pooled over 2 benchmarks" in out
+    pooled_part = out.split("pooled over 2 benchmarks")[1]
+    top1_line = next(ln for ln in pooled_part.splitlines() if ln.startswith("top1 "))
+    assert top1_line.split()[1] == f"{sp['top1']:.2f}"
+    assert "runs (u: magnitude" not in pooled_part
+
+
 def test_signature_adequacy_on_exact_injections(tmp_path, capsys):
     """On the fake plant the withheld effect is its own signature injected into the table (the
     twin: the same table without it), so each effect's own columns explain what it added to

@@ -66,6 +66,8 @@ __all__ = [
     "BenchmarkResult",
     "run_benchmark",
     "replay_benchmark",
+    "pool_results",
+    "print_pooled",
     "benchmark_main",
     "print_benchmark",
     "plant_benchmark_main",
@@ -864,6 +866,50 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
     return res
 
 
+def pool_results(results: Sequence[BenchmarkResult]) -> BenchmarkResult:
+    """One :class:`BenchmarkResult` of the runs of several (e.g. the replays of benchmarks kept
+    with other seeds): the scores of a single seed rest on six to twenty single runs, so one
+    run more or less moves top-1 by 0.05–0.17; pooled, the same summary counts every run once.
+
+    Each run keeps the score its own benchmark gave it (its own baseline correction); the
+    names and baseline effects are the union, the baseline runs' background splits are listed
+    one after the other.
+
+    Raises
+    ------
+    ValueError
+        No results, or results with different :attr:`BenchmarkResult.detectable_kg`.
+    """
+    results = list(results)
+    if not results:
+        raise ValueError("pool_results needs at least one BenchmarkResult")
+    det = {float(r.detectable_kg) for r in results}
+    if len(det) > 1:
+        raise ValueError(f"cannot pool benchmarks with different detectable_kg: {sorted(det)}")
+    return BenchmarkResult(runs=[run for r in results for run in r.runs],
+                           names=sorted({n for r in results for n in r.names}),
+                           baseline=sorted({b for r in results for b in r.baseline}),
+                           detectable_kg=det.pop(),
+                           background=[b for r in results for b in r.background])
+
+
+def print_pooled(results: Sequence[BenchmarkResult], labels: Sequence[str],
+                 seconds: float | None = None, print_fn: Callable = print) -> dict[str, float]:
+    """One line per benchmark (its summary), then the pooled scores and confusion cells
+    (:func:`pool_results`, :func:`print_benchmark` without the run list); returns the pooled
+    summary."""
+    print_fn(f"{'benchmark':<28} {'runs':>4} {'top1':>5} {'group':>5} {'detect (n)':>11} "
+             f"{'gap shrink (min)':>17} {'pairs':>5} {'null':>5}")
+    for lab, r in zip(labels, results, strict=True):
+        s = r.summary()
+        det = (f"{s['top1_detectable']:.2f} ({s['n_detectable']:.0f})" if "top1_detectable" in s else "-")
+        gs = (f"{s['gap_shrink']:.2f} ({s['gap_shrink_min']:.2f})" if "gap_shrink" in s else "-")
+        print_fn(f"{str(lab)[-28:]:<28} {len(r.runs):4d} {s['top1']:5.2f} {s['top1_group']:5.2f} "
+                 f"{det:>11} {gs:>17} {s['pairs_top2']:5.2f} {s['null_clean']:5.2f}")
+    print_fn(f"pooled over {len(results)} benchmarks:")
+    return print_benchmark(pool_results(results), seconds, print_fn, runs=False)
+
+
 def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None = None,
                        jobs: int = 1) -> list[dict]:
     """How well each signature explains what each withheld effect added, on the saved runs.
@@ -985,9 +1031,10 @@ def benchmark_main(simulate: Callable | None = None, weigh: Callable | None = No
 
 
 def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
-                    print_fn: Callable = print) -> dict[str, float]:
-    """Print a :class:`BenchmarkResult` (scores against :data:`TARGETS`, the runs, the
-    confusion cells) as :func:`benchmark_main` does; returns its summary."""
+                    print_fn: Callable = print, runs: bool = True) -> dict[str, float]:
+    """Print a :class:`BenchmarkResult` (scores against :data:`TARGETS`, the runs and the
+    baseline runs' background unless ``runs`` is false, the confusion cells) as
+    :func:`benchmark_main` does; returns its summary."""
     s = res.summary()
     print_fn(f"{len(res.runs)} runs" + (f" in {seconds:.0f} s" if seconds is not None else "")
              + (f"; baseline correction: {', '.join(res.baseline)}" if res.baseline else ""))
@@ -1009,16 +1056,17 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
         print_fn(f"{'pairs_detect':<12} {v:7.2f} {TARGETS['pairs_top2']:7.2f}  "
                  f"{'yes' if v >= TARGETS['pairs_top2'] else 'NO'}  (the {s['n_pairs_detectable']:.0f} "
                  f"pairs each of whose members added ≥ {res.detectable_kg:g} kg RMS on top of the other)")
-    print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and left after "
-             "the held-out correction [kg]):")
-    for r in res.runs:
+    if runs:
+        print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and "
+                 "left after the held-out correction [kg]):")
+    for r in res.runs if runs else ():
         print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
                  f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
                  f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}"
                  + (f"  members added {' / '.join(f'{m:.1f}' for m in r.member_kg)}" if r.member_kg else ""))
         for w in r.warnings:
             print_fn(f"      ! {w}")
-    if res.background:
+    if res.background and runs:
         print_fn("baseline runs (same recordings, other noise): the payload error they share and "
                  "their noise, RMS [kg], before / after the baseline correction:")
         for b in res.background:
