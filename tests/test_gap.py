@@ -1077,9 +1077,9 @@ def test_plant_hose_forces_named_first_and_sized(plant_run):
 @pytest.mark.slow
 @SLOW
 @pytest.mark.xfail(strict=False, reason="issue #9 open: on the diagnosis protocol the mounting "
-                   "errors are named first, but the fitted angles are off (measured: φ_BM "
-                   "0.077 rad for 0.061, gravity direction −0.041 for −0.021; the IMU bias "
-                   "signature explains about as much)")
+                   "errors are named first, but the fitted angles are off by more than the 20 % "
+                   "(measured on December 22: φ_BM 0.0751 rad for 0.0610, gravity direction "
+                   "−0.0333 for −0.0206; before, 0.077 and −0.041)")
 def test_plant_imu_misalignment_named_first_and_sized(plant_run):
     """IMUs mounted off (drawn per sensor at the top of the registry's spread) are named first;
     the fitted angle errors are the drawn mounting angles about y (20 % of the largest): the
@@ -1093,6 +1093,8 @@ def test_plant_imu_misalignment_named_first_and_sized(plant_run):
     fitted = np.array([c["d/dphi_bm"], c["d/dgravity"]])
     expected = np.array([mis["S2"] - mis["S3"], mis["S3"]])
     sign = np.sign(fitted @ expected)   # the plant's rotation sense against the test's
+    print(f"IMU misalignment: phi_bm {sign * fitted[0]:+.4f} rad for {expected[0]:+.4f}, gravity "
+          f"direction {sign * fitted[1]:+.4f} for {expected[1]:+.4f}; selected {d.selected}")
     np.testing.assert_allclose(sign * fitted, expected, atol=0.2 * np.max(np.abs(expected)))
 
 
