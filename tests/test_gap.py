@@ -1300,6 +1300,47 @@ def test_misalignment_uses_the_angle_sensitivities_and_its_correction_needs_them
         corr.torque(base)
 
 
+def test_pressure_offsets_vanish_where_a_sensor_reads_its_range_floor(base):
+    """A pressure sensor's offset shows only where the sensor reads above its range floor (a
+    cavitating rod side under a 0–250 bar sensor reads 0 bar whatever its offset). Offsets
+    injected by hand that way (A_A·o_A − A_B·o_B through the boom's difference lever, without
+    the rod side's share where it reads 0) are the signature's columns to 1e-9, the floor
+    column's coefficient A_B·o_B; one constant per function alone leaves much of them. A
+    correction fitted with the floor column applies to a table whose sensors never reach
+    their floor (the column is zero there), and one fitted without it to a table with it."""
+    from dynweisys.gap.signatures import Correction, CorrectionTerm, range_floor_mask
+
+    lower = np.nan_to_num(base.stroke_velocity["boom"]) < -0.02     # lowering: rod side at 0 bar
+    pr = dict(base.pressure)
+    pr["p_boom_b"] = np.where(lower, 0.0, pr["p_boom_b"])
+    tb = replace(base, pressure=pr)
+    assert 0.05 < lower.mean() < 0.5
+    np.testing.assert_array_equal(range_floor_mask(tb.pressure["p_boom_b"]), lower)
+    assert range_floor_mask(base.pressure["p_boom_b"]) is None          # never at its lowest
+    a_a, a_b = 2 * np.pi * 0.04 ** 2, 2 * np.pi * (0.04 ** 2 - 0.025 ** 2)   # synthetic_table's
+    o_a, o_b = 0.5e5, 0.8e5
+    r = (a_a * o_a - a_b * o_b * ~lower) * 0.4                        # lever_j1_boom, no J2 lever
+    X, names = signature_columns("pressure_sensor_errors", tb)
+    assert names == ["boom:L", "boom:floor_b*L", "bucket:L", "TQ_model+m*D"]
+    b, *_ = np.linalg.lstsq(X, r, rcond=None)
+    np.testing.assert_allclose(X @ b, r, atol=1e-9 * np.abs(r).max())
+    assert b[1] == pytest.approx(a_b * o_b, rel=1e-6)
+    # the synthetic levers are constants (0.4 boom, −0.25 bucket): only their sum is determined
+    assert 0.4 * b[0] - 0.25 * b[2] == pytest.approx(0.4 * (a_a * o_a - a_b * o_b), rel=1e-6)
+    one = X[:, [0, 2, 3]]                   # one constant per function (before December 22)
+    res = r - one @ np.linalg.lstsq(one, r, rcond=None)[0]
+    assert 1 - np.sum(res ** 2) / np.sum((r - r.mean()) ** 2) < 0.5
+    with_floor = Correction((CorrectionTerm("pressure_sensor_errors", {}, b, tuple(names)),))
+    Xb, nb = signature_columns("pressure_sensor_errors", base)
+    assert nb == ["boom:L", "bucket:L", "TQ_model+m*D"]
+    np.testing.assert_allclose(with_floor.torque(base), Xb @ b[[0, 2, 3]], rtol=1e-12)
+    without = Correction((CorrectionTerm("pressure_sensor_errors", {}, b[[0, 2, 3]], tuple(nb)),))
+    np.testing.assert_allclose(without.torque(tb), X[:, [0, 2, 3]] @ b[[0, 2, 3]], rtol=1e-12)
+    odd = Correction((CorrectionTerm("pressure_sensor_errors", {}, b[:3], ("boom:L", "x", "y")),))
+    with pytest.raises(ValueError, match="fitted on columns"):
+        odd.torque(tb)
+
+
 def test_oil_mass_uses_the_models_oil_torques_and_its_correction_needs_them(base):
     """With the Weigher's oil torques the oil-mass signature is their difference at J1 − J2
     (coefficient: the density); without them the four gravity-lever columns of before, and a

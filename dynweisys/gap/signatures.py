@@ -56,7 +56,9 @@ swinging_payload          the hinge force a hanging load adds, ΔF = m·l·(θ̇
                           to φ̈_BM
 standstill_settling       per fn: exp(−t_since_stop/τ)·sign(last move)·L at standstill, τ in a grid
 bearing_friction          tanh(φ̇_BM/ω_eps)·|TQ1_meas|, tanh(φ̇_4/ω_eps)·|TQ2_meas|
-pressure_sensor_errors    per fn: L (offset); TQ_model diff + m·D (gain of the measured torque)
+pressure_sensor_errors    per fn: L (offset), [at floor]·L per pressure channel that reads its
+                          range floor (the offset does not show there); TQ_model diff + m·D
+                          (gain of the measured torque)
 oil_temperature           per fn: v·L, th(v)·L (viscosity shifts viscous and Coulomb levels)
 ========================  ===================================================================
 
@@ -154,6 +156,11 @@ class Signature:
         fraction): the diagnosis fits within them (bounded least squares), so that columns
         which together mimic another effect at an impossible size cannot take it up. Columns
         that match no pattern are unbounded.
+    optional_columns : tuple of str
+        Column-name patterns (``fnmatch``) of columns that only some tables have and that are
+        zero where a table lacks them (a pressure channel at its range floor): a
+        :class:`Correction` fitted with such a column applies to a table without it, and one
+        fitted without it to a table with it (coefficient 0), instead of refusing the table.
     """
 
     name: str
@@ -163,6 +170,12 @@ class Signature:
     separated_by: str = ""
     batch: Callable[..., list] | None = None
     coef_bound: Mapping[str, float] = field(default_factory=dict)
+    optional_columns: tuple = ()
+
+    def is_optional(self, name: str) -> bool:
+        """Whether a column of this name may be missing from a table (:attr:`optional_columns`)."""
+        from fnmatch import fnmatchcase
+        return any(fnmatchcase(name, pat) for pat in self.optional_columns)
 
     def bounds(self, names: Sequence[str]) -> np.ndarray:
         """The |coefficient| bound of each named column (inf: unbounded)."""
@@ -476,14 +489,47 @@ def _hose_forces(table):
     return np.column_stack([np.ones(len(table)), a, b]), ["1", "phi_bm", "phi_4"]
 
 
+#: A gauge pressure channel sits at its range floor where it reads at most this [Pa]: a 0–250
+#: bar sensor reads 0 bar while its chamber cavitates (about −0.9 bar), whatever its offset;
+#: 0.05 bar is below the first step of a 12-bit 0–250 bar sensor (0.061 bar) ...
+FLOOR_PRESSURE = 5.0e3
+#: ... and a channel *has* a floor when at least this share of its finite samples sits there.
+FLOOR_SHARE = 0.01
+
+
+def range_floor_mask(p: np.ndarray) -> np.ndarray | None:
+    """Samples where a gauge pressure channel reads its range floor (True: at most
+    :data:`FLOOR_PRESSURE`), or None when fewer than :data:`FLOOR_SHARE` of its finite samples
+    do (the channel does not clip)."""
+    p = np.asarray(p, float)
+    ok = np.isfinite(p)
+    at = ok & (np.where(ok, p, np.inf) <= FLOOR_PRESSURE)
+    return at if ok.any() and np.count_nonzero(at) >= FLOOR_SHARE * np.count_nonzero(ok) else None
+
+
 def _pressure_sensor_errors(table):
     # The gain term uses the *expected* measured torque TQ_model + m·D, not the pressures:
     # the measured pressures contain the residual itself, and a signature that contains the
-    # residual "explains" it in combination with the model-torque columns.
+    # residual "explains" it in combination with the model-torque columns. The offsets: a
+    # constant force A_A·o_A − A_B·o_B per function (L), except where a chamber's sensor reads
+    # its range floor (a cavitating rod side reads 0 bar whatever its offset): there that
+    # chamber's offset does not show, so a channel with a floor adds [at floor]·L (its
+    # coefficient minus that chamber's offset force). On the plant's diagnosis protocol
+    # (seed 11, the boom rod side at its floor in 19 % of the samples) L per function
+    # explained R² 0.70 of a withheld pressure-sensor error's twin difference, with the
+    # floor columns 0.99; the held-out correction then left 3.1 kg of the 13.5 kg it added
+    # instead of 8.1.
     cols, names = [], []
     for fn in table.functions:
-        cols.append(_lever(table, fn))
+        L = _lever(table, fn)
+        cols.append(L)
         names.append(f"{fn}:L")
+        for sd in "ab":
+            key = f"p_{fn}_{sd}"
+            m = range_floor_mask(table.pressure[key]) if key in table.pressure else None
+            if m is not None:
+                cols.append(np.where(m, L, 0.0))
+                names.append(f"{fn}:floor_{sd}*L")
     cols.append(_expected_measured_torque(table))
     names.append("TQ_model+m*D")
     return _stack(cols, names, len(table))
@@ -808,6 +854,7 @@ SIGNATURES: dict[str, Signature] = {s.name: s for s in [
               separated_by="long standstills after moves in both directions"),
     Signature("pressure_sensor_errors", _pressure_sensor_errors, description="pressure "
               "sensor offset and gain: constant and pressure × lever per function",
+              optional_columns=("*:floor_*",),
               separated_by="a zero and span check of the pressure sensors against a reference gauge"),
     Signature("oil_temperature", _oil_temperature, description="oil temperature off the "
               "calibration: viscous and Coulomb level per function",
@@ -878,6 +925,23 @@ class CorrectionTerm:
     column_names: tuple = ()
 
 
+def _align_optional(term, X: np.ndarray, names: Sequence[str]):
+    """The table's columns in the order of a correction term's, where they differ only by the
+    signature's optional columns (:attr:`Signature.optional_columns`): a missing one is zero,
+    an extra one is left out (its coefficient would be 0). Otherwise unchanged."""
+    sig = SIGNATURES.get(term.effect)
+    if sig is None or not sig.optional_columns:
+        return X, names
+    have, want = list(names), list(term.column_names)
+    if not all(sig.is_optional(n) for n in set(have) ^ set(want)):
+        return X, names
+    out = np.zeros((X.shape[0], len(want)))
+    for j, n in enumerate(want):
+        if n in have:
+            out[:, j] = X[:, have.index(n)]
+    return out, want
+
+
 @dataclass(frozen=True)
 class Correction:
     """An estimator correction: fitted signatures subtracted from the difference torque.
@@ -916,6 +980,8 @@ class Correction:
         out = np.zeros(len(table))
         for term in self.terms:
             X, names = signature_columns(term.effect, table, term.params)
+            if term.column_names and tuple(names) != tuple(term.column_names):
+                X, names = _align_optional(term, X, names)
             if term.column_names and tuple(names) != tuple(term.column_names):
                 lacks = [what for what, gone in (
                     ("the angle sensitivities: weigh with Weigher.run(..., angle_sensitivities=True)",
