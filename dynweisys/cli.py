@@ -244,7 +244,13 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             print_adequacy(rows)
         return 0
     if args.replay is not None:
-        from .gap.harness import print_benchmark, print_pooled, replay_benchmark
+        from .gap.harness import (
+            plot_benchmark,
+            pool_results,
+            print_benchmark,
+            print_pooled,
+            replay_benchmark,
+        )
 
         t0 = time.perf_counter()
         results = []
@@ -256,15 +262,20 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
                 return 2
         if len(results) == 1:
             print_benchmark(results[0], time.perf_counter() - t0)
-            return 0
-        for d, res in zip(args.replay, results, strict=True):
-            print(f"== {d}")
-            print_benchmark(res)
-        try:
-            print_pooled(results, [str(d) for d in args.replay], time.perf_counter() - t0)
-        except ValueError as exc:
-            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
-            return 2
+            pooled = results[0]
+        else:
+            for d, res in zip(args.replay, results, strict=True):
+                print(f"== {d}")
+                print_benchmark(res)
+            try:
+                print_pooled(results, [str(d) for d in args.replay], time.perf_counter() - t0)
+            except ValueError as exc:
+                print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+                return 2
+            pooled = pool_results(results)
+        if args.plot is not None:
+            plot_benchmark(pooled, args.plot, title="pooled" if len(results) > 1 else "benchmark")
+            print(f"wrote {args.plot}")
         return 0
     if args.gap == "fake":
         from .gap.harness import benchmark_main
@@ -396,6 +407,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--replay", type=Path, nargs="+", default=None, metavar="DIR",
                    help="instead: re-diagnose and score the runs a --gap --save DIR kept (minutes, no "
                         "simulation); several DIRs (e.g. other seeds): each, then all their runs pooled")
+    s.add_argument("--plot", type=Path, default=None, metavar="PNG",
+                   help="with --replay: also draw the confusion matrix and each single run's added "
+                        "against left payload error (pooled over several DIRs) into PNG")
     s.add_argument("--adequacy", action="store_true",
                    help="with --replay: instead of scoring, how well each signature explains what each "
                         "withheld effect added (its twin difference; R² per candidate): which signatures "

@@ -440,9 +440,9 @@ def test_benchmarks_pool_into_one_score(tmp_path, capsys):
     """Two kept benchmarks (other seeds) replayed together: each is scored as alone, and the
     pooled summary counts every run once (each fraction the run-weighted mean of the two, the
     confusion the sum); through the CLI each is printed, then the pooled table. Benchmarks
-    with another detectable bar are refused."""
+    with another detectable bar are refused. The figure draws the pooled confusion counts."""
     from dynweisys.cli import main
-    from dynweisys.gap.harness import BenchmarkResult, pool_results
+    from dynweisys.gap.harness import BenchmarkResult, plot_benchmark, pool_results
 
     sim, weigh = fake_plant(duration=60.0, n_recordings=2)
     kw = dict(effects=["extra_boom_mass", "sensor_time_lag"], pairs=[], n_null=1,
@@ -475,6 +475,14 @@ def test_benchmarks_pool_into_one_score(tmp_path, capsys):
     top1_line = next(ln for ln in pooled_part.splitlines() if ln.startswith("top1 "))
     assert top1_line.split()[1] == f"{sp['top1']:.2f}"
     assert "runs (u: magnitude" not in pooled_part
+    # the figure draws the same confusion counts (rows and columns without a run left out)
+    drawn = plot_benchmark(pooled, tmp_path / "pooled.png")
+    labels, M = pooled.confusion()
+    np.testing.assert_array_equal(drawn, M[np.ix_(np.flatnonzero(M.sum(1)), np.flatnonzero(M.sum(0)))])
+    assert drawn.sum() == sum(r.kind != "pair" for r in pooled.runs)
+    assert main(["benchmark", "--replay", str(tmp_path / "a"), str(tmp_path / "b"),
+                 "--plot", str(tmp_path / "cli.png")]) == 0
+    assert (tmp_path / "cli.png").stat().st_size > 10_000 and (tmp_path / "pooled.png").is_file()
 
 
 def test_signature_adequacy_on_exact_injections(tmp_path, capsys):

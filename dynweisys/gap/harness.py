@@ -68,6 +68,7 @@ __all__ = [
     "replay_benchmark",
     "pool_results",
     "print_pooled",
+    "plot_benchmark",
     "benchmark_main",
     "print_benchmark",
     "plant_benchmark_main",
@@ -908,6 +909,65 @@ def print_pooled(results: Sequence[BenchmarkResult], labels: Sequence[str],
                  f"{det:>11} {gs:>17} {s['pairs_top2']:5.2f} {s['null_clean']:5.2f}")
     print_fn(f"pooled over {len(results)} benchmarks:")
     return print_benchmark(pool_results(results), seconds, print_fn, runs=False)
+
+
+def plot_benchmark(res: BenchmarkResult, path: str | Path, title: str = "Withheld-effect benchmark"):
+    """A figure of a :class:`BenchmarkResult` (PNG at ``path``): the confusion matrix of the
+    single and no-effect runs (truth × first named, counts), and each single run's payload
+    error added by its withheld effect against what its held-out correction left, marked by
+    whether the effect was named first, only within its reported group, or missed (twin runs;
+    the detectable bar as a line).
+
+    Returns
+    -------
+    ndarray
+        The confusion counts drawn (:meth:`BenchmarkResult.confusion`, rows and columns with
+        no run left out), for checking.
+    """
+    from .report import _plt
+
+    plt = _plt()
+    labels, M = res.confusion()
+    keep_r = np.flatnonzero(M.sum(axis=1))
+    keep_c = np.flatnonzero(M.sum(axis=0))
+    Mk = M[np.ix_(keep_r, keep_c)]
+    singles = [r for r in res.runs if r.kind == "single" and np.isfinite(r.injected_kg)]
+    fig, axes = plt.subplots(1, 2 if singles else 1, figsize=(13 if singles else 7, 5.5),
+                             gridspec_kw={"width_ratios": [3, 2]} if singles else None, squeeze=False)
+    a1 = axes[0, 0]
+    a1.imshow(np.where(Mk > 0, Mk, np.nan), cmap="Blues", vmin=0, vmax=max(1, Mk.max()), aspect="auto")
+    for i, j in zip(*np.nonzero(Mk), strict=True):
+        a1.text(j, i, str(Mk[i, j]), ha="center", va="center", fontsize=8,
+                color="C3" if labels[keep_r[i]] != labels[keep_c[j]] else "k")
+    a1.set_yticks(range(len(keep_r)), [labels[i] for i in keep_r], fontsize=7)
+    a1.set_xticks(range(len(keep_c)), [labels[j] for j in keep_c], fontsize=7, rotation=40, ha="right")
+    a1.set_ylabel("withheld")
+    a1.set_xlabel("named first")
+    s = res.summary()
+    a1.set_title(f"{title}: top-1 {s['top1']:.2f}"
+                 + (f", detectable {s['top1_detectable']:.2f} ({s['n_detectable']:.0f})"
+                    if "top1_detectable" in s else "") + f", no-effect clean {s['null_clean']:.2f}",
+                 fontsize=9)
+    if singles:
+        a2 = axes[0, 1]
+        for lab, col, pick in (("named first", "C2", lambda r: r.top1),
+                               ("within group", "C1", lambda r: r.top1_group and not r.top1),
+                               ("missed", "C3", lambda r: not r.top1_group)):
+            rs = [r for r in singles if pick(r)]
+            if rs:
+                a2.scatter([r.injected_kg for r in rs], [r.gap_kg_after for r in rs], c=col,
+                           label=f"{lab} ({len(rs)})", s=22)
+        hi = max(r.injected_kg for r in singles) * 1.2
+        a2.plot([0, hi], [0, hi], color="0.6", lw=0.8, label="nothing closed")
+        a2.axvline(res.detectable_kg, color="0.3", ls=":", lw=0.8, label="detectable bar")
+        a2.set_xlabel("payload error the effect added, RMS [kg]")
+        a2.set_ylabel("left after the held-out correction [kg]")
+        a2.set_title("How far each single run's gap closed", fontsize=9)
+        a2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return Mk
 
 
 def signature_adequacy(save_dir: str | Path, *, candidates: Iterable[str] | None = None,
