@@ -480,6 +480,7 @@ def test_benchmarks_pool_into_one_score(tmp_path, capsys):
     labels, M = pooled.confusion()
     np.testing.assert_array_equal(drawn, M[np.ix_(np.flatnonzero(M.sum(1)), np.flatnonzero(M.sum(0)))])
     assert drawn.sum() == sum(r.kind != "pair" for r in pooled.runs)
+    assert plot_benchmark(BenchmarkResult(), tmp_path / "empty.png").shape == (0, 0)
     assert main(["benchmark", "--replay", str(tmp_path / "a"), str(tmp_path / "b"),
                  "--plot", str(tmp_path / "cli.png")]) == 0
     assert (tmp_path / "cli.png").stat().st_size > 10_000 and (tmp_path / "pooled.png").is_file()

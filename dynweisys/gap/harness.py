@@ -935,7 +935,12 @@ def plot_benchmark(res: BenchmarkResult, path: str | Path, title: str = "Withhel
     fig, axes = plt.subplots(1, 2 if singles else 1, figsize=(13 if singles else 7, 5.5),
                              gridspec_kw={"width_ratios": [3, 2]} if singles else None, squeeze=False)
     a1 = axes[0, 0]
-    a1.imshow(np.where(Mk > 0, Mk, np.nan), cmap="Blues", vmin=0, vmax=max(1, Mk.max()), aspect="auto")
+    if Mk.size == 0:
+        a1.text(0.5, 0.5, "no single or no-effect runs", ha="center", va="center",
+                transform=a1.transAxes)
+    else:
+        a1.imshow(np.where(Mk > 0, Mk, np.nan), cmap="Blues", vmin=0, vmax=max(1, Mk.max()),
+                  aspect="auto")
     for i, j in zip(*np.nonzero(Mk), strict=True):
         a1.text(j, i, str(Mk[i, j]), ha="center", va="center", fontsize=8,
                 color="C3" if labels[keep_r[i]] != labels[keep_c[j]] else "k")

@@ -513,12 +513,12 @@ def _pressure_sensor_errors(table):
     # residual "explains" it in combination with the model-torque columns. The offsets: a
     # constant force A_A·o_A − A_B·o_B per function (L), except where a chamber's sensor reads
     # its range floor (a cavitating rod side reads 0 bar whatever its offset): there that
-    # chamber's offset does not show, so a channel with a floor adds [at floor]·L (its
-    # coefficient minus that chamber's offset force). On the plant's diagnosis protocol
-    # (seed 11, the boom rod side at its floor in 19 % of the samples) L per function
-    # explained R² 0.70 of a withheld pressure-sensor error's twin difference, with the
-    # floor columns 0.99; the held-out correction then left 3.1 kg of the 13.5 kg it added
-    # instead of 8.1.
+    # chamber's offset does not show, so a channel with a floor adds [at floor]·L, whose
+    # coefficient is minus that chamber's share of the offset force. On the plant's diagnosis
+    # protocol (seed 11, the boom rod side at its floor in 19 % of the samples) L per function
+    # explained R² 0.70 of a withheld pressure-sensor error's twin difference, with the floor
+    # columns 0.99; the held-out correction then left 3.2 kg of the 13.5 kg it added instead
+    # of 8.1.
     cols, names = [], []
     for fn in table.functions:
         L = _lever(table, fn)
