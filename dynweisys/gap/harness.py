@@ -924,7 +924,7 @@ def plot_benchmark(res: BenchmarkResult, path: str | Path, title: str = "Withhel
         The confusion counts drawn (:meth:`BenchmarkResult.confusion`, rows and columns with
         no run left out), for checking.
     """
-    from .report import _plt
+    from .report import _plt, _save
 
     plt = _plt()
     labels, M = res.confusion()
@@ -969,9 +969,7 @@ def plot_benchmark(res: BenchmarkResult, path: str | Path, title: str = "Withhel
         a2.set_ylabel("left after the held-out correction [kg]")
         a2.set_title("How far each single run's gap closed", fontsize=9)
         a2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
     return Mk
 
 

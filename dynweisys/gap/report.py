@@ -40,6 +40,13 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path) -> None:
+    """Lay out, write (PNG, 90 dpi) and close a figure."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    _plt().close(fig)
+
+
 def _fig_time(d: Diagnosis, path: Path, max_recordings: int = 6) -> None:
     plt = _plt()
     s = d.series
@@ -72,9 +79,7 @@ def _fig_time(d: Diagnosis, path: Path, max_recordings: int = 6) -> None:
     axes[-1, 0].set_xlabel("time [s]")
     fig.suptitle("Payload error m_est − m_true (instantaneous, r_diff / D; y clipped at 1.3 × "
                  "99th percentile)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_regimes(d: Diagnosis, path: Path) -> None:
@@ -96,9 +101,7 @@ def _fig_regimes(d: Diagnosis, path: Path) -> None:
         ax.axis("off")
     axes[0, 0].legend(fontsize=7)
     fig.suptitle("Payload error by regime", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_spectrum(d: Diagnosis, path: Path) -> None:
@@ -119,9 +122,7 @@ def _fig_spectrum(d: Diagnosis, path: Path) -> None:
     ax.set_xlabel("frequency [Hz]")
     ax.set_ylabel("PSD [kg²/Hz]")
     ax.set_title("Spectrum of the payload error (Welch)", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_xcorr(d: Diagnosis, path: Path) -> None:
@@ -139,9 +140,7 @@ def _fig_xcorr(d: Diagnosis, path: Path) -> None:
     ax.set_title(f"Payload error vs inputs (torque-rate lag {1000 * d.torque_lag_s:+.1f} ms)",
                  fontsize=10)
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _fig_ranking(d: Diagnosis, path: Path) -> None:
@@ -164,9 +163,7 @@ def _fig_ranking(d: Diagnosis, path: Path) -> None:
     a2.set_ylabel("held-out payload error [kg]")
     a2.set_title("How far (cumulative corrections)", fontsize=10)
     a2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _md_table(header: list[str], rows: Iterable[list]) -> list[str]:
