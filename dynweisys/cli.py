@@ -162,10 +162,21 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
     from .model import LoaderModel
 
+    ref_pay = args.reference_payload
+    if bool(args.reference) != (ref_pay is not None) or (
+            args.reference and len(ref_pay) not in (1, len(args.reference))):
+        print("error: --reference needs --reference-payload, one value for all reference recordings or "
+              f"one per recording ({len(args.reference or [])}), and --reference-payload needs --reference",
+              file=sys.stderr)
+        return 2
     cap = LoaderModel(args.machine).spec.capacity
     payload = args.payload[0] if len(args.payload) == 1 else args.payload
+    extra = {}
+    if args.reference:
+        extra = {"reference": args.reference,
+                 "reference_payload": ref_pay[0] if len(ref_pay) == 1 else ref_pay}
     diagnose_main(args.recordings, args.machine, args.calibration, payload, args.output,
-                  make_table=make_table, capacity=cap, lowpass_hz=args.lowpass)
+                  make_table=make_table, capacity=cap, lowpass_hz=args.lowpass, **extra)
     return 0
 
 
@@ -365,6 +376,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "recording: dynweisys diagnose empty.csv loaded.csv --payload 0 1024; "
                         "two or more payloads let the diagnosis test that a fitted effect is the same with "
                         "and without the test weight)")
+    s.add_argument("--reference", nargs="+", default=None, metavar="RECORDING",
+                   help="recordings of the machine in a reference state (e.g. after commissioning): the report "
+                        "gives each named effect's coefficients on them and its change since, the part of a "
+                        "background both share taken off")
+    s.add_argument("--reference-payload", type=float, nargs="+", default=None, metavar="KG",
+                   help="known payload of the reference recordings [kg]: one value for all, or one per recording")
     s.add_argument("-o", "--output", default="diagnosis", type=Path)
     s.add_argument("--lowpass", type=float, default=None, metavar="HZ",
                    help="low-pass the payload error and the signatures before fitting (slow effects judged as a "

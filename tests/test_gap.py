@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dynweisys.gap.diagnose import block_folds, diagnose, torque_lag
+from dynweisys.gap.diagnose import block_folds, diagnose, reference_fit, torque_lag
 from dynweisys.gap.harness import (
     TARGETS,
     background_and_noise,
@@ -159,6 +159,43 @@ def test_memoriser_is_not_rewarded_out_of_sample(base):
 # ------------------------------------------------------------------------------ which / how far
 CLEAR = ["extra_boom_mass", "inertia_error", "sensor_time_lag", "stribeck", "imu_misalignment",
          "standstill_settling", "swinging_payload", "elastic_deflection", "hose_forces"]
+
+
+def test_reference_recordings_take_a_shared_part_off_the_fitted_magnitudes():
+    """A part of an effect that the reference recordings carry as well (the background a real
+    chain shares with its commissioning runs) comes off: the diagnosis' coefficients are the
+    sum, ``reference_coefficients`` the shared part and ``change`` the new one, each to 10 %
+    of its size, fitted on independent noise. The reference changes neither the selection nor
+    the correction."""
+    effect = "extra_boom_mass"
+    ref0, run0 = (synthetic_table(seed=s, n_recordings=3, duration=60.0) for s in (21, 22))
+    shared = np.array([0.6, -0.5])      # the background's projection, the same in both
+    new = np.array([1.0, 0.4])          # what changed since the reference
+    X, _ = signature_columns(SIGNATURES[effect], ref0)
+    scale = 15.0 / float(np.sqrt(np.mean((X[ref0.valid] @ new / ref0.denominator[ref0.valid]) ** 2)))
+    shared, new = shared * scale, new * scale        # 15 kg RMS new, about 12 kg shared
+    ref = inject(ref0, effect, shared)
+    run = inject(inject(run0, effect, shared), effect, new)
+    d = diagnose(run, 2000.0, reference=ref)
+    d0 = diagnose(run, 2000.0)
+    assert d.selected == d0.selected and d.selected[0] == effect
+    m, m0 = d.magnitudes[0], d0.magnitudes[0]
+    assert m["coefficients"] == m0["coefficients"] and "change" not in m0
+    names = list(m["coefficients"])
+    fitted, r, ch = (np.array([mm[k] for k in names]) for mm in
+                     (m["coefficients"], m["reference_coefficients"], m["change"]))
+    np.testing.assert_allclose(ch, fitted - r)
+    print("relative errors", [round(float(np.linalg.norm(a - b) / np.linalg.norm(b)), 3) for a, b in
+                              ((fitted, shared + new), (r, shared), (ch, new))])
+    assert np.linalg.norm(fitted - shared - new) < 0.1 * np.linalg.norm(shared + new)
+    assert np.linalg.norm(r - shared) < 0.1 * np.linalg.norm(shared)
+    assert np.linalg.norm(ch - new) < 0.1 * np.linalg.norm(new)
+    # the reference fit alone, as the API gives it
+    alone = reference_fit(ref, [(effect, m["params"], names)])[0]
+    np.testing.assert_allclose([alone[k] for k in names], r)
+    # a reference without a usable sample is refused, not a silent NaN
+    with pytest.raises(ValueError, match="no usable sample"):
+        reference_fit(replace(ref, valid=np.zeros(len(ref), bool)), [(effect, m["params"], names)])
 
 
 @pytest.mark.parametrize("effect", CLEAR)
@@ -346,6 +383,20 @@ def test_diagnose_main_with_a_table_callable(tmp_path, base):
     assert [s[3] for s in seen] == [0.0, 1024.0, 500.0] and seen[0][1] == "m.urdf"
     assert d.selected[0] == "inertia_error"
     assert (tmp_path / "r" / "report.md").exists() and "inertia_error" in lines[0]
+    # with reference recordings (made into tables alike) the report gives the change since them
+    seen.clear()
+    d2 = diagnose_main([1, 2, 3], "m.urdf", "cal.toml", [0.0, 1024.0, 500.0], tmp_path / "r2",
+                       make_table=make_table, print_fn=lines.append, reference=[4, 5],
+                       reference_payload=[0.0, 1024.0], candidates=["inertia_error", "extra_boom_mass"])
+    assert [s[0] for s in seen] == [1, 2, 3, 4, 5] and [s[3] for s in seen][3:] == [0.0, 1024.0]
+    m = d2.magnitudes[0]
+    assert m["coefficients"] == d.magnitudes[0]["coefficients"]
+    assert m["reference_coefficients"]["ddphi_bm"] == pytest.approx(300.0, rel=0.1)  # the same injection
+    assert abs(m["change"]["ddphi_bm"]) < 0.1 * 300.0
+    text = (tmp_path / "r2" / "report.md").read_text()
+    assert "change since the reference" in text and "change since" not in (tmp_path / "r" / "report.md").read_text()
+    with pytest.raises(ValueError, match="reference_payload"):
+        diagnose_main([1], "m", "c", 0.0, tmp_path / "r3", make_table=make_table, reference=[4])
 
 
 # ------------------------------------------------------------------------------ harness
@@ -1022,13 +1073,14 @@ def plant_run():
                 diagnosis_protocol(payload_mass=1024.0, seed=seed + 1)]
     sim, weigh = plant_simulator(scenarios, background=PLANT_BACKGROUND), plant_weigher()
     kw = {"lowpass_hz": 2.0}
-    base = diagnose([weigh(sim((), 0.0, s)) for s in (501, 502)], 2000.0, transfer_gate=False,
-                    **kw).correction   # as run_benchmark's baseline
+    no_effect = [weigh(sim((), 0.0, s)) for s in (501, 502)]
+    base = diagnose(no_effect, 2000.0, transfer_gate=False, **kw).correction  # as run_benchmark's baseline
+    reference = [base.apply(t) for t in no_effect]
 
     def run(effect):
         out = sim((effect,), 1.0, 7)
         tb = weigh(out)
-        return diagnose(base.apply(tb) if base.terms else tb, 2000.0, **kw), out[0][1]
+        return diagnose(base.apply(tb), 2000.0, reference=reference, **kw), out[0][1]
     return run
 
 
@@ -1085,26 +1137,33 @@ def test_plant_hose_forces_named_first_and_sized(plant_run):
 
 @pytest.mark.slow
 @SLOW
-@pytest.mark.xfail(strict=False, reason="issue #9 open: on the diagnosis protocol the mounting "
-                   "errors are named first, but the fitted angles are off by more than the 20 % "
-                   "(measured on December 22: φ_BM 0.0751 rad for 0.0610, gravity direction "
-                   "−0.0333 for −0.0206; before, 0.077 and −0.041)")
 def test_plant_imu_misalignment_named_first_and_sized(plant_run):
     """IMUs mounted off (drawn per sensor at the top of the registry's spread) are named first;
-    the fitted angle errors are the drawn mounting angles about y (20 % of the largest): the
-    frame IMU S2 and the boom IMU S3 move φ_BM (+δ2 − δ3), the boom IMU turns the gravity
-    direction (+δ3), signs as found by re-weighing turned recordings
-    (``test_angle_sensitivities_predict_a_mounting_error``)."""
+    the fitted angle errors' change against the no-effect runs (``reference``) is the drawn
+    mounting angles about y to 20 % of the largest: the frame IMU S2 and the boom IMU S3 move
+    φ_BM (+δ2 − δ3), the boom IMU turns the gravity direction (+δ3), signs as found by
+    re-weighing turned recordings (``test_angle_sensitivities_predict_a_mounting_error``).
+
+    The coefficients themselves are off by more than that, and were an ``xfail`` until
+    December 22: φ_BM 0.0751 rad for 0.0610 and the gravity direction −0.0333 for −0.0206. The
+    no-effect runs put +0.0073 and −0.0070 on the same columns (the background's projection,
+    :func:`~dynweisys.gap.diagnose.reference_fit`), and the change is 0.0679 and −0.0264. What
+    is left is the effect's own: fitted on its twin difference alone (scratch scripts) the
+    loaded recording gives 0.0672 and −0.0266 and the empty one 0.0621 and −0.0213; with the
+    tilts about x and z set to 0 the loaded one still gives 0.0651 and −0.0248."""
     d, truth = plant_run("imu_misalignment")
     assert d.selected and d.selected[0] == "imu_misalignment", (d.selected, d.top[:3])
     mis = {k: v["misalignment"][1] for k, v in truth.meta["imu_params"].items()}
-    c = d.magnitudes[0]["coefficients"]
-    fitted = np.array([c["d/dphi_bm"], c["d/dgravity"]])
+    m = d.magnitudes[0]
+    keys = ("d/dphi_bm", "d/dgravity")
+    fitted = np.array([m["coefficients"][k] for k in keys])
+    change = np.array([m["change"][k] for k in keys])
     expected = np.array([mis["S2"] - mis["S3"], mis["S3"]])
-    sign = np.sign(fitted @ expected)   # the plant's rotation sense against the test's
-    print(f"IMU misalignment: phi_bm {sign * fitted[0]:+.4f} rad for {expected[0]:+.4f}, gravity "
-          f"direction {sign * fitted[1]:+.4f} for {expected[1]:+.4f}; selected {d.selected}")
-    np.testing.assert_allclose(sign * fitted, expected, atol=0.2 * np.max(np.abs(expected)))
+    sign = np.sign(change @ expected)   # the plant's rotation sense against the test's
+    print(f"IMU misalignment: phi_bm {sign * fitted[0]:+.4f} rad (change {sign * change[0]:+.4f}) "
+          f"for {expected[0]:+.4f}, gravity direction {sign * fitted[1]:+.4f} (change "
+          f"{sign * change[1]:+.4f}) for {expected[1]:+.4f}; selected {d.selected}")
+    np.testing.assert_allclose(sign * change, expected, atol=0.2 * np.max(np.abs(expected)))
 
 
 def test_cli_passes_the_plant_benchmark_options(monkeypatch):
@@ -1135,6 +1194,17 @@ def test_cli_diagnose_takes_a_payload_per_recording(monkeypatch, capsys):
     assert seen[-1] == (["a.csv", "b.csv"], 500.0)
     assert main(["diagnose", "a.csv", "b.csv", "c.csv", "--payload", "0", "1024"]) == 2
     assert "one per recording (3), got 2" in capsys.readouterr().err and len(seen) == 2
+    # reference recordings with their payloads go through; without them, refused
+    kws = []
+    monkeypatch.setattr(report, "diagnose_main", lambda recs, m, c, payload, out, **kw: kws.append(kw))
+    assert main(["diagnose", "a.csv", "--payload", "0", "--reference", "r0.csv", "r1.csv",
+                 "--reference-payload", "0", "1024"]) == 0
+    assert kws[-1]["reference"] == ["r0.csv", "r1.csv"] and kws[-1]["reference_payload"] == [0.0, 1024.0]
+    assert main(["diagnose", "a.csv", "--payload", "0", "--reference", "r0.csv"]) == 2
+    assert main(["diagnose", "a.csv", "--payload", "0", "--reference-payload", "0"]) == 2
+    assert main(["diagnose", "a.csv", "--payload", "0", "--reference", "r0.csv", "r1.csv", "r2.csv",
+                 "--reference-payload", "0", "1024"]) == 2
+    assert "--reference needs --reference-payload" in capsys.readouterr().err and len(kws) == 1
 
 
 def test_plant_benchmark_protocol_is_checked():

@@ -17,7 +17,7 @@ Modules
 The diagnosis never imports :mod:`dynweisys.sim` and reads no truth beyond the known payload.
 """
 
-from .diagnose import Diagnosis, diagnose
+from .diagnose import Diagnosis, diagnose, reference_fit
 from .residuals import ResidualTable, stage_residuals
 from .signatures import CORRECTIONS, SIGNATURES, Correction, CorrectionTerm, Signature, register_all
 
@@ -36,4 +36,5 @@ __all__ = [
     "CorrectionTerm",
     "Diagnosis",
     "diagnose",
+    "reference_fit",
 ]

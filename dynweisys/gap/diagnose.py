@@ -93,6 +93,7 @@ __all__ = [
     "Diagnosis",
     "diagnose",
     "standstill_share",
+    "reference_fit",
     "error_metrics",
 ]
 
@@ -1000,7 +1001,9 @@ class Diagnosis:
     magnitudes : list of dict
         Per selected effect: ``effect``, ``params``, ``coefficients`` (dict column → value),
         ``rms_kg`` and ``max_kg`` of its contribution to the payload error, ``at_bound`` the
-        columns whose coefficient sits at its physical bound (:attr:`Signature.coef_bound`).
+        columns whose coefficient sits at its physical bound (:attr:`Signature.coef_bound`);
+        with ``diagnose(reference=...)`` also ``reference_coefficients`` and ``change``
+        (:func:`reference_fit`).
     indistinguishable : dict
         Selected effect → list of (candidate, R²) whose columns reproduce its contribution.
     collinear_groups : list of list of str
@@ -1066,6 +1069,94 @@ def _white_noise_var(e: np.ndarray, ok: np.ndarray, rid: np.ndarray) -> float:
     return float(np.mean(d[good] ** 2) / 2) if good.any() else 0.0
 
 
+def _recording_weights(table: ResidualTable, e: np.ndarray, usable: np.ndarray,
+                       rows: np.ndarray) -> np.ndarray:
+    """√weights of the usable samples ``rows``: 1/σ of each recording's white-noise floor
+    (:func:`_white_noise_var`), scaled to a mean square of 1 (``diagnose(weight_recordings=True)``)."""
+    sw = np.ones(rows.size)
+    rid_rows = table.recording_id[rows]
+    for r in np.unique(rid_rows):
+        sel = table.recording_id == r
+        v = _white_noise_var(e[sel], usable[sel], table.recording_id[sel])
+        if v > 0:
+            sw[rid_rows == r] = 1.0 / np.sqrt(v)
+    return sw / np.sqrt(np.mean(sw ** 2)) if sw.size else sw
+
+
+def reference_fit(reference: ResidualTable | Iterable[ResidualTable], effects: Sequence[tuple],
+                  candidates: Mapping[str, Signature] | None = None, *, min_denominator: float = 1.0,
+                  lowpass_hz: float | None = None, weight_recordings: bool = True) -> list[dict]:
+    """The selected effects' columns fitted jointly on reference recordings: what a diagnosis'
+    coefficients are when none of those effects has changed.
+
+    The residual of a real chain (and of the plant against its estimator) carries a background
+    that no candidate describes, and least squares lays its projection onto the columns of
+    whatever effect is fitted. Recordings of the same machine in a reference state (after
+    commissioning, the benchmark's no-effect runs) carry the same background: the
+    coefficients fitted on them are that projection, and the run's coefficients minus them
+    are the effect's change. On the plant's diagnosis protocol (the slow test
+    ``test_plant_imu_misalignment_named_first_and_sized``: mounting errors of 0.0610 rad on
+    φ_BM and −0.0206 rad on the gravity direction) the fitted angles came out as 0.0751 and
+    −0.0333. The loaded recordings of three no-effect runs (seeds 501, 502 and 7, each fitted
+    alone) put +0.0094 to +0.0114 and −0.0117 to −0.0130 rad on the same columns: the
+    seal-friction indeterminacy at low speed (``standstill_share``), which no candidate
+    describes. Fitted on the two baseline runs as the diagnosis weighs them (both payloads)
+    the reference is +0.0073 and −0.0070, and the change 0.0679 and −0.0264 rad.
+
+    Parameters
+    ----------
+    reference : ResidualTable or iterable of ResidualTable
+        Recordings with known payload, prepared like the diagnosed ones (the same corrections
+        applied).
+    effects : sequence of (name, params, column names)
+        The fitted designs: signature name, its grid parameters and the columns fitted.
+    candidates : mapping name → Signature, optional
+        Default :data:`~dynweisys.gap.signatures.SIGNATURES`.
+    min_denominator, lowpass_hz, weight_recordings
+        As in :func:`diagnose`.
+
+    Returns
+    -------
+    list of dict
+        Per effect: column name → coefficient (NaN for a column that is zero throughout the
+        usable reference samples, e.g. a range-floor column where no sensor reached it).
+
+    Raises
+    ------
+    ValueError
+        No usable reference sample.
+    """
+    cands = SIGNATURES if candidates is None else candidates
+    ref = ResidualTable.concat([reference] if isinstance(reference, ResidualTable) else list(reference))
+    e = stage_residuals(ref)["e"]
+    usable = _usable(ref, e, min_denominator)
+    rows = np.flatnonzero(usable)
+    if rows.size == 0:
+        raise ValueError("no usable sample in the reference recordings (known payload, valid, "
+                         f"|D| ≥ {min_denominator:g})")
+    y = e[rows] if lowpass_hz is None else _lowpass_masked(ref, e, usable, lowpass_hz)[rows]
+    sw = _recording_weights(ref, e, usable, rows) if weight_recordings else np.ones(rows.size)
+    Xs, sizes = [], []
+    for name, params, cols in effects:
+        X, names = signature_columns(cands[name], ref, params)
+        X = np.column_stack([X[:, names.index(c)] if c in names else np.zeros(len(ref)) for c in cols])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            XD = X / ref.denominator[:, None]
+        XD = XD[rows] if lowpass_hz is None else _lowpass_masked(ref, XD, usable, lowpass_hz)[rows]
+        Xs.append(np.nan_to_num(XD) * sw[:, None])
+        sizes.append(len(cols))
+    Z = np.hstack(Xs)
+    bound = np.concatenate([cands[name].bounds(list(cols)) for name, _, cols in effects])
+    G = Z.T @ Z
+    b = _CrossValidator._solve(G, Z.T @ (y * sw), bound if np.isfinite(bound).any() else None)
+    b[np.diag(G) <= 0] = np.nan
+    out, k = [], 0
+    for (_, _, cols), m in zip(effects, sizes, strict=True):
+        out.append(dict(zip(cols, b[k:k + m].tolist(), strict=True)))
+        k += m
+    return out
+
+
 def standstill_share(table: ResidualTable, rows: np.ndarray, r: np.ndarray) -> dict:
     """How much of a residual sits where every cylinder stands (:func:`regimes`' ``state``
     standstill).
@@ -1100,7 +1191,8 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
              payload_transfer: bool = True, transfer_tolerance: float = 0.05,
              transfer_gate: bool = True, weight_recordings: bool = True,
              near_miss_gain: float = 0.2, min_usable_share: float = 0.5,
-             standstill_factor: float = 2.0, standstill_share_min: float = 0.25) -> Diagnosis:
+             standstill_factor: float = 2.0, standstill_share_min: float = 0.25,
+             reference: ResidualTable | Iterable[ResidualTable] | None = None) -> Diagnosis:
     """Diagnose the sim-to-real gap: where, which effect, how far a correction closes it.
 
     Parameters
@@ -1178,6 +1270,13 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         second and took two thirds of the mass' moment (fitted 66 kg·m for 212, with the gate
         216). A fit that is to absorb shared structure rather than name it (the benchmark's
         baseline, :func:`~dynweisys.gap.harness.run_benchmark`) goes without it.
+    reference : ResidualTable or iterable of ResidualTable, optional
+        Recordings of the same machine in a reference state (prepared alike): the selected
+        effects' columns are also fitted on them (:func:`reference_fit`), and each entry of
+        :attr:`Diagnosis.magnitudes` gets ``reference_coefficients`` and ``change`` (the
+        coefficients minus the reference's: the effect's change since then, with the
+        projection of a background both share taken off). They are not used for the
+        selection, the correction or the scores.
     fit_log : list, optional
         If given, every training index set used by a held-out fit is appended (indices into
         the usable samples' order; see ``settings['usable_index']``): the tests prove the
@@ -1218,15 +1317,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
     y = e_all[rows]
     if lowpass_hz is not None:
         y = _lowpass_masked(table, e_all, usable, lowpass_hz)[rows]
-    sw = np.ones(y.size)          # √weights per usable sample
-    if weight_recordings:
-        rid_rows = table.recording_id[rows]
-        for r in np.unique(rid_rows):
-            sel = table.recording_id == r
-            v = _white_noise_var(e_all[sel], usable[sel], table.recording_id[sel])
-            if v > 0:
-                sw[rid_rows == r] = 1.0 / np.sqrt(v)
-        sw /= np.sqrt(np.mean(sw ** 2))
+    sw = _recording_weights(table, e_all, usable, rows) if weight_recordings else np.ones(y.size)
     y_kg = y
     y = y * sw
     ss0 = float(np.sum(y ** 2))
@@ -1327,6 +1418,13 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                            "rms_kg": float(np.sqrt(np.mean(contrib ** 2))),
                            "max_kg": float(np.max(np.abs(contrib))), "at_bound": at_bound})
     correction = Correction(tuple(terms))
+    if reference is not None and selected:
+        refs = reference_fit(reference, [(d.name, d.params, d.names) for d in selected], cands,
+                             min_denominator=min_denominator, lowpass_hz=lowpass_hz,
+                             weight_recordings=weight_recordings)
+        for m, r in zip(magnitudes, refs, strict=True):
+            m["reference_coefficients"] = {k: r.get(k, np.nan) for k in m["coefficients"]}
+            m["change"] = {k: v - m["reference_coefficients"][k] for k, v in m["coefficients"].items()}
 
     # -- indistinguishable candidates ------------------------------------------------------
     indist: dict[str, list] = {}
@@ -1467,5 +1565,6 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                   "lowpass_hz": lowpass_hz, "payload_transfer": payload_transfer,
                   "transfer_tolerance": transfer_tolerance, "transfer_gate": transfer_gate,
                   "weight_recordings": weight_recordings,
+                  "reference": reference is not None,
                   "folds": folds},
     )

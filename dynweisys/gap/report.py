@@ -326,6 +326,10 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
         L.append(f"- **{m['effect']}** ({params}): contribution RMS {m['rms_kg']:.1f} kg, "
                  f"max {m['max_kg']:.1f} kg; coefficients {coefs}"
                  + (f" (at its physical bound: {', '.join(m['at_bound'])})" if m.get("at_bound") else ""))
+        if "change" in m:
+            ref = ", ".join(f"{k} = {v:.4g}" for k, v in m["reference_coefficients"].items())
+            ch = ", ".join(f"{k} = {v:.4g}" for k, v in m["change"].items())
+            L.append(f"  - on the reference recordings {ref}; change since the reference {ch}")
     L += ["", "Held-out payload error (per cycle: worst |median| over working cycles):", ""]
     L += _md_table(["correction", "mode", "RMS [kg]", "RMS [% cap]", "worst cycle [kg]",
                     "worst cycle [% cap]", "closed [kg]", "closed [%]"],
@@ -344,7 +348,8 @@ def write_report(diagnosis: Diagnosis, out_dir: str | Path, title: str = "Gap di
 
 def diagnose_main(recordings: Iterable, machine, calibration, payload, out_dir, *,
                   make_table: Callable[..., ResidualTable], capacity: float = 2000.0,
-                  print_fn: Callable = print, **diagnose_kwargs) -> Diagnosis:
+                  print_fn: Callable = print, reference: Iterable | None = None,
+                  reference_payload=None, **diagnose_kwargs) -> Diagnosis:
     """Body of ``dynweisys diagnose RECORDING… --machine … --calibration … --payload KG -o DIR``.
 
     Parameters
@@ -366,6 +371,12 @@ def diagnose_main(recordings: Iterable, machine, calibration, payload, out_dir, 
         [kg].
     print_fn : callable
         Where the one-line summary goes.
+    reference : iterable, optional
+        Recordings of the machine in a reference state (e.g. after commissioning), made into
+        tables the same way: the report gives each named effect's coefficients on them and
+        its change since (:func:`~dynweisys.gap.diagnose.reference_fit`).
+    reference_payload : float or sequence of float
+        Their known payloads [kg] (one value for all); required with ``reference``.
     **diagnose_kwargs
         Passed to :func:`~dynweisys.gap.diagnose.diagnose`.
 
@@ -377,6 +388,13 @@ def diagnose_main(recordings: Iterable, machine, calibration, payload, out_dir, 
     pay = np.broadcast_to(np.asarray(payload, float), (len(recs),))
     tables = [make_table(r, machine=machine, calibration=calibration, payload=float(p))
               for r, p in zip(recs, pay, strict=True)]
+    if reference is not None:
+        refs = list(reference)
+        if reference_payload is None:
+            raise ValueError("reference recordings need their known payloads (reference_payload)")
+        rpay = np.broadcast_to(np.asarray(reference_payload, float), (len(refs),))
+        diagnose_kwargs["reference"] = [make_table(r, machine=machine, calibration=calibration, payload=float(p))
+                                        for r, p in zip(refs, rpay, strict=True)]
     d = diagnose(tables, capacity, **diagnose_kwargs)
     md = write_report(d, out_dir)
     sel = ", ".join(d.selected) if d.selected else "nothing significant"
