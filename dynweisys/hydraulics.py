@@ -43,6 +43,8 @@ from dynweisys.machine import CylinderSpec
 __all__ = [
     "correct_pressures",
     "substitute_clipped",
+    "range_floor",
+    "FLOOR_TOLERANCE",
     "FLOOR_KEYS",
     "VACUUM_GAUGE_PRESSURE",
     "FrictionCoefficients",
@@ -374,6 +376,43 @@ FLOOR_KEYS = ("range_floor", "cavitation_pressure")
 VACUUM_GAUGE_PRESSURE = -1.0e5
 
 
+#: A reading within this of a channel's lowest one is at the sensor's range floor [Pa].
+FLOOR_TOLERANCE = 1.0
+
+
+def range_floor(p, min_share: float = 0.02, min_samples: int = 20, max_floor: float = 1.0e5
+                ) -> tuple[float, np.ndarray | None]:
+    """The range floor a pressure channel clips at, and where it does.
+
+    A gauge transducer reads its range minimum for every pressure below it (a cavitating rod
+    side under a 0–250 bar sensor reads 0 bar). A channel clips when at least ``min_share`` of
+    its finite samples, and ``min_samples`` or more, sit at its lowest reading (within
+    :data:`FLOOR_TOLERANCE`) and that reading is at most ``max_floor`` [Pa]: a plateau, which a
+    smooth signal's minimum is not (a sine of 10 kPa amplitude at 1 rad/s, sampled at 100 Hz,
+    has 3 samples within 1 Pa of its minimum). One rule for the calibration that finds the
+    floor (:class:`~dynweisys.calibration.cavitation.CavitationCalibration`), the weigher that
+    substitutes the readings there (:func:`substitute_clipped`) and the diagnosis' pressure-offset
+    signature, in which a reading at the floor carries no offset.
+
+    Returns
+    -------
+    floor : float
+        The channel's lowest finite reading [Pa] (NaN if it has none).
+    mask : ndarray of bool or None
+        The samples at it, or None when the channel does not clip.
+    """
+    x = np.asarray(p, dtype=float)
+    ok = np.isfinite(x)
+    if not ok.any():
+        return float("nan"), None
+    lo = float(np.min(x[ok]))
+    with np.errstate(invalid="ignore"):
+        at = ok & (x <= lo + FLOOR_TOLERANCE)
+    k = int(np.count_nonzero(at))
+    clips = k >= min_share * np.count_nonzero(ok) and k >= min_samples and lo <= max_floor
+    return lo, (at if clips else None)
+
+
 def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitute: float) -> dict:
     """Pressure readings clipped at the bottom of the sensor's range, replaced.
 
@@ -401,7 +440,7 @@ def substitute_clipped(raw: Mapping, corrected: Mapping, floor: float, substitut
             continue
         r = np.asarray(raw[key], dtype=float)
         with np.errstate(invalid="ignore"):
-            clipped = r <= floor + 1.0
+            clipped = r <= floor + FLOOR_TOLERANCE
         if np.ndim(r) == 0:
             if bool(clipped):
                 out[key] = float(substitute)

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dynweisys.hydraulics import VACUUM_GAUGE_PRESSURE
+from dynweisys.hydraulics import VACUUM_GAUGE_PRESSURE, range_floor
 
 from ._base import CalibrationProcedure, as_recordings
 
@@ -91,11 +91,10 @@ class CavitationCalibration(CalibrationProcedure):
             x = x[np.isfinite(x)]
             if x.size == 0:
                 continue
-            lo = float(x.min())
+            lo, at = range_floor(x, self.min_share, 20, self.max_floor)
             minimum[key] = lo
-            at_floor = int(np.sum(x <= lo + 1.0))
-            if at_floor / x.size >= self.min_share and at_floor >= 20 and lo <= self.max_floor:
-                clipped[key] = at_floor / x.size
+            if at is not None:
+                clipped[key] = float(np.count_nonzero(at)) / x.size
         if clipped:
             floor = float(np.median([minimum[k] for k in clipped]))
             spread = max(minimum[k] for k in clipped) - min(minimum[k] for k in clipped)

@@ -97,6 +97,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import signal
 
+from ..hydraulics import range_floor
 from .residuals import GRAVITY, ResidualTable, lowpass, per_recording, time_derivative
 
 __all__ = [
@@ -489,22 +490,12 @@ def _hose_forces(table):
     return np.column_stack([np.ones(len(table)), a, b]), ["1", "phi_bm", "phi_4"]
 
 
-#: A gauge pressure channel sits at its range floor where it reads at most this [Pa]: a 0–250
-#: bar sensor reads 0 bar while its chamber cavitates (about −0.9 bar), whatever its offset;
-#: 0.05 bar is below the first step of a 12-bit 0–250 bar sensor (0.061 bar) ...
-FLOOR_PRESSURE = 5.0e3
-#: ... and a channel *has* a floor when at least this share of its finite samples sits there.
-FLOOR_SHARE = 0.01
-
-
 def range_floor_mask(p: np.ndarray) -> np.ndarray | None:
-    """Samples where a gauge pressure channel reads its range floor (True: at most
-    :data:`FLOOR_PRESSURE`), or None when fewer than :data:`FLOOR_SHARE` of its finite samples
-    do (the channel does not clip)."""
-    p = np.asarray(p, float)
-    ok = np.isfinite(p)
-    at = ok & (np.where(ok, p, np.inf) <= FLOOR_PRESSURE)
-    return at if ok.any() and np.count_nonzero(at) >= FLOOR_SHARE * np.count_nonzero(ok) else None
+    """Samples where a gauge pressure channel reads its range floor, or None when it does not
+    clip: :func:`dynweisys.hydraulics.range_floor`, the rule by which the calibration finds
+    the floor and the weigher substitutes the readings there (where the offset then does not
+    show)."""
+    return range_floor(p)[1]
 
 
 def _pressure_sensor_errors(table):
