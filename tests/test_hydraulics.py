@@ -323,6 +323,28 @@ def test_substitute_clipped_replaces_readings_at_the_range_floor_only():
     assert hy.substitute_clipped(raw, corrected, -2e5, -0.9e5)["p_boom_a"][0] == pytest.approx(0.7e5)
 
 
+def test_range_floor_finds_a_plateau_and_not_a_smooth_minimum():
+    """A channel clipped at 0 bar in 10 % of its samples has its floor there, the mask marks
+    exactly those samples (a reading 0.5 Pa above the floor too, one 2 Pa above not); a sine of
+    10 kPa amplitude sampled at 100 Hz, a plateau of too few samples or one above 1 bar do
+    not clip; NaN is neither."""
+    t = np.arange(2000) / 100.0
+    p = 50e5 + 10e3 * np.sin(t)
+    at = (np.arange(2000) % 10) == 0
+    clipped = np.where(at, 0.0, p)
+    clipped[1], clipped[2] = 0.5, 2.0
+    clipped[3] = np.nan
+    lo, mask = hy.range_floor(clipped)
+    assert lo == 0.0
+    np.testing.assert_array_equal(mask, at | (np.arange(2000) == 1))
+    assert hy.range_floor(p)[1] is None and hy.range_floor(p)[0] == pytest.approx(50e5 - 10e3, abs=1.0)
+    few = np.where(np.arange(2000) < 15, 0.0, p)                   # 15 samples < 20
+    assert hy.range_floor(few)[1] is None
+    high = np.where(at, 2e5, p)                                     # a 2-bar plateau
+    assert hy.range_floor(high)[1] is None and hy.range_floor(high, max_floor=3e5)[1] is not None
+    assert hy.range_floor(np.full(5, np.nan)) == (pytest.approx(np.nan, nan_ok=True), None)
+
+
 def test_line_drop_takes_no_chamber_below_the_cavitation_pressure():
     """Lowering (v < 0) fills the rod chamber through its line: the chamber is below the sensor by
     the drop (eq. A.22), but not below the cavitation pressure a floor reading stands for."""
