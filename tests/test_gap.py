@@ -165,8 +165,8 @@ def test_reference_recordings_take_a_shared_part_off_the_fitted_magnitudes():
     """A part of an effect that the reference recordings carry as well (the background a real
     chain shares with its commissioning runs) comes off: the diagnosis' coefficients are the
     sum, ``reference_coefficients`` the shared part and ``change`` the new one, each to 10 %
-    of its size, fitted on independent noise. The reference changes neither the selection nor
-    the correction."""
+    of its size, fitted on independent noise, and ``change_correction`` corrects the new part.
+    The reference changes neither the selection nor the correction."""
     effect = "extra_boom_mass"
     ref0, run0 = (synthetic_table(seed=s, n_recordings=3, duration=60.0) for s in (21, 22))
     shared = np.array([0.6, -0.5])      # the background's projection, the same in both
@@ -190,6 +190,13 @@ def test_reference_recordings_take_a_shared_part_off_the_fitted_magnitudes():
     assert np.linalg.norm(fitted - shared - new) < 0.1 * np.linalg.norm(shared + new)
     assert np.linalg.norm(r - shared) < 0.1 * np.linalg.norm(shared)
     assert np.linalg.norm(ch - new) < 0.1 * np.linalg.norm(new)
+    # the change as a correction: the new part's torque to 10 % RMS; none without a reference
+    Xr, _ = signature_columns(SIGNATURES[effect], run)
+    want = Xr @ new
+    got = d.change_correction.torque(run)
+    assert np.sqrt(np.mean((got - want) ** 2)) < 0.1 * np.sqrt(np.mean(want ** 2))
+    assert d0.change_correction is None
+    assert diagnose(run0, 2000.0, reference=ref).change_correction.terms == ()   # nothing named
     # the reference fit alone, as the API gives it
     alone = reference_fit(ref, [(effect, m["params"], names)])[0]
     np.testing.assert_allclose([alone[k] for k in names], r)

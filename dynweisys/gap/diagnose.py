@@ -998,6 +998,10 @@ class Diagnosis:
         Effects selected, in order.
     correction : Correction
         Fitted on all usable data (jointly for the selected effects).
+    change_correction : Correction or None
+        With ``diagnose(reference=...)``: :attr:`correction` less the reference's coefficients
+        (:func:`reference_fit`; a column the reference cannot determine keeps its coefficient),
+        the correction of what changed since the reference state; None without a reference.
     magnitudes : list of dict
         Per selected effect: ``effect``, ``params``, ``coefficients`` (dict column → value),
         ``rms_kg`` and ``max_kg`` of its contribution to the payload error, ``at_bound`` the
@@ -1055,6 +1059,7 @@ class Diagnosis:
     series: dict = field(default_factory=dict)
     settings: dict = field(default_factory=dict)
     standstill: dict = field(default_factory=dict)
+    change_correction: Correction | None = None
 
     @property
     def top(self) -> list[str]:
@@ -1418,13 +1423,19 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
                            "rms_kg": float(np.sqrt(np.mean(contrib ** 2))),
                            "max_kg": float(np.max(np.abs(contrib))), "at_bound": at_bound})
     correction = Correction(tuple(terms))
-    if reference is not None and selected:
+    if reference is not None:
         refs = reference_fit(reference, [(d.name, d.params, d.names) for d in selected], cands,
                              min_denominator=min_denominator, lowpass_hz=lowpass_hz,
-                             weight_recordings=weight_recordings)
+                             weight_recordings=weight_recordings) if selected else []
         for m, r in zip(magnitudes, refs, strict=True):
             m["reference_coefficients"] = {k: r.get(k, np.nan) for k in m["coefficients"]}
             m["change"] = {k: v - m["reference_coefficients"][k] for k, v in m["coefficients"].items()}
+        change_correction = Correction(tuple(
+            replace(t, coefficients=np.array([c - r if np.isfinite(r) else c for c, r in zip(
+                t.coefficients, m["reference_coefficients"].values(), strict=True)]))
+            for t, m in zip(terms, magnitudes, strict=True)))
+    else:
+        change_correction = None
 
     # -- indistinguishable candidates ------------------------------------------------------
     indist: dict[str, list] = {}
@@ -1553,7 +1564,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         indistinguishable=indist, collinear_groups=groups, cca=cca, cca_names=names,
         unexplained_fraction=unexpl, structured_unexplained_fraction=struct,
         noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
-        messages=messages, shrink=shrink, standstill=still,
+        messages=messages, shrink=shrink, standstill=still, change_correction=change_correction,
         series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
                 "e_fit": e_fit, "e_corrected": e_corr, "usable": where_mask,
                 "recording_names": table.recording_names},
