@@ -24,6 +24,7 @@ from dynweisys.gap.harness import (
     benchmark_main,
     fake_plant,
     inject,
+    print_benchmark,
     replay_benchmark,
     run_benchmark,
     synthetic_table,
@@ -429,6 +430,42 @@ def test_twin_gap_leaves_out_samples_the_twin_cannot_use():
     # a twin whose sample is not valid is left out alike
     invalid = replace(clean, valid=np.where(np.arange(len(clean)) == k, False, clean.valid))
     np.testing.assert_allclose(_twin_gap(d, invalid, 2.0), ref, rtol=0.02)
+
+
+def test_harness_scores_the_change_correction_against_the_baseline_runs():
+    """A background that projects onto the withheld effect's columns and that the baseline
+    correction does not take up (an extra-boom-mass-like part in every table, the baseline
+    fitted without that candidate) is fitted into the run's correction: against the twin, which
+    carries it too, that part counts as left. The change correction (less what the baseline runs
+    carry, ``diagnose(reference=...)``) closes the effect's own gap; both figures are scored and
+    printed."""
+    sim, weigh = fake_plant(duration=60.0, n_recordings=2)
+    shared = np.array([0.6, -0.5]) * 60.0
+
+    def sim_bg(effects, magnitude, seed):
+        return inject(sim(effects, magnitude, seed), "extra_boom_mass", shared)
+    res = run_benchmark(sim_bg, weigh, effects=["extra_boom_mass"], n_null=0, seed=3, baseline_runs=2,
+                        twins=True, magnitude_range=(15.0, 15.0),
+                        diagnose_kwargs={"candidates": ["extra_boom_mass", "inertia_error", "stribeck"]},
+                        baseline_kwargs={"candidates": ["stribeck", "inertia_error"]})
+    assert "extra_boom_mass" not in res.baseline
+    (r,) = res.runs
+    assert r.selected[0] == "extra_boom_mass" and r.injected_kg == pytest.approx(15.0, rel=0.05)
+    print(f"added {r.injected_kg:.1f} kg, left {r.gap_kg_after:.1f}, after the change correction "
+          f"{r.gap_kg_after_change:.1f}")
+    assert r.gap_kg_after > 0.5 * r.injected_kg          # the shared part counted as left
+    assert r.gap_kg_after_change < 0.2 * r.injected_kg
+    s = res.summary()
+    assert s["gap_shrink_change"] == pytest.approx(r.gap_shrink_change) and s["gap_shrink_change"] > 0.8
+    lines = []
+    print_benchmark(res, print_fn=lines.append)
+    assert any(ln.startswith("gap_change") for ln in lines)
+    assert any(f"({r.gap_kg_after_change:5.1f})" in ln for ln in lines if ln.startswith("  single"))
+    # without baseline runs there is no reference and no such figure
+    plain = run_benchmark(sim_bg, weigh, effects=["extra_boom_mass"], n_null=0, seed=3, twins=True,
+                          magnitude_range=(15.0, 15.0),
+                          diagnose_kwargs={"candidates": ["extra_boom_mass", "inertia_error", "stribeck"]})
+    assert np.isnan(plain.runs[0].gap_kg_after_change) and "gap_shrink_change" not in plain.summary()
 
 
 def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path):

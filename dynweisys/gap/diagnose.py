@@ -1031,7 +1031,9 @@ class Diagnosis:
     series : dict
         ``time``, ``recording_id``, ``e``, ``e_fit`` (the error as fitted: low-passed if
         ``lowpass_hz``), ``e_corrected`` (``e_fit`` minus the held-out prediction of the
-        selected corrections), ``usable`` for the plots.
+        selected corrections), ``usable`` for the plots; with a reference also
+        ``e_corrected_change`` (the held-out prediction less the reference's part, as
+        :attr:`change_correction` corrects).
     settings : dict
     """
 
@@ -1434,8 +1436,12 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
             replace(t, coefficients=np.array([c - r if np.isfinite(r) else c for c, r in zip(
                 t.coefficients, m["reference_coefficients"].values(), strict=True)]))
             for t, m in zip(terms, magnitudes, strict=True)))
+        # the reference's part of the selected columns, on the usable samples [kg]
+        ref_part = np.zeros(y.size)
+        for d, r in zip(selected, refs, strict=True):
+            ref_part += (d.X / sw[:, None]) @ np.nan_to_num(np.array([r[nm] for nm in d.names]))
     else:
-        change_correction = None
+        change_correction, ref_part = None, None
 
     # -- indistinguishable candidates ------------------------------------------------------
     indist: dict[str, list] = {}
@@ -1551,6 +1557,10 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
 
     e_corr = np.full(len(table), np.nan)
     e_corr[rows] = y_kg - pred_kg
+    extra = {}
+    if ref_part is not None:     # the held-out prediction less the reference's part
+        extra["e_corrected_change"] = np.full(len(table), np.nan)
+        extra["e_corrected_change"][rows] = y_kg - pred_kg + ref_part
     e_fit = np.full(len(table), np.nan)
     e_fit[rows] = y_kg
     stages = {k: float(np.sqrt(np.nanmean(v[usable] ** 2))) if np.isfinite(v[usable]).any()
@@ -1566,7 +1576,7 @@ def diagnose(tables: ResidualTable | Iterable[ResidualTable], capacity: float = 
         noise_floor_kg=float(np.sqrt(noise_var)), left_unexplained=bool(left),
         messages=messages, shrink=shrink, standstill=still, change_correction=change_correction,
         series={"time": table.time, "recording_id": table.recording_id, "e": e_all,
-                "e_fit": e_fit, "e_corrected": e_corr, "usable": where_mask,
+                "e_fit": e_fit, "e_corrected": e_corr, **extra, "usable": where_mask,
                 "recording_names": table.recording_names},
         settings={"block_s": block_s, "n_folds": n_folds, "guard_s": guard_s, "alpha": alpha,
                   "min_gain": min_gain, "max_effects": max_effects, "seed": seed,

@@ -414,6 +414,12 @@ class BenchmarkRun:
     gap_kg_after : float
         With twin runs: the same RMS after the diagnosis's corrections, held out (its
         out-of-fold prediction subtracted) [kg].
+    gap_kg_after_change : float
+        With twin and baseline runs: the same after the change correction, the held-out
+        prediction less what the selected columns fitted on the baseline runs carry
+        (``diagnose(reference=...)``, :attr:`~dynweisys.gap.diagnose.Diagnosis.change_correction`):
+        the part of the correction that is the shared background's is not counted as the
+        effect's [kg]; NaN otherwise.
     warnings : list of str
         The diagnosis's messages on recordings it could hardly use (``min_usable_share``):
         the added and left figures cover only the samples it used.
@@ -436,6 +442,14 @@ class BenchmarkRun:
     gap_kg_after: float = float("nan")
     warnings: list = field(default_factory=list)
     member_kg: list = field(default_factory=list)
+    gap_kg_after_change: float = float("nan")
+
+    @property
+    def gap_shrink_change(self) -> float:
+        """:attr:`gap_shrink` with :attr:`gap_kg_after_change` (NaN without it)."""
+        if not (np.isfinite(self.injected_kg) and self.injected_kg > 0):
+            return float("nan")
+        return 1.0 - self.gap_kg_after_change / self.injected_kg
 
     @property
     def gap_shrink(self) -> float:
@@ -496,7 +510,9 @@ class BenchmarkResult:
         """Fractions: ``top1``, ``top1_group``, ``shrink`` (median), ``pairs_top2``,
         ``null_clean`` (NaN where no run of that kind); with twin runs also ``gap_shrink``
         (median :attr:`BenchmarkRun.gap_shrink` of the single runs named first) and its
-        minimum ``gap_shrink_min``, and ``top1_detectable`` over the single runs whose effect
+        minimum ``gap_shrink_min`` (with baseline runs also ``gap_shrink_change`` and
+        ``gap_shrink_change_min``, :attr:`BenchmarkRun.gap_shrink_change`), and
+        ``top1_detectable`` over the single runs whose effect
         added ≥ ``detectable_kg``, their count ``n_detectable``; with member figures
         (:attr:`BenchmarkRun.member_kg`) ``pairs_top2_detectable`` over the pairs each of whose
         members added that much on top of the other, their count ``n_pairs_detectable``."""
@@ -511,6 +527,11 @@ class BenchmarkResult:
             named = [r.gap_shrink for r in self.runs if r.kind == "single" and r.top1]
             out["gap_shrink"] = float(np.median(named)) if named else np.nan
             out["gap_shrink_min"] = float(np.min(named)) if named else np.nan
+            ch = [r.gap_shrink_change for r in self.runs if r.kind == "single" and r.top1
+                  and np.isfinite(r.gap_kg_after_change)]
+            if ch:
+                out["gap_shrink_change"] = float(np.median(ch))
+                out["gap_shrink_change_min"] = float(np.min(ch))
             det = [r for r in self.runs if r.kind == "single" and self.detectable(r)]
             out["top1_detectable"] = frac("single", "top1", det)
             out["n_detectable"] = float(len(det))
@@ -569,7 +590,8 @@ def _as_table(t: ResidualTable | Sequence[ResidualTable]) -> ResidualTable:
 
 
 def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
-              lowpass_hz: float | None, min_denominator: float = 1.0) -> tuple[float, float]:
+              lowpass_hz: float | None, min_denominator: float = 1.0,
+              corrected: str = "e_corrected") -> tuple[float, float]:
     """RMS of the payload error a withheld effect added, before and after the diagnosis's
     held-out correction [kg]: ``d``'s fitted and corrected error (low-passed as it fitted it)
     against its twin's (same seed, no withheld effect), over the samples usable in both (NaN if
@@ -579,6 +601,8 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     the poses and accelerations, so a sample usable in the run can have a denominator near
     zero in its twin. On a withheld IMU delay over the diagnosis protocol one such twin sample
     (e = 2.5e5 kg), spread by the low-pass, made the gap 653 kg RMS instead of 36 kg.
+    ``corrected`` names the corrected error of ``d.series`` (``e_corrected_change``: the
+    change correction's).
     """
     from .diagnose import _lowpass_masked, _usable
     from .residuals import stage_residuals
@@ -595,7 +619,7 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
         eb = _lowpass_masked(b, np.where(ok, eb, 0.0), ok, lowpass_hz)
     sel = rows[ok[rows]]
     before = d.series["e_fit"][sel] - eb[sel]
-    after = d.series["e_corrected"][sel] - eb[sel]
+    after = d.series[corrected][sel] - eb[sel]
     return float(np.sqrt(np.mean(before ** 2))), float(np.sqrt(np.mean(after ** 2)))
 
 
@@ -686,13 +710,13 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
                              f"to be replayed: {exc}") from None
         save.mkdir(parents=True, exist_ok=True)
         (save / _INDEX).write_text(index)
-    base_corr = None
+    base_corr = reference = None
     if baseline_runs > 0:
         bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
                   baseline_runs, jobs)
         if save is not None:
             _dump(save / "baseline.pkl", bt)
-        base_corr = _baseline(bt, capacity, seed, {**dkw, **(baseline_kwargs or {})}, res)
+        base_corr, reference = _baseline(bt, capacity, seed, {**dkw, **(baseline_kwargs or {})}, res)
 
     def one(i):
         (kind, truth), (mag, s) = tasks[i], draws[i]
@@ -704,7 +728,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
                 tables += [weigh(simulate(tuple(e for e in truth if e != m), mag, s)) for m in truth]
         if save is not None:
             _dump(save / f"run{i:03d}.pkl", tables)
-        return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0)
+        return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference)
     res.runs = _map(one, len(tasks), jobs)
     return res
 
@@ -787,32 +811,39 @@ def background_and_noise(tables: Sequence[ResidualTable], lowpass_hz: float | No
 
 
 def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResult):
-    """The baseline correction of :func:`run_benchmark` (fitted without the transfer gate),
-    and the split of the baseline runs into shared background and noise before and after it
+    """The baseline correction of :func:`run_benchmark` (fitted without the transfer gate)
+    and the baseline runs' tables after it (every run's reference), and the split of the
+    baseline runs into shared background and noise before and after it
     (:attr:`BenchmarkResult.background`)."""
     d0 = diagnose(tables, capacity, seed=seed, **{"transfer_gate": False, **dkw})
     res.baseline = list(d0.selected)
     lp, md = dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)
     before = background_and_noise(tables, lp, md)
-    after = background_and_noise([d0.correction.apply(t) for t in tables], lp, md)
+    corrected = [d0.correction.apply(t) for t in tables]
+    after = background_and_noise(corrected, lp, md)
     after = {a["recording_id"]: a for a in after}
     nan = {"background_kg": float("nan"), "noise_kg": float("nan")}
     res.background = [{**b, "background_after_kg": after.get(b["recording_id"], nan)["background_kg"],
                        "noise_after_kg": after.get(b["recording_id"], nan)["noise_kg"]} for b in before]
-    return d0.correction
+    return d0.correction, corrected
 
 
-def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> BenchmarkRun:
-    """Diagnose one run's first table (after the baseline correction) and score it; a second
-    table is its twin, further ones the run without each member of its truth, in order."""
+def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference=None) -> BenchmarkRun:
+    """Diagnose one run's first table (after the baseline correction; the baseline runs'
+    tables after it are its ``reference``) and score it; a second table is its twin, further
+    ones the run without each member of its truth, in order."""
     if base_corr is not None and base_corr.terms:
         tables = [[base_corr.apply(t) for t in tb] if isinstance(tb, list | tuple)
                   else base_corr.apply(tb) for tb in tables]
-    d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, **dkw)
+    d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, reference=reference, **dkw)
     last = d.shrink[-1]
     shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
     gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)) if len(tables) > 1
            else (float("nan"), float("nan")))
+    gap_change = float("nan")
+    if len(tables) > 1 and "e_corrected_change" in d.series:
+        gap_change = _twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0),
+                               corrected="e_corrected_change")[1]
     members = []            # a pair's runs without each member: what that member added
     if len(truth) > 1 and len(tables) >= 2 + len(truth):
         members = [_twin_gap(d, t, dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0))[0]
@@ -821,7 +852,7 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0) -> Benchma
                         [list(g) for g in d.collinear_groups], float(shrink),
                         _time.perf_counter() - t0, *gap,
                         warnings=[m for m in d.messages if m.startswith("Recording ")],
-                        member_kg=members)
+                        member_kg=members, gap_kg_after_change=gap_change)
 
 
 def _read_index(save_dir: str | Path) -> tuple[Path, dict]:
@@ -856,13 +887,13 @@ def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = Non
     dkw = {**idx["diagnose_kwargs"], **(diagnose_kwargs or {})}
     res = BenchmarkResult(names=list(idx["names"]), detectable_kg=float(idx["detectable_kg"]))
     bkw = {**dkw, **idx.get("baseline_kwargs", {}), **(baseline_kwargs or {})}
-    base_corr = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], bkw, res)
-                 if idx["baseline_runs"] > 0 else None)
+    base_corr, reference = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], bkw, res)
+                            if idx["baseline_runs"] > 0 else (None, None))
 
     def one(i):
         (kind, truth), (mag, s) = idx["tasks"][i], idx["draws"][i]
         return _score(kind, tuple(truth), float(mag), int(s), _load(save / f"run{i:03d}.pkl"),
-                      base_corr, idx["capacity"], dkw, _time.perf_counter())
+                      base_corr, idx["capacity"], dkw, _time.perf_counter(), reference)
     res.runs = _map(one, len(idx["tasks"]), jobs)
     return res
 
@@ -1111,6 +1142,10 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
                  f"{'yes' if s['gap_shrink_min'] >= TARGETS['shrink'] else 'NO'}  (median over the runs "
                  f"named first, min {s['gap_shrink_min']:.2f}: share of the gap the effect added that "
                  "the held-out correction closes)")
+        if "gap_shrink_change" in s:
+            print_fn(f"{'gap_change':<12} {s['gap_shrink_change']:7.2f} {TARGETS['shrink']:7.2f}  "
+                     f"{'yes' if s['gap_shrink_change_min'] >= TARGETS['shrink'] else 'NO'}  (the same with "
+                     f"the change correction: less the baseline runs' part, min {s['gap_shrink_change_min']:.2f})")
         print_fn(f"{'top1_detect':<12} {s['top1_detectable']:7.2f} {TARGETS['top1']:7.2f}  "
                  f"{'yes' if s['top1_detectable'] >= TARGETS['top1'] else 'NO'}  (the "
                  f"{s['n_detectable']:.0f} single runs whose effect added ≥ {res.detectable_kg:g} kg RMS)")
@@ -1121,10 +1156,12 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
                  f"pairs each of whose members added ≥ {res.detectable_kg:g} kg RMS on top of the other)")
     if runs:
         print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and "
-                 "left after the held-out correction [kg]):")
+                 "left after the held-out correction (after the change correction) [kg]):")
     for r in res.runs if runs else ():
         print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
-                 f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}  "
+                 f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}"
+                 + (f" ({r.gap_kg_after_change:5.1f})" if np.isfinite(r.gap_kg_after_change) else "")
+                 + "  "
                  f"selected={','.join(r.selected) or '-'}  shrink={r.shrink:5.2f}"
                  + (f"  members added {' / '.join(f'{m:.1f}' for m in r.member_kg)}" if r.member_kg else ""))
         for w in r.warnings:
