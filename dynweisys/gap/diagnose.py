@@ -541,20 +541,26 @@ def _lowpass_masked(table: ResidualTable, A: np.ndarray, mask: np.ndarray, cutof
     return out.reshape(A.shape)
 
 
+def _payload_columns(table: ResidualTable, X: np.ndarray, rows: np.ndarray,
+                     lowpass: tuple | None = None) -> np.ndarray:
+    """Signature columns [N m] in the payload domain at the usable samples ``rows``: divided by
+    the denominator D, and with ``lowpass`` = (mask, cutoff) low-passed first (the samples
+    outside the mask filled, :func:`_lowpass_masked`)."""
+    if lowpass is None:
+        return X[rows] / table.denominator[rows][:, None]
+    mask, cutoff = lowpass
+    with np.errstate(divide="ignore", invalid="ignore"):
+        XD = X / table.denominator[:, None]
+    return _lowpass_masked(table, XD, mask, cutoff)[rows]
+
+
 def _designs(table: ResidualTable, rows: np.ndarray, candidates: Mapping[str, Signature],
              lowpass: tuple | None = None) -> dict[str, list[_Design]]:
-    D = table.denominator[rows]
     out: dict[str, list[_Design]] = {}
     for name, sig in candidates.items():
         lst = []
         for params, X, names in grid_columns(sig, table):
-            if lowpass is not None:
-                mask, cutoff = lowpass
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    XD = X / table.denominator[:, None]
-                X = _lowpass_masked(table, XD, mask, cutoff)[rows]
-            else:
-                X = X[rows] / D[:, None]
+            X = _payload_columns(table, X, rows, lowpass)
             keep = np.sqrt(np.mean(X ** 2, axis=0)) > 0 if X.size else np.zeros(0, bool)
             if not keep.any():
                 continue
@@ -1147,9 +1153,7 @@ def reference_fit(reference: ResidualTable | Iterable[ResidualTable], effects: S
     for name, params, cols in effects:
         X, names = signature_columns(cands[name], ref, params)
         X = np.column_stack([X[:, names.index(c)] if c in names else np.zeros(len(ref)) for c in cols])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            XD = X / ref.denominator[:, None]
-        XD = XD[rows] if lowpass_hz is None else _lowpass_masked(ref, XD, usable, lowpass_hz)[rows]
+        XD = _payload_columns(ref, X, rows, None if lowpass_hz is None else (usable, lowpass_hz))
         Xs.append(np.nan_to_num(XD) * sw[:, None])
         sizes.append(len(cols))
     Z = np.hstack(Xs)

@@ -444,21 +444,23 @@ class BenchmarkRun:
     member_kg: list = field(default_factory=list)
     gap_kg_after_change: float = float("nan")
 
+    def _closed(self, after: float) -> float:
+        """1 − after / :attr:`injected_kg` (NaN without twins)."""
+        if not (np.isfinite(self.injected_kg) and self.injected_kg > 0):
+            return float("nan")
+        return 1.0 - after / self.injected_kg
+
     @property
     def gap_shrink_change(self) -> float:
         """:attr:`gap_shrink` with :attr:`gap_kg_after_change` (NaN without it)."""
-        if not (np.isfinite(self.injected_kg) and self.injected_kg > 0):
-            return float("nan")
-        return 1.0 - self.gap_kg_after_change / self.injected_kg
+        return self._closed(self.gap_kg_after_change)
 
     @property
     def gap_shrink(self) -> float:
         """1 − gap after / gap before: how much of the gap the withheld effect opened the
         held-out correction closes (NaN without twins). Unlike :attr:`shrink` the noise, the
         same in both twins, does not dilute it."""
-        if not (np.isfinite(self.injected_kg) and self.injected_kg > 0):
-            return float("nan")
-        return 1.0 - self.gap_kg_after / self.injected_kg
+        return self._closed(self.gap_kg_after)
 
     @property
     def top1(self) -> bool:
@@ -591,7 +593,7 @@ def _as_table(t: ResidualTable | Sequence[ResidualTable]) -> ResidualTable:
 
 def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
               lowpass_hz: float | None, min_denominator: float = 1.0,
-              corrected: str = "e_corrected") -> tuple[float, float]:
+              corrected: str | Sequence[str] = "e_corrected") -> tuple[float, ...]:
     """RMS of the payload error a withheld effect added, before and after the diagnosis's
     held-out correction [kg]: ``d``'s fitted and corrected error (low-passed as it fitted it)
     against its twin's (same seed, no withheld effect), over the samples usable in both (NaN if
@@ -601,16 +603,17 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     the poses and accelerations, so a sample usable in the run can have a denominator near
     zero in its twin. On a withheld IMU delay over the diagnosis protocol one such twin sample
     (e = 2.5e5 kg), spread by the low-pass, made the gap 653 kg RMS instead of 36 kg.
-    ``corrected`` names the corrected error of ``d.series`` (``e_corrected_change``: the
-    change correction's).
+    ``corrected`` names the corrected error of ``d.series``, or several (``e_corrected_change``:
+    the change correction's): one RMS after each, from one pass over the twin.
     """
     from .diagnose import _lowpass_masked, _usable
     from .residuals import stage_residuals
 
+    names = (corrected,) if isinstance(corrected, str) else tuple(corrected)
     b = _as_table(twin)
     rows = np.asarray(d.settings["usable_index"], int)
     if len(b) != len(d.series["e_fit"]) or rows.size == 0:
-        return float("nan"), float("nan")
+        return (float("nan"),) * (1 + len(names))
     mask = np.zeros(len(b), bool)
     mask[rows] = True
     eb = stage_residuals(b)["e"]
@@ -618,9 +621,9 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     if lowpass_hz is not None:
         eb = _lowpass_masked(b, np.where(ok, eb, 0.0), ok, lowpass_hz)
     sel = rows[ok[rows]]
-    before = d.series["e_fit"][sel] - eb[sel]
-    after = d.series[corrected][sel] - eb[sel]
-    return float(np.sqrt(np.mean(before ** 2))), float(np.sqrt(np.mean(after ** 2)))
+    def rms(k):
+        return float(np.sqrt(np.mean((d.series[k][sel] - eb[sel]) ** 2)))
+    return (rms("e_fit"), *(rms(k) for k in names))
 
 
 def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
@@ -838,19 +841,17 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference=
     d: Diagnosis = diagnose(tables[0], capacity, seed=s % 1000, reference=reference, **dkw)
     last = d.shrink[-1]
     shrink = 1.0 - last["rms_kg"] / d.shrink[0]["rms_kg"] if d.shrink[0]["rms_kg"] else 0.0
-    gap = (_twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)) if len(tables) > 1
-           else (float("nan"), float("nan")))
-    gap_change = float("nan")
-    if len(tables) > 1 and "e_corrected_change" in d.series:
-        gap_change = _twin_gap(d, tables[1], dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0),
-                               corrected="e_corrected_change")[1]
+    lp, md = dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0)
+    corrected = ("e_corrected",) + (("e_corrected_change",) if "e_corrected_change" in d.series else ())
+    gap = (_twin_gap(d, tables[1], lp, md, corrected) if len(tables) > 1
+           else (float("nan"),) * (1 + len(corrected)))
+    gap_change = gap[2] if len(gap) > 2 else float("nan")
     members = []            # a pair's runs without each member: what that member added
     if len(truth) > 1 and len(tables) >= 2 + len(truth):
-        members = [_twin_gap(d, t, dkw.get("lowpass_hz"), dkw.get("min_denominator", 1.0))[0]
-                   for t in tables[2:2 + len(truth)]]
+        members = [_twin_gap(d, t, lp, md)[0] for t in tables[2:2 + len(truth)]]
     return BenchmarkRun(kind, tuple(truth), mag, list(d.selected), d.top,
                         [list(g) for g in d.collinear_groups], float(shrink),
-                        _time.perf_counter() - t0, *gap,
+                        _time.perf_counter() - t0, *gap[:2],
                         warnings=[m for m in d.messages if m.startswith("Recording ")],
                         member_kg=members, gap_kg_after_change=gap_change)
 

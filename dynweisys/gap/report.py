@@ -384,17 +384,16 @@ def diagnose_main(recordings: Iterable, machine, calibration, payload, out_dir, 
     -------
     Diagnosis
     """
-    recs = list(recordings)
-    pay = np.broadcast_to(np.asarray(payload, float), (len(recs),))
-    tables = [make_table(r, machine=machine, calibration=calibration, payload=float(p))
-              for r, p in zip(recs, pay, strict=True)]
+    def made(recs, payload):
+        recs = list(recs)
+        pay = np.broadcast_to(np.asarray(payload, float), (len(recs),))
+        return [make_table(r, machine=machine, calibration=calibration, payload=float(p))
+                for r, p in zip(recs, pay, strict=True)]
+    tables = made(recordings, payload)
     if reference is not None:
-        refs = list(reference)
         if reference_payload is None:
             raise ValueError("reference recordings need their known payloads (reference_payload)")
-        rpay = np.broadcast_to(np.asarray(reference_payload, float), (len(refs),))
-        diagnose_kwargs["reference"] = [make_table(r, machine=machine, calibration=calibration, payload=float(p))
-                                        for r, p in zip(refs, rpay, strict=True)]
+        diagnose_kwargs["reference"] = made(reference, reference_payload)
     d = diagnose(tables, capacity, **diagnose_kwargs)
     md = write_report(d, out_dir)
     sel = ", ".join(d.selected) if d.selected else "nothing significant"
