@@ -432,6 +432,30 @@ def test_twin_gap_leaves_out_samples_the_twin_cannot_use():
     np.testing.assert_allclose(_twin_gap(d, invalid, 2.0), ref, rtol=0.02)
 
 
+def test_twin_gap_low_passes_the_run_on_the_samples_both_can_use():
+    """The mirror case: a sample the run can use and its twin cannot, with a large error in the
+    run (on the plant: two samples of a bump near the weigher's denominator threshold in the
+    twin, e = −253 and −347 kg, made seed 15's oil-mass gap 1.49 kg left instead of 0.68). If
+    only the twin's low-pass leaves it out, the run's low-pass spreads it over the samples
+    around and it counts as a gap the correction left. Both are low-passed on the joint
+    samples: the added error is the same to 0.1 %, what is left moves only by the fit."""
+    from dynweisys.gap.harness import _twin_gap
+
+    clean = synthetic_table(seed=8, n_recordings=2, duration=60.0, payloads=(0.0, 1024.0))
+    run = inject(clean, "extra_boom_mass", [40.0, 15.0], seed=1)
+    cands = ["extra_boom_mass", "inertia_error"]
+    d0 = diagnose(run, lowpass_hz=2.0, candidates=cands)
+    k = int(np.asarray(d0.settings["usable_index"])[4321])
+    tq = run.tq1_meas.copy()
+    tq[k] += 300.0 * run.denominator[k]          # +300 kg at one sample of the run
+    d = diagnose(replace(run, tq1_meas=tq), lowpass_hz=2.0, candidates=cands)
+    assert k in set(np.asarray(d.settings["usable_index"]).tolist())   # the diagnosis used it
+    twin = replace(clean, valid=np.where(np.arange(len(clean)) == k, False, clean.valid))
+    ref, got = _twin_gap(d0, twin, 2.0), _twin_gap(d, twin, 2.0)
+    assert ref[0] > 10.0 and ref[1] < 0.1 * ref[0]
+    np.testing.assert_allclose(got[0], ref[0], rtol=1e-3)
+    np.testing.assert_allclose(got[1], ref[1], rtol=0.15)   # the run's low-pass alone: +68 %
+
 def test_harness_scores_the_change_correction_against_the_baseline_runs():
     """A background that projects onto the withheld effect's columns and that the baseline
     correction does not take up (an extra-boom-mass-like part in every table, the baseline

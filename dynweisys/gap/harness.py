@@ -595,14 +595,19 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
               lowpass_hz: float | None, min_denominator: float = 1.0,
               corrected: str | Sequence[str] = "e_corrected") -> tuple[float, ...]:
     """RMS of the payload error a withheld effect added, before and after the diagnosis's
-    held-out correction [kg]: ``d``'s fitted and corrected error (low-passed as it fitted it)
-    against its twin's (same seed, no withheld effect), over the samples usable in both (NaN if
-    the tables do not line up).
+    held-out correction [kg]: ``d``'s error and its twin's (same seed, no withheld effect), both
+    low-passed as the diagnosis fitted (on the samples usable in both), less the held-out
+    prediction for the corrected figure; NaN if the tables do not line up.
 
     The twin's own usability counts too (valid, |D| > ``min_denominator``): the effect moves
     the poses and accelerations, so a sample usable in the run can have a denominator near
     zero in its twin. On a withheld IMU delay over the diagnosis protocol one such twin sample
     (e = 2.5e5 kg), spread by the low-pass, made the gap 653 kg RMS instead of 36 kg.
+    The run's error is low-passed again on the same joint samples, not taken as the diagnosis
+    low-passed it on its own: on seed 15's oil mass two samples of a bump that the run could use
+    and its twin could not (e = −253 and −347 kg, the denominator near the weigher's threshold
+    in the twin) entered only the run's low-pass and made the gap added 2.86 kg and left
+    1.49 kg instead of 2.55 and 0.68.
     ``corrected`` names the corrected error of ``d.series``, or several (``e_corrected_change``:
     the change correction's): one RMS after each, from one pass over the twin.
     """
@@ -618,12 +623,16 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     mask[rows] = True
     eb = stage_residuals(b)["e"]
     ok = mask & _usable(b, eb, min_denominator)
+    ea = np.asarray(d.series["e"], float)
     if lowpass_hz is not None:
         eb = _lowpass_masked(b, np.where(ok, eb, 0.0), ok, lowpass_hz)
+        ea = _lowpass_masked(b, np.where(ok, ea, 0.0), ok, lowpass_hz)
     sel = rows[ok[rows]]
-    def rms(k):
-        return float(np.sqrt(np.mean((d.series[k][sel] - eb[sel]) ** 2)))
-    return (rms("e_fit"), *(rms(k) for k in names))
+    added = ea[sel] - eb[sel]
+    def rms(x):
+        return float(np.sqrt(np.mean(x ** 2)))
+    fit = d.series["e_fit"][sel]   # what the diagnosis fitted; less e_corrected: its prediction
+    return (rms(added), *(rms(added - (fit - d.series[k][sel])) for k in names))
 
 
 def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
