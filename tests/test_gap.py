@@ -456,6 +456,7 @@ def test_twin_gap_low_passes_the_run_on_the_samples_both_can_use():
     np.testing.assert_allclose(got[0], ref[0], rtol=1e-3)
     np.testing.assert_allclose(got[1], ref[1], rtol=0.15)   # the run's low-pass alone: +68 %
 
+
 def test_harness_scores_the_change_correction_against_the_baseline_runs():
     """A background that projects onto the withheld effect's columns and that the baseline
     correction does not take up (an extra-boom-mass-like part in every table, the baseline

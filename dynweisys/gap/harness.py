@@ -605,9 +605,9 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     (e = 2.5e5 kg), spread by the low-pass, made the gap 653 kg RMS instead of 36 kg.
     The run's error is low-passed again on the same joint samples, not taken as the diagnosis
     low-passed it on its own: on seed 15's oil mass two samples of a bump that the run could use
-    and its twin could not (e = −253 and −347 kg, the denominator near the weigher's threshold
-    in the twin) entered only the run's low-pass and made the gap added 2.86 kg and left
-    1.49 kg instead of 2.55 and 0.68.
+    and its twin could not (e = −253 and −347 kg; |D| 6.2 and 6.1 in the run, 5.4 and 5.7 in
+    the twin, just below the weigher's threshold of ≈ 5.8) entered only the run's low-pass and
+    made the gap added 2.86 kg and left 1.49 kg instead of 2.55 and 0.68.
     ``corrected`` names the corrected error of ``d.series``, or several (``e_corrected_change``:
     the change correction's): one RMS after each, from one pass over the twin.
     """
