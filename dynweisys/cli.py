@@ -219,8 +219,33 @@ def _gap_effects(text: str, pairs):
     return names, tuple(p for p in pairs if set(p) <= set(names))
 
 
+def _task_list(text: str) -> list[int]:
+    """``--tasks 0,3-5,9`` → [0, 3, 4, 5, 9]; ValueError on anything else."""
+    out = []
+    for part in (p.strip() for p in text.split(",")):
+        lo, sep, hi = part.partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f"not a run number or range: {part!r} (e.g. 0,3-5,9)")
+        out += list(range(int(lo), int(hi) + 1)) if sep else [int(lo)]
+    return out
+
+
 def _cmd_benchmark(args: argparse.Namespace) -> int:
-    chosen = None
+    from .gap.harness import BenchmarkSetupError
+
+    chosen = tasks = None
+    if args.tasks is not None:
+        try:
+            tasks = _task_list(args.tasks)
+        except ValueError as exc:
+            print(f"dynweisys benchmark --tasks: {exc}", file=sys.stderr)
+            return 2
+        if args.gap is None and args.replay is None:
+            print("dynweisys benchmark: --tasks needs --gap or --replay", file=sys.stderr)
+            return 2
+    if args.resume and (args.gap is None or args.save is None):
+        print("dynweisys benchmark: --resume needs --gap and --save DIR (the folder to continue)", file=sys.stderr)
+        return 2
     if args.effects is not None:
         from .gap.harness import BENCHMARK_PAIRS, PLANT_PAIRS
 
@@ -267,8 +292,8 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         results = []
         for d in args.replay:
             try:
-                results.append(replay_benchmark(d, jobs=args.jobs, baseline_kwargs=baseline_kwargs))
-            except FileNotFoundError as exc:
+                results.append(replay_benchmark(d, jobs=args.jobs, baseline_kwargs=baseline_kwargs, tasks=tasks))
+            except (FileNotFoundError, BenchmarkSetupError) as exc:
                 print(f"dynweisys benchmark: {exc}", file=sys.stderr)
                 return 2
         if len(results) == 1:
@@ -292,8 +317,13 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         from .gap.harness import benchmark_main
 
         kw = {} if chosen is None else {"effects": chosen[0], "pairs": chosen[1]}
-        benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
-                       twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, **kw)
+        try:
+            benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
+                           twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, tasks=tasks,
+                           resume=args.resume, **kw)
+        except BenchmarkSetupError as exc:
+            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+            return 2
         return 0
     if args.gap == "plant":
         from .gap.harness import PLANT_PAIRS, plant_benchmark_main
@@ -302,9 +332,14 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         pairs = () if args.quick else PLANT_PAIRS
         if chosen is not None:
             effects, pairs = chosen
-        plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,
-                             protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
-                             twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs)
+        try:
+            plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,
+                                 protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
+                                 twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs,
+                                 tasks=tasks, resume=args.resume)
+        except BenchmarkSetupError as exc:
+            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+            return 2
         return 0
     from .benchmark import run_benchmark
 
@@ -416,6 +451,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "only where both are in it), e.g. --effects swinging_payload --cycles 4")
     s.add_argument("--save", type=Path, default=None, metavar="DIR",
                    help="with --gap: keep every run's residual tables in DIR (for --replay)")
+    s.add_argument("--resume", action="store_true",
+                   help="with --gap --save DIR: continue a benchmark that was cut off (same options): the runs "
+                        "DIR holds are loaded, the others simulated")
+    s.add_argument("--tasks", default=None, metavar="I,J-K",
+                   help="with --gap: simulate only these runs of the benchmark, with the full benchmark's draws "
+                        "(numbers as printed after '#': the singles in --effects order, the pairs, the no-effect "
+                        "runs); with --replay: score only these")
     s.add_argument("--baseline", choices=("greedy", "rich"), default=None,
                    help="with --gap plant or --replay: the baseline correction fitted on the no-effect runs, "
                         "as a diagnosis (greedy: significance-tested; the default) or rich (forward selection "

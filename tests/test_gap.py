@@ -540,6 +540,81 @@ def test_harness_twins_measure_the_injected_gap_and_jobs_change_nothing(tmp_path
         replay_benchmark(tmp_path / "runs")
 
 
+def test_a_benchmark_cut_off_resumes_and_a_subset_has_the_full_draws(tmp_path, capsys):
+    """``tasks=`` simulates some of a benchmark's runs with the full benchmark's draws (the same
+    truth, magnitude, tables and scores as there); ``resume=True`` loads the runs a folder
+    holds and simulates only the missing ones (a run deleted, as a cut-off benchmark leaves
+    it, is simulated alone, the baseline runs not at all), giving the full benchmark's
+    result; a folder of another benchmark is refused before anything is written. Replay
+    scores a folder's subset; the CLI takes ranges and prints each run's position."""
+    from dynweisys.cli import main
+    from dynweisys.gap.harness import BenchmarkSetupError, benchmark_tasks
+
+    sim, weigh = fake_plant(duration=40.0, n_recordings=2)
+    calls = []
+
+    def counted(effects, magnitude, seed):
+        calls.append(tuple(effects))
+        return sim(effects, magnitude, seed)
+    cand = {"candidates": ["extra_boom_mass", "sensor_time_lag", "hose_forces"]}
+    kw = dict(effects=["extra_boom_mass", "sensor_time_lag"], pairs=[("extra_boom_mass", "sensor_time_lag")],
+              n_null=1, magnitude_range=(8.0, 20.0), seed=9, twins=True, baseline_runs=1, diagnose_kwargs=cand)
+    plan = benchmark_tasks(kw["effects"], 1, kw["pairs"], 1)
+    assert plan == [("single", ("extra_boom_mass",)), ("single", ("sensor_time_lag",)),
+                    ("pair", ("extra_boom_mass", "sensor_time_lag")), ("none", ())]
+    full = run_benchmark(counted, weigh, save_dir=tmp_path / "full", **kw)
+    assert len(calls) == 1 + 2 + 2 + 4 + 1      # baseline, singles with twins, pair with 3, null
+
+    def key(r):
+        return (r.index, r.truth, r.magnitude, r.selected, round(r.injected_kg, 9) if r.truth else None,
+                round(r.gap_kg_after, 9) if r.truth else None)
+    assert [r.index for r in full.runs] == [0, 1, 2, 3]
+    calls.clear()
+    part = run_benchmark(counted, weigh, tasks=[2, 1], save_dir=tmp_path / "part", **kw)
+    assert [key(r) for r in part.runs] == [key(r) for r in full.runs[1:3]]
+    assert sorted(p.name for p in (tmp_path / "part").glob("*.pkl")) == ["baseline.pkl", "run001.pkl", "run002.pkl"]
+    assert len(calls) == 1 + 2 + 4
+    # a cut-off benchmark: two runs never saved, one half-written (the temporary file)
+    for name in ("run000.pkl", "run003.pkl"):
+        (tmp_path / "part" / name).unlink(missing_ok=True)
+    (tmp_path / "part" / "run000.pkl.part").write_bytes(b"\x80half")
+    calls.clear()
+    resumed = run_benchmark(counted, weigh, save_dir=tmp_path / "part", resume=True, **kw)
+    assert calls == [("extra_boom_mass",), (), ()]          # run 0 with its twin, the null run
+    assert [key(r) for r in resumed.runs] == [key(r) for r in full.runs]
+    assert resumed.summary() == pytest.approx(full.summary(), nan_ok=True)
+    assert not list((tmp_path / "part").glob("*.part")) and (tmp_path / "part" / "run000.pkl").is_file()
+    # kept without twins, asked with them: simulated again, not scored without its twin
+    run_benchmark(sim, weigh, tasks=[1], save_dir=tmp_path / "lean", **{**kw, "twins": False})
+    calls.clear()
+    again = run_benchmark(counted, weigh, tasks=[1], save_dir=tmp_path / "lean", resume=True, **kw)
+    assert calls == [("sensor_time_lag",), ()] and key(again.runs[0]) == key(full.runs[1])
+    before = (tmp_path / "part" / "index.json").read_text()
+    with pytest.raises(BenchmarkSetupError, match="another benchmark.*seed"):
+        run_benchmark(counted, weigh, save_dir=tmp_path / "part", resume=True, **{**kw, "seed": 10})
+    assert (tmp_path / "part" / "index.json").read_text() == before
+    with pytest.raises(BenchmarkSetupError, match="no run 4"):
+        run_benchmark(counted, weigh, tasks=[4], **kw)
+    with pytest.raises(BenchmarkSetupError, match="needs save_dir"):
+        run_benchmark(counted, weigh, resume=True, **kw)
+    # replay: a subset of a folder; a folder with runs missing names the way out
+    sub = replay_benchmark(tmp_path / "full", tasks=[3, 0])
+    assert [key(r) for r in sub.runs] == [key(full.runs[0]), key(full.runs[3])]
+    (tmp_path / "full" / "run002.pkl").unlink()
+    with pytest.raises(FileNotFoundError, match="run002.pkl.*resume"):
+        replay_benchmark(tmp_path / "full")
+    capsys.readouterr()
+    assert main(["benchmark", "--replay", str(tmp_path / "full"), "--tasks", "0-1,3"]) == 0
+    out = capsys.readouterr().out
+    assert "3 runs" in out and "#3 none" in out and "#2 " not in out
+    assert main(["benchmark", "--replay", str(tmp_path / "full"), "--tasks", "1,x"]) == 2
+    assert "not a run number" in capsys.readouterr().err
+    assert main(["benchmark", "--replay", str(tmp_path / "full"), "--tasks", "7"]) == 2
+    assert "no run 7" in capsys.readouterr().err
+    assert main(["benchmark", "--gap", "fake", "--resume"]) == 2
+    assert "--save" in capsys.readouterr().err
+
+
 def test_pairs_are_scored_over_those_whose_members_both_matter():
     """``pairs_top2_detectable`` counts the pairs each of whose members added at least the
     detectable RMS on top of the other; ``pairs_top2`` counts them all."""

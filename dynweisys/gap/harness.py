@@ -65,6 +65,8 @@ __all__ = [
     "BenchmarkRun",
     "BenchmarkResult",
     "run_benchmark",
+    "benchmark_tasks",
+    "BenchmarkSetupError",
     "replay_benchmark",
     "pool_results",
     "print_pooled",
@@ -420,6 +422,9 @@ class BenchmarkRun:
         (``diagnose(reference=...)``, :attr:`~dynweisys.gap.diagnose.Diagnosis.change_correction`):
         the part of the correction that is the shared background's is not counted as the
         effect's [kg]; NaN otherwise.
+    index : int
+        Position of the run in its benchmark's task list (:func:`benchmark_tasks`; what
+        ``tasks=`` picks); −1 if not known.
     warnings : list of str
         The diagnosis's messages on recordings it could hardly use (``min_usable_share``):
         the added and left figures cover only the samples it used.
@@ -443,6 +448,7 @@ class BenchmarkRun:
     warnings: list = field(default_factory=list)
     member_kg: list = field(default_factory=list)
     gap_kg_after_change: float = float("nan")
+    index: int = -1
 
     def _closed(self, after: float) -> float:
         """1 − after / :attr:`injected_kg` (NaN without twins)."""
@@ -635,13 +641,42 @@ def _twin_gap(d: Diagnosis, twin: ResidualTable | Sequence[ResidualTable],
     return (rms(added), *(rms(added - (fit - d.series[k][sel])) for k in names))
 
 
+class BenchmarkSetupError(ValueError):
+    """A benchmark that cannot start as asked (a task index out of range, a folder that holds
+    another benchmark's runs, settings that cannot be saved): raised before anything is
+    simulated."""
+
+
+def benchmark_tasks(effects: Iterable[str] | None = None, runs_per_effect: int = 1,
+                    pairs: Sequence[tuple[str, str]] = (), n_null: int = 5) -> list[tuple[str, tuple]]:
+    """The runs of a :func:`run_benchmark` in their order, ``(kind, truth)``: ``runs_per_effect``
+    single runs of each effect (in the order given; default every signature), the pairs, then
+    ``n_null`` no-effect runs. Run ``i`` takes the ``i``-th magnitude and seed drawn from the
+    benchmark's ``seed``, so ``tasks=[i]`` simulates the same run as the full benchmark."""
+    names = list(effects) if effects is not None else list(SIGNATURES)
+    tasks = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
+    tasks += [("pair", tuple(p)) for p in pairs]
+    return tasks + [("none", ())] * n_null
+
+
+def _picks(tasks: Iterable[int] | None, n: int) -> list[int]:
+    if tasks is None:
+        return list(range(n))
+    picks = sorted({int(i) for i in tasks})
+    bad = [i for i in picks if not 0 <= i < n]
+    if bad:
+        raise BenchmarkSetupError(f"tasks: no run {', '.join(map(str, bad))} in a benchmark of {n} runs (0…{n - 1})")
+    return picks
+
+
 def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str] | None = None,
                   runs_per_effect: int = 1, pairs: Sequence[tuple[str, str]] = (),
                   n_null: int = 5, magnitude_range: tuple[float, float] = (10.0, 25.0),
                   capacity: float = 2000.0, seed: int = 0, diagnose_kwargs: dict | None = None,
                   baseline_runs: int = 0, twins: bool = False, detectable_kg: float = 10.0,
                   jobs: int = 1, save_dir: str | Path | None = None,
-                  baseline_kwargs: dict | None = None) -> BenchmarkResult:
+                  baseline_kwargs: dict | None = None, tasks: Iterable[int] | None = None,
+                  resume: bool = False) -> BenchmarkResult:
     """Withheld-effect benchmark of the diagnosis.
 
     Parameters
@@ -694,54 +729,91 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         an ``index.json`` of the runs: :func:`replay_benchmark` re-diagnoses them with other
         settings in minutes instead of re-simulating for an hour. The tables are pickles: read
         only folders you wrote yourself.
+    tasks : iterable of int, optional
+        Simulate only these runs of the benchmark (positions in :func:`benchmark_tasks`), with
+        the same draws as the full benchmark: e.g. the runs of one effect again after a change
+        of the plant, or a benchmark shared between machines. The result holds those runs.
+    resume : bool
+        With ``save_dir``: continue a benchmark that was cut off. The folder's index must be
+        this benchmark's (same runs, draws and settings; :class:`BenchmarkSetupError`
+        otherwise, before anything is simulated or written); the runs (and baseline runs)
+        whose tables it holds are loaded instead of simulated, and scored like the others.
+        Each table is written to a temporary file and renamed when complete, so a run cut off
+        while being saved is simulated again, never read half-written.
 
     Returns
     -------
     BenchmarkResult
         ``baseline`` holds the baseline correction's effects (empty without baseline runs).
+
+    Raises
+    ------
+    BenchmarkSetupError
+        Before anything is simulated: a task index out of range, ``resume`` without
+        ``save_dir`` or on a folder of another benchmark, ``diagnose_kwargs`` that cannot be
+        saved.
     """
     names = list(effects) if effects is not None else list(SIGNATURES)
     rng = np.random.default_rng(seed)
-    tasks = [("single", (e,)) for e in names for _ in range(runs_per_effect)]
-    tasks += [("pair", tuple(p)) for p in pairs]
-    tasks += [("none", ())] * n_null
-    draws = [(float(rng.uniform(*magnitude_range)), int(rng.integers(1 << 31))) for _ in tasks]
+    plan = benchmark_tasks(names, runs_per_effect, pairs, n_null)
+    draws = [(float(rng.uniform(*magnitude_range)), int(rng.integers(1 << 31))) for _ in plan]
+    picks = _picks(tasks, len(plan))
     res = BenchmarkResult(names=sorted(set(names) | {e for p in pairs for e in p}),
                           detectable_kg=detectable_kg)
     dkw = dict(diagnose_kwargs or {})
     save = Path(save_dir) if save_dir is not None else None
+    if resume and save is None:
+        raise BenchmarkSetupError("resume needs save_dir: the folder of the benchmark to continue")
     if save is not None:
         try:
             index = json.dumps({
-                "tasks": [[k, list(t)] for k, t in tasks], "draws": [list(d) for d in draws],
+                "tasks": [[k, list(t)] for k, t in plan], "draws": [list(d) for d in draws],
                 "names": res.names, "capacity": capacity, "seed": seed, "detectable_kg": detectable_kg,
                 "baseline_runs": baseline_runs, "diagnose_kwargs": dkw,
                 "baseline_kwargs": dict(baseline_kwargs or {})}, indent=1)
         except TypeError as exc:   # before anything is simulated
-            raise ValueError("save_dir: diagnose_kwargs must be plain values (names, numbers, lists) "
-                             f"to be replayed: {exc}") from None
+            raise BenchmarkSetupError("save_dir: diagnose_kwargs must be plain values (names, numbers, "
+                                      f"lists) to be replayed: {exc}") from None
+        if resume and (save / _INDEX).is_file():
+            old, new = json.loads((save / _INDEX).read_text()), json.loads(index)
+            if old != new:
+                diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+                raise BenchmarkSetupError(f"resume: {save} holds another benchmark (its {', '.join(diff)} "
+                                          "differ); give the same effects, seed and settings, or another folder")
         save.mkdir(parents=True, exist_ok=True)
         (save / _INDEX).write_text(index)
+
+    def kept(name):
+        return _load(save / name) if resume and (save / name).is_file() else None
+
     base_corr = reference = None
     if baseline_runs > 0:
-        bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
-                  baseline_runs, jobs)
-        if save is not None:
-            _dump(save / "baseline.pkl", bt)
+        bt = kept("baseline.pkl")
+        if bt is None:
+            bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
+                      baseline_runs, jobs)
+            if save is not None:
+                _dump(save / "baseline.pkl", bt)
         base_corr, reference = _baseline(bt, capacity, seed, {**dkw, **(baseline_kwargs or {})}, res)
 
-    def one(i):
-        (kind, truth), (mag, s) = tasks[i], draws[i]
+    def one(k):
+        i = picks[k]
+        (kind, truth), (mag, s) = plan[i], draws[i]
         t0 = _time.perf_counter()
-        tables = [weigh(simulate(truth, mag, s))]
-        if twins and truth:
-            tables.append(weigh(simulate((), mag, s)))
-            if len(truth) > 1:   # each member's share: the run without it
-                tables += [weigh(simulate(tuple(e for e in truth if e != m), mag, s)) for m in truth]
-        if save is not None:
-            _dump(save / f"run{i:03d}.pkl", tables)
-        return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference)
-    res.runs = _map(one, len(tasks), jobs)
+        n_tables = 1 + ((1 + (len(truth) if len(truth) > 1 else 0)) if twins and truth else 0)
+        tables = kept(f"run{i:03d}.pkl") if save is not None else None
+        if tables is not None:     # kept without the twins: simulated again; with them, unused
+            tables = tables[:n_tables] if len(tables) >= n_tables else None
+        if tables is None:
+            tables = [weigh(simulate(truth, mag, s))]
+            if twins and truth:
+                tables.append(weigh(simulate((), mag, s)))
+                if len(truth) > 1:   # each member's share: the run without it
+                    tables += [weigh(simulate(tuple(e for e in truth if e != m), mag, s)) for m in truth]
+            if save is not None:
+                _dump(save / f"run{i:03d}.pkl", tables)
+        return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference, index=i)
+    res.runs = _map(one, len(picks), jobs)
     return res
 
 
@@ -749,10 +821,15 @@ _INDEX = "index.json"
 
 
 def _dump(path: Path, obj) -> None:
+    """Pickle ``obj`` to ``path`` through a temporary file renamed when complete (a run cut off
+    while it is written leaves no half-written table for ``resume`` to read)."""
+    import os
     import pickle
 
-    with open(path, "wb") as fh:
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "wb") as fh:
         pickle.dump(obj, fh, protocol=pickle.HIGHEST_PROTOCOL)
+    os.replace(tmp, path)
 
 
 def _load(path: Path):
@@ -840,7 +917,8 @@ def _baseline(tables, capacity: float, seed: int, dkw: dict, res: BenchmarkResul
     return d0.correction, corrected
 
 
-def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference=None) -> BenchmarkRun:
+def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference=None,
+           index: int = -1) -> BenchmarkRun:
     """Diagnose one run's first table (after the baseline correction; the baseline runs'
     tables after it are its ``reference``) and score it; a second table is its twin, further
     ones the run without each member of its truth, in order."""
@@ -862,7 +940,7 @@ def _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference=
                         [list(g) for g in d.collinear_groups], float(shrink),
                         _time.perf_counter() - t0, *gap[:2],
                         warnings=[m for m in d.messages if m.startswith("Recording ")],
-                        member_kg=members, gap_kg_after_change=gap_change)
+                        member_kg=members, gap_kg_after_change=gap_change, index=index)
 
 
 def _read_index(save_dir: str | Path) -> tuple[Path, dict]:
@@ -874,37 +952,45 @@ def _read_index(save_dir: str | Path) -> tuple[Path, dict]:
 
 
 def replay_benchmark(save_dir: str | Path, *, diagnose_kwargs: dict | None = None,
-                     baseline_kwargs: dict | None = None, jobs: int = 1) -> BenchmarkResult:
+                     baseline_kwargs: dict | None = None, jobs: int = 1,
+                     tasks: Iterable[int] | None = None) -> BenchmarkResult:
     """Re-diagnose the runs :func:`run_benchmark` kept in ``save_dir`` (its ``save_dir``).
 
     The same draws, tables, twins and scores as the run that wrote them; the baseline correction
     is fitted again. ``diagnose_kwargs`` updates the saved ones (e.g. ``{"block_s": 10.0}``), so
     a change of the diagnosis can be scored on an hour of plant runs in minutes;
-    ``baseline_kwargs`` likewise updates the baseline fit's own settings.
+    ``baseline_kwargs`` likewise updates the baseline fit's own settings; ``tasks`` scores only
+    those runs (positions in the index; e.g. those a ``run_benchmark(tasks=...)`` kept).
 
     Raises
     ------
     FileNotFoundError
         ``save_dir`` holds no ``index.json`` or misses a run's tables.
+    BenchmarkSetupError
+        A task index out of range.
     """
     save, idx = _read_index(save_dir)
-    missing = [f"run{i:03d}.pkl" for i in range(len(idx["tasks"])) if not (save / f"run{i:03d}.pkl").is_file()]
+    picks = _picks(tasks, len(idx["tasks"]))
+    missing = [f"run{i:03d}.pkl" for i in picks if not (save / f"run{i:03d}.pkl").is_file()]
     if idx["baseline_runs"] > 0 and not (save / "baseline.pkl").is_file():
         missing.insert(0, "baseline.pkl")
     if missing:
         raise FileNotFoundError(f"{save} misses {', '.join(missing[:5])}"
-                                + (" …" if len(missing) > 5 else "") + " (an interrupted run?)")
+                                + (" …" if len(missing) > 5 else "") + " (an interrupted run? resume=True, "
+                                "dynweisys benchmark --resume, simulates only what is missing; tasks= scores "
+                                "the runs there are)")
     dkw = {**idx["diagnose_kwargs"], **(diagnose_kwargs or {})}
     res = BenchmarkResult(names=list(idx["names"]), detectable_kg=float(idx["detectable_kg"]))
     bkw = {**dkw, **idx.get("baseline_kwargs", {}), **(baseline_kwargs or {})}
     base_corr, reference = (_baseline(_load(save / "baseline.pkl"), idx["capacity"], idx["seed"], bkw, res)
                             if idx["baseline_runs"] > 0 else (None, None))
 
-    def one(i):
+    def one(k):
+        i = picks[k]
         (kind, truth), (mag, s) = idx["tasks"][i], idx["draws"][i]
         return _score(kind, tuple(truth), float(mag), int(s), _load(save / f"run{i:03d}.pkl"),
-                      base_corr, idx["capacity"], dkw, _time.perf_counter(), reference)
-    res.runs = _map(one, len(idx["tasks"]), jobs)
+                      base_corr, idx["capacity"], dkw, _time.perf_counter(), reference, index=i)
+    res.runs = _map(one, len(picks), jobs)
     return res
 
 
@@ -1165,10 +1251,11 @@ def print_benchmark(res: BenchmarkResult, seconds: float | None = None,
                  f"{'yes' if v >= TARGETS['pairs_top2'] else 'NO'}  (the {s['n_pairs_detectable']:.0f} "
                  f"pairs each of whose members added ≥ {res.detectable_kg:g} kg RMS on top of the other)")
     if runs:
-        print_fn("runs (u: magnitude draw; added: RMS payload error the withheld effect added, and "
-                 "left after the held-out correction (after the change correction) [kg]):")
+        print_fn("runs (#: position in the benchmark, for --tasks; u: magnitude draw; added: RMS payload "
+                 "error the withheld effect added, and left after the held-out correction (after the "
+                 "change correction) [kg]):")
     for r in res.runs if runs else ():
-        print_fn(f"  {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
+        print_fn(f"  {'#' + str(r.index) if r.index >= 0 else '':>4} {r.kind:<6} {'+'.join(r.truth) or 'none':<38} u={r.magnitude:5.2f} "
                  f"added={r.injected_kg:6.1f} left={r.gap_kg_after:6.1f}"
                  + (f" ({r.gap_kg_after_change:5.1f})" if np.isfinite(r.gap_kg_after_change) else "")
                  + "  "
@@ -1197,8 +1284,8 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
                          protocol: str = "sweeps",
                          background: Sequence[str] = PLANT_BACKGROUND,
                          twins: bool = True, jobs: int = 1, save_dir: str | Path | None = None,
-                         baseline_kwargs: dict | None = None,
-                         print_fn: Callable = print) -> dict[str, float]:
+                         baseline_kwargs: dict | None = None, tasks: Iterable[int] | None = None,
+                         resume: bool = False, print_fn: Callable = print) -> dict[str, float]:
     """The withheld-effect benchmark on the real plant (long: about four minutes per run with its twin).
 
     Each run records the reference loader's diagnosis protocol (``protocol``) empty and with
@@ -1228,7 +1315,9 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
     that is at least 10 kg RMS (a pair also without each of its members: what each adds on top
     of the other, and the pair score over the pairs where both do); ``jobs`` runs that many
     simulations in parallel; ``save_dir`` keeps the runs' tables for :func:`replay_benchmark`;
-    ``baseline_kwargs`` are the baseline fit's own settings (e.g. :data:`RICH_BASELINE`).
+    ``baseline_kwargs`` are the baseline fit's own settings (e.g. :data:`RICH_BASELINE`);
+    ``tasks`` and ``resume`` as in :func:`run_benchmark` (a subset of the runs with the full
+    benchmark's draws; continue a cut-off benchmark from its ``save_dir``).
 
     ``protocol``: ``"sweeps"`` (the default) records
     :func:`dynweisys.sim.scenarios.diagnosis_protocol` (boom sweeps at two speeds and two bucket
@@ -1260,7 +1349,7 @@ def plant_benchmark_main(runs_per_effect: int = 1, n_null: int = 3, seed: int = 
                           pairs=pairs, n_null=n_null, seed=seed, magnitude_range=(0.3, 1.0),
                           baseline_runs=baseline_runs, print_fn=print_fn, twins=twins, jobs=jobs,
                           save_dir=save_dir, diagnose_kwargs={"lowpass_hz": lowpass_hz},
-                          baseline_kwargs=baseline_kwargs)
+                          baseline_kwargs=baseline_kwargs, tasks=tasks, resume=resume)
 
 
 if __name__ == "__main__":  # pragma: no cover
