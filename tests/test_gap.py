@@ -485,7 +485,7 @@ def test_harness_scores_the_change_correction_against_the_baseline_runs():
     lines = []
     print_benchmark(res, print_fn=lines.append)
     assert any(ln.startswith("gap_change") for ln in lines)
-    assert any(f"({r.gap_kg_after_change:5.1f})" in ln for ln in lines if ln.startswith("  single"))
+    assert any(f"({r.gap_kg_after_change:5.1f})" in ln for ln in lines if ln.split()[1:2] == ["single"])
     # without baseline runs there is no reference and no such figure
     plain = run_benchmark(sim_bg, weigh, effects=["extra_boom_mass"], n_null=0, seed=3, twins=True,
                           magnitude_range=(15.0, 15.0),
@@ -758,8 +758,8 @@ def test_harness_with_fake_plant(tmp_path, capsys):
     assert "index.json" in capsys.readouterr().err
     # --effects: only those are withheld (the fake plant); a name the diagnosis does not know is refused
     assert main(["benchmark", "--gap", "fake", "--quick", "--effects", "extra_boom_mass"]) == 0
-    runs = [ln.split()[:2] for ln in capsys.readouterr().out.splitlines() if ln.startswith("  single")]
-    assert runs == [["single", "extra_boom_mass"]]
+    runs = [ln.split()[:3] for ln in capsys.readouterr().out.splitlines() if ln.split()[1:2] == ["single"]]
+    assert runs == [["#0", "single", "extra_boom_mass"]]
     assert main(["benchmark", "--gap", "fake", "--effects", "extra_boom_mass,no_such_effect"]) == 2
     assert "no_such_effect" in capsys.readouterr().err
     out = []
