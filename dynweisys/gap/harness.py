@@ -732,7 +732,9 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     tasks : iterable of int, optional
         Simulate only these runs of the benchmark (positions in :func:`benchmark_tasks`), with
         the same draws as the full benchmark: e.g. the runs of one effect again after a change
-        of the plant, or a benchmark shared between machines. The result holds those runs.
+        of the plant, or a long benchmark split over machines (each simulates some of the runs
+        into a folder of its own; their run files copied into one folder replay together, the
+        index being the same). The result holds those runs.
     resume : bool
         With ``save_dir``: continue a benchmark that was cut off. The folder's index must be
         this benchmark's (same runs, draws and settings; :class:`BenchmarkSetupError`
@@ -789,7 +791,7 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
     base_corr = reference = None
     if baseline_runs > 0:
         bt = kept("baseline.pkl")
-        if bt is None:
+        if bt is None or len(bt) != baseline_runs:
             bt = _map(lambda i: weigh(simulate((), float(np.mean(magnitude_range)), 10_000 + i)),
                       baseline_runs, jobs)
             if save is not None:
