@@ -584,6 +584,11 @@ def test_a_benchmark_cut_off_resumes_and_a_subset_has_the_full_draws(tmp_path, c
     assert [key(r) for r in resumed.runs] == [key(r) for r in full.runs]
     assert resumed.summary() == pytest.approx(full.summary(), nan_ok=True)
     assert not list((tmp_path / "part").glob("*.part")) and (tmp_path / "part" / "run000.pkl").is_file()
+    # a table cut short (written before the writes went through a temporary file): simulated again
+    (tmp_path / "part" / "run003.pkl").write_bytes((tmp_path / "part" / "run003.pkl").read_bytes()[:50])
+    calls.clear()
+    again = run_benchmark(counted, weigh, save_dir=tmp_path / "part", resume=True, **kw)
+    assert calls == [()] and [key(r) for r in again.runs] == [key(r) for r in full.runs]
     # kept without twins, asked with them: simulated again, not scored without its twin
     run_benchmark(sim, weigh, tasks=[1], save_dir=tmp_path / "lean", **{**kw, "twins": False})
     calls.clear()

@@ -40,6 +40,7 @@ Examples
 from __future__ import annotations
 
 import json
+import pickle
 import time as _time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
@@ -786,7 +787,14 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         (save / _INDEX).write_text(index)
 
     def kept(name):
-        return _load(save / name) if resume and (save / name).is_file() else None
+        """The tables a resumed folder holds under ``name``; None if none, or if the file is
+        cut short (written before the writes went through a temporary file): simulated again."""
+        if not (resume and (save / name).is_file()):
+            return None
+        try:
+            return _load(save / name)
+        except (EOFError, pickle.UnpicklingError):
+            return None
 
     base_corr = reference = None
     if baseline_runs > 0:
@@ -826,7 +834,6 @@ def _dump(path: Path, obj) -> None:
     """Pickle ``obj`` to ``path`` through a temporary file renamed when complete (a run cut off
     while it is written leaves no half-written table for ``resume`` to read)."""
     import os
-    import pickle
 
     tmp = path.with_name(path.name + ".part")
     with open(tmp, "wb") as fh:
@@ -835,8 +842,6 @@ def _dump(path: Path, obj) -> None:
 
 
 def _load(path: Path):
-    import pickle
-
     with open(path, "rb") as fh:
         return pickle.load(fh)
 
