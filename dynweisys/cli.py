@@ -233,6 +233,14 @@ def _task_list(text: str) -> list[int]:
 def _cmd_benchmark(args: argparse.Namespace) -> int:
     from .gap.harness import BenchmarkSetupError
 
+    try:
+        return _benchmark(args)
+    except BenchmarkSetupError as exc:   # raised before anything is simulated
+        print(f"dynweisys benchmark: {exc}", file=sys.stderr)
+        return 2
+
+
+def _benchmark(args: argparse.Namespace) -> int:
     chosen = tasks = None
     if args.tasks is not None:
         try:
@@ -293,7 +301,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         for d in args.replay:
             try:
                 results.append(replay_benchmark(d, jobs=args.jobs, baseline_kwargs=baseline_kwargs, tasks=tasks))
-            except (FileNotFoundError, BenchmarkSetupError) as exc:
+            except FileNotFoundError as exc:
                 print(f"dynweisys benchmark: {exc}", file=sys.stderr)
                 return 2
         if len(results) == 1:
@@ -317,13 +325,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         from .gap.harness import benchmark_main
 
         kw = {} if chosen is None else {"effects": chosen[0], "pairs": chosen[1]}
-        try:
-            benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
-                           twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, tasks=tasks,
-                           resume=args.resume, **kw)
-        except BenchmarkSetupError as exc:
-            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
-            return 2
+        benchmark_main(seed=args.seed, runs_per_effect=1 if args.quick else 2, n_null=3 if args.quick else 10,
+                       twins=not args.no_twins, jobs=args.jobs, save_dir=args.save, tasks=tasks,
+                       resume=args.resume, **kw)
         return 0
     if args.gap == "plant":
         from .gap.harness import PLANT_PAIRS, plant_benchmark_main
@@ -332,14 +336,10 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         pairs = () if args.quick else PLANT_PAIRS
         if chosen is not None:
             effects, pairs = chosen
-        try:
-            plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,
-                                 protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
-                                 twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs,
-                                 tasks=tasks, resume=args.resume)
-        except BenchmarkSetupError as exc:
-            print(f"dynweisys benchmark: {exc}", file=sys.stderr)
-            return 2
+        plant_benchmark_main(seed=args.seed, effects=effects, n_null=1 if args.quick else 3, pairs=pairs,
+                             protocol=args.protocol, cycles=args.cycles, jobs=args.jobs,
+                             twins=not args.no_twins, save_dir=args.save, baseline_kwargs=baseline_kwargs,
+                             tasks=tasks, resume=args.resume)
         return 0
     from .benchmark import run_benchmark
 

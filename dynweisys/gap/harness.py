@@ -810,16 +810,16 @@ def run_benchmark(simulate: Callable, weigh: Callable, *, effects: Iterable[str]
         i = picks[k]
         (kind, truth), (mag, s) = plan[i], draws[i]
         t0 = _time.perf_counter()
-        n_tables = 1 + ((1 + (len(truth) if len(truth) > 1 else 0)) if twins and truth else 0)
-        tables = kept(f"run{i:03d}.pkl") if save is not None else None
+        variants = [truth]           # the run, its twin, a pair without each member (its share)
+        if twins and truth:
+            variants.append(())
+            if len(truth) > 1:
+                variants += [tuple(e for e in truth if e != m) for m in truth]
+        tables = kept(f"run{i:03d}.pkl")
         if tables is not None:     # kept without the twins: simulated again; with them, unused
-            tables = tables[:n_tables] if len(tables) >= n_tables else None
+            tables = tables[:len(variants)] if len(tables) >= len(variants) else None
         if tables is None:
-            tables = [weigh(simulate(truth, mag, s))]
-            if twins and truth:
-                tables.append(weigh(simulate((), mag, s)))
-                if len(truth) > 1:   # each member's share: the run without it
-                    tables += [weigh(simulate(tuple(e for e in truth if e != m), mag, s)) for m in truth]
+            tables = [weigh(simulate(v, mag, s)) for v in variants]
             if save is not None:
                 _dump(save / f"run{i:03d}.pkl", tables)
         return _score(kind, truth, mag, s, tables, base_corr, capacity, dkw, t0, reference, index=i)
