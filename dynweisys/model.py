@@ -20,6 +20,7 @@ it pushes (extends the prismatic joint) [N]. SI units.
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -173,6 +174,9 @@ class LoaderModel:
         self._memo = None  # (phi_bm, phi_4, limits checked, q) of the last solve
         self._s_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, S) of the last reduction
         self._j_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, constraint Jacobian) of the last Newton
+        self._kin: tuple[list, list, list] | None = None  # joint constants of the batched kinematics
+        self._table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # warm starts of solve_batch
+        self._data_batch = None  # private Pinocchio data of the batch methods' per-sample solves
         jm = self.model
         self.limits = {
             n: (float(jm.lowerPositionLimit[jm.joints[i].idx_q]), float(jm.upperPositionLimit[jm.joints[i].idx_q]))
@@ -363,6 +367,493 @@ class LoaderModel:
         if np.all(np.isfinite(dq)) and np.max(np.abs(dq)) < 0.5:
             q[np.array(self.passive)] += dq
 
+    # ------------------------------------------------------------------ vectorized closed-chain solve
+    _TABLE_STEP = 0.1
+    """Largest spacing of the warm-start table's (φ_BM, φ_4) grid [rad]."""
+    _TABLE_MARGIN = 0.1
+    """How far the warm-start table reaches beyond the J1/J2 limits [rad]."""
+    _CHUNK = 8192
+    """Samples per pass of the batched kinematics (bounds its memory to ≈ 30 MB)."""
+    _BRANCH_JUMP = 0.2
+    """A batched Newton that moves a passive joint further than this from its warm start [rad or
+    m] is not trusted to have stayed on the branch; the sample is solved by :meth:`solve`."""
+
+    @contextmanager
+    def _isolated(self):
+        """Run per-sample solves on private Pinocchio data and restore the per-sample state
+        (``_q_last`` and the memos) afterwards, so the batch methods change no later result."""
+        if self._data_batch is None:
+            self._data_batch = self.model.createData()
+        saved = (self.data, self._q_last, self._memo, self._s_memo, self._j_memo)
+        self.data = self._data_batch
+        try:
+            yield
+        finally:
+            self.data, self._q_last, self._memo, self._s_memo, self._j_memo = saved
+
+    def _kinematics(self) -> tuple[list[tuple], list[tuple], list[tuple]]:
+        """Constants of the batched kinematics (:meth:`_closure_batch`), made once.
+
+        Per joint i ≥ 1 of the tree: (parent, C, t_pl, R_pl a, revolute). The joint's placement
+        in its parent is ``jointPlacements[i]`` (R_pl, t_pl) times the joint motion: for a
+        revolute joint about the local unit axis a, R_a(θ) = I + sin θ [a]× + (1 − cos θ) [a]×²
+        (Rodrigues), so R_loc(θ) = C [1, sin θ, 1 − cos θ]ᵀ with C (9, 3) the flattened R_pl,
+        R_pl[a]×, R_pl[a]×²; for a prismatic joint (C = R_pl) the translation t_pl + R_pl a s.
+        The axis a comes from the LOCAL joint Jacobian column (the joint's motion subspace,
+        constant for a 1-dof joint). Per closure frame: (residual rows, sign, parent joint,
+        placement translation, supporting joints, their velocity indices, prismatic mask).
+        Blocks: the passive constraint Jacobian J_p is block diagonal after a permutation (rows
+        of a closure depend only on the joints supporting its frames; e.g. the left and right
+        linkages are independent); (rows (g, k), passive positions (g, k)) per block size k
+        with the g blocks of that size, or one block of all rows when the structure is not
+        square.
+        """
+        if self._kin is not None:
+            return self._kin
+        m = self.model
+        d = m.createData()
+        pin.computeJointJacobians(m, d, pin.neutral(m))
+        kin = []
+        for i in range(1, m.njoints):
+            col = pin.getJointJacobian(m, d, i, pin.ReferenceFrame.LOCAL)[:, m.joints[i].idx_v]
+            revolute = bool(np.linalg.norm(col[3:]) > 1e-12)
+            a = np.array(col[3:] if revolute else col[:3])
+            a /= np.linalg.norm(a)
+            pl = m.jointPlacements[i]
+            R_pl = np.array(pl.rotation)
+            K = pin.skew(a)
+            C = np.column_stack([R_pl.ravel(), (R_pl @ K).ravel(), (R_pl @ K @ K).ravel()])
+            kin.append((m.parents[i], C, np.array(pl.translation), R_pl @ a, revolute))
+        frames = []
+        nrows = 2 * len(self._fa)
+        pattern = np.zeros((nrows, m.nv), dtype=bool)
+        for c, pair in enumerate(zip(self._fa, self._fb, strict=True)):
+            for sign, fid in zip((1.0, -1.0), pair, strict=True):
+                fr = m.frames[fid]
+                j = fr.parentJoint
+                anc = [int(k) for k in list(m.supports[j])[1:]]
+                vcols = np.array([m.joints[k].idx_v for k in anc], dtype=int)
+                frames.append((slice(2 * c, 2 * c + 2), sign, j, np.array(fr.placement.translation),
+                               np.array(anc, dtype=int), vcols,
+                               np.array([not kin[k - 1][4] for k in anc], dtype=bool)))
+                pattern[2 * c:2 * c + 2, vcols] = True
+        # connected components of the rows/passive-columns graph of J_p's structure
+        pat = pattern[:, self.passive]
+        comp = -np.ones(nrows, dtype=int)
+        for r0 in range(nrows):
+            if comp[r0] >= 0:
+                continue
+            comp[r0], todo = r0, [r0]
+            while todo:
+                r = todo.pop()
+                for r2 in np.flatnonzero(pat[:, pat[r]].any(axis=1)):
+                    if comp[r2] < 0:
+                        comp[r2] = r0
+                        todo.append(r2)
+        blocks: dict[int, list] = {}
+        square = True
+        for c0 in np.unique(comp):
+            rows = np.flatnonzero(comp == c0)
+            cols = np.flatnonzero(pat[rows].any(axis=0))
+            square &= rows.size == cols.size
+            blocks.setdefault(rows.size, []).append((rows, cols))
+        if square:
+            groups = [(np.array([b[0] for b in bl]), np.array([b[1] for b in bl])) for bl in blocks.values()]
+        else:
+            groups = [(np.arange(nrows)[None], np.arange(len(self.passive))[None])]
+        self._kin = (kin, frames, groups)
+        return self._kin
+
+    def _fk_batch(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Forward kinematics of the tree at n configurations q (n, nq), samples last:
+        rotations R (njoints, 3, 3, n), origins o (njoints, 3, n) and joint axes z (njoints, 3, n)
+        in K2 (R_i = R_λ(i) R_loc,i, o_i = o_λ(i) + R_λ(i) t_loc,i, z_i = R_λ(i) R_pl a; the
+        components stored so that every product is elementwise over the samples)."""
+        kin = self._kinematics()[0]
+        m = self.model
+        n = q.shape[0]
+        R = np.empty((m.njoints, 3, 3, n))
+        P = np.empty((m.njoints, 3, n))
+        Z = np.empty((m.njoints, 3, n))
+        R[0], P[0], Z[0] = np.eye(3)[:, :, None], 0.0, 0.0
+        ones = np.ones(n)
+        for i, (par, C, t_pl, a_pl, revolute) in enumerate(kin, start=1):
+            x = q[:, m.joints[i].idx_q]
+            if revolute:  # R_loc = R_pl + sin θ R_pl[a]× + (1 − cos θ) R_pl[a]×²
+                R_loc = (C @ np.array([ones, np.sin(x), 1.0 - np.cos(x)])).reshape(3, 3, n)
+                t_loc = t_pl[:, None]
+            else:
+                R_loc = C[:, :1].reshape(3, 3, 1)
+                t_loc = t_pl[:, None] + a_pl[:, None] * x
+            if par == 0:
+                R[i], P[i], Z[i] = R_loc, t_loc, a_pl[:, None]
+            else:
+                Rp = R[par]
+                R[i] = np.einsum("ijn,jkn->ikn", Rp, R_loc) if revolute else np.einsum("ijn,jk->ikn", Rp, R_loc[..., 0])
+                P[i] = P[par] + np.einsum("ijn,jn->in", Rp, np.broadcast_to(t_loc, (3, n)))
+                Z[i] = np.einsum("ijn,j->in", Rp, a_pl)
+        return R, P, Z
+
+    def _residual_batch(self, fk) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Closure residual (2m, n) [m] from :meth:`_fk_batch`, and the closure frames'
+        positions p = o_j + R_j t_f (3, n) in K2."""
+        R, P, _ = fk
+        frames = self._kinematics()[1]
+        res = np.zeros((2 * len(self._fa), P.shape[-1]))
+        pfs = []
+        for rows, sign, j, t, *_ in frames:
+            pf = P[j] + np.einsum("ijn,j->in", R[j], t)
+            res[rows] += sign * (self._E @ pf)
+            pfs.append(pf)
+        return res, pfs
+
+    def _jacobian_batch(self, fk, pfs) -> np.ndarray:
+        """Constraint Jacobian (2m, nv, n): columns z_k × (p − o_k) (revolute) or z_k
+        (prismatic) of every joint k that supports a closure frame, projected on the plane of
+        motion (``self._E``)."""
+        _, P, Z = fk
+        frames = self._kinematics()[1]
+        E = self._E
+        J = np.zeros((2 * len(self._fa), self.model.nv, P.shape[-1]))
+        for (rows, sign, _j, _t, anc, vcols, prism), pf in zip(frames, pfs, strict=True):
+            if not anc.size:
+                continue
+            z, d = Z[anc], pf[None] - P[anc]
+            col = np.stack([z[:, 1] * d[:, 2] - z[:, 2] * d[:, 1], z[:, 2] * d[:, 0] - z[:, 0] * d[:, 2],
+                            z[:, 0] * d[:, 1] - z[:, 1] * d[:, 0]], axis=1)  # z × (p − o)
+            col[prism] = z[prism]
+            J[rows, vcols] += sign * np.einsum("ij,ajn->ian", E, col)
+        return J
+
+    def _closure_batch(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closure residual (2m, n) [m] and constraint Jacobian (2m, nv, n) at n configurations
+        q (n, nq), samples along the last axis: the vectorized :meth:`closure_residual` and
+        :meth:`constraint_jacobian` (NumPy forward kinematics from the Pinocchio model's data)."""
+        fk = self._fk_batch(q)
+        res, pfs = self._residual_batch(fk)
+        return res, self._jacobian_batch(fk, pfs)
+
+    def _solve_passive(self, J: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X (n, n_passive, c) with J_p X = B for the Jacobian J (2m, nv, n) and B (2m, c, n),
+        block by block (:meth:`_kinematics`); ok (n,) False (X NaN) where J_p is singular."""
+        groups = self._kinematics()[2]
+        n, c = J.shape[-1], B.shape[1]
+        pas = np.array(self.passive)
+        X = np.empty((n, pas.size, c))
+        ok = np.ones(n, dtype=bool)
+        for rows, cols in groups:  # (g, k): g blocks of size k
+            g, k = rows.shape
+            A = J[rows[:, :, None], pas[cols][:, None, :]]  # (g, k, k, n)
+            x, good = self._solve_stack(A.transpose(3, 0, 1, 2).reshape(n * g, k, k),
+                                        B[rows].transpose(3, 0, 1, 2).reshape(n * g, k, c))
+            X[:, cols.ravel()] = x.reshape(n, g * k, c)
+            ok &= good.reshape(n, g).all(axis=1)
+        X[~ok] = np.nan
+        return X, ok
+
+    @staticmethod
+    def _solve_stack(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """x with A x = b for stacks A (n, k, k), b (n, k, c); ok (n,) False (x NaN) where A is
+        singular or x not finite."""
+        try:
+            x = np.linalg.solve(A, b)
+        except np.linalg.LinAlgError:  # one singular matrix fails the whole stack
+            x = np.full(b.shape, np.nan)
+            for i in range(A.shape[0]):
+                try:
+                    x[i] = np.linalg.solve(A[i], b[i])
+                except np.linalg.LinAlgError:
+                    pass
+        ok = np.all(np.isfinite(x), axis=(1, 2))
+        x[~ok] = np.nan
+        return x, ok
+
+    def _newton_batch(self, q: np.ndarray, max_iter: int = 20, tol: float = 1e-12) -> np.ndarray:
+        """Newton on the passive joints of every row of q (n, nq), in place, like :meth:`_newton`
+        (same step cap: max |Δq| 0.5); a row leaves the iteration when max |r| < ``tol``.
+        Returns (n,) bool: converged."""
+        pas = np.array(self.passive)
+        conv = np.zeros(q.shape[0], dtype=bool)
+        act = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+        for it in range(max_iter + 1):
+            if act.size == 0:
+                break
+            fk = self._fk_batch(q[act])
+            r, pfs = self._residual_batch(fk)
+            done = np.max(np.abs(r), axis=0) < tol  # NaN: not done
+            conv[act[done]] = True
+            keep = ~done
+            if it == max_iter or not keep.any():
+                break
+            J = self._jacobian_batch(fk, pfs)
+            if not keep.all():
+                J, r = J[..., keep], r[:, keep]
+            act = act[keep]
+            dq, good = self._solve_passive(J, -r[:, None, :])
+            act, dq = act[good], dq[good, :, 0]
+            big = np.max(np.abs(dq), axis=1, initial=0.0)
+            step = np.where(big > 0.5, 0.5 / np.maximum(big, 1e-300), 1.0)
+            q[np.ix_(act, pas)] += step[:, None] * dq
+        return conv
+
+    def _warm_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(φ_BM grid, φ_4 grid, configurations (n_a, n_b, nq)) of the warm-start table, NaN
+        where the linkage does not assemble.
+
+        Built once, on first use, with the per-sample continuation (:meth:`_walk`) from the
+        reference pose: along the φ_BM line through the reference pose, then from each of its
+        nodes along φ_4, every node continued from its neighbour, so every entry lies on the
+        branch of the assembly hints. A line stops at its first node that does not assemble.
+        Spacing ≤ ``_TABLE_STEP`` over the J1/J2 limits widened by ``_TABLE_MARGIN``.
+        """
+        if self._table is not None:
+            return self._table
+        grids = []
+        for name in (self.spec.j1, self.spec.j2):
+            lo, hi = self.limits[name]
+            lo, hi = lo - self._TABLE_MARGIN, hi + self._TABLE_MARGIN
+            grids.append(np.linspace(lo, hi, int(np.ceil((hi - lo) / self._TABLE_STEP)) + 1))
+        ga, gb = grids
+        table = np.full((ga.size, gb.size, self.model.nq), np.nan)
+        i1, i2 = self.independent
+
+        def line(q0, nodes):  # continue from q0 through nodes [(i, j), ...] until one fails
+            q = q0
+            for i, j in nodes:
+                try:
+                    q = self._walk(q.copy(), ga[i], gb[j], max_step=self._TABLE_STEP)
+                except UnreachablePoseError:
+                    return
+                table[i, j] = q
+
+        with self._isolated():
+            a0 = int(np.argmin(np.abs(ga - self._q_ref[i1])))
+            b0 = int(np.argmin(np.abs(gb - self._q_ref[i2])))
+            line(self._q_ref.copy(), [(a0, b0)])
+            if np.all(np.isfinite(table[a0, b0])):
+                line(table[a0, b0], [(i, b0) for i in range(a0 + 1, ga.size)])
+                line(table[a0, b0], [(i, b0) for i in range(a0 - 1, -1, -1)])
+            for i in range(ga.size):
+                if np.all(np.isfinite(table[i, b0])):
+                    line(table[i, b0], [(i, j) for j in range(b0 + 1, gb.size)])
+                    line(table[i, b0], [(i, j) for j in range(b0 - 1, -1, -1)])
+        table[..., i1] = ga[:, None]
+        table[..., i2] = gb[None, :]
+        table[~np.all(np.isfinite(table), axis=2)] = np.nan
+        self._table = (ga, gb, table)
+        return self._table
+
+    def _warm_starts(self, pb: np.ndarray, p4: np.ndarray) -> np.ndarray:
+        """Warm starts (n, nq) from the table: bilinear in the cell of (φ_BM, φ_4) when its four
+        corners assemble, else the assembling corner of largest bilinear weight (the nearest);
+        NaN outside the table or without such a corner."""
+        ga, gb, table = self._warm_table()
+        n = pb.size
+        out = np.full((n, self.model.nq), np.nan)
+        u = (pb - ga[0]) / (ga[1] - ga[0])
+        w = (p4 - gb[0]) / (gb[1] - gb[0])
+        inside = (u >= 0) & (u <= ga.size - 1) & (w >= 0) & (w <= gb.size - 1)  # NaN: outside
+        idx = np.flatnonzero(inside)
+        if idx.size == 0:
+            return out
+        u, w = u[idx], w[idx]
+        i = np.minimum(np.floor(u).astype(int), ga.size - 2)
+        j = np.minimum(np.floor(w).astype(int), gb.size - 2)
+        tu, tw = (u - i)[:, None], (w - j)[:, None]
+        c = [table[i, j], table[i + 1, j], table[i, j + 1], table[i + 1, j + 1]]
+        weights = [(1 - tu) * (1 - tw), tu * (1 - tw), (1 - tu) * tw, tu * tw]
+        q = sum(wk * ck for wk, ck in zip(weights, c, strict=True))
+        full = np.all(np.isfinite(q), axis=1)
+        wgt = np.column_stack([np.where(np.isfinite(ck[:, 0]), wk[:, 0], -1.0)
+                               for wk, ck in zip(weights, c, strict=True)])
+        near = np.argmax(wgt, axis=1)  # the assembling corner of largest weight (NaN if none)
+        q_near = np.stack(c, axis=1)[np.arange(idx.size), near]
+        out[idx] = np.where(full[:, None], q, q_near)
+        return out
+
+    def solve_batch(self, phi_bm, phi_4, max_iter: int = 20) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`solve` (without the limit check) for n poses at once, vectorized.
+
+        Every row starts from the warm-start table (a grid of solutions over the J1/J2 limits
+        plus a margin, made once per model by the per-sample continuation from the reference
+        pose; interpolated bilinearly in the pose's grid cell), and a batched Newton iteration on
+        the passive joints (forward kinematics and constraint Jacobian in NumPy, one stacked
+        linear solve per iteration) closes all closures to 1e-12 m. A row therefore lies on the
+        same branch of every closed chain as :meth:`solve` and agrees with it to the accuracy
+        of the closure solve (≈1e-12; ≈1e-10 near a dead point of a linkage). Rows whose Newton
+        does not converge within ``max_iter`` iterations, that move further than
+        ``_BRANCH_JUMP`` from their warm start, or that lie outside the table (more than
+        ``_TABLE_MARGIN`` beyond the J1/J2 limits) are solved by :meth:`solve` from the
+        nearest table entry (≈1–20 ms each; a pose that does not assemble always takes this
+        way). The per-sample state (last solution, memos, ``data``) is left as it was, so the
+        per-sample methods give the same results before and after.
+
+        Parameters
+        ----------
+        phi_bm, phi_4 : array_like (n,)
+            Boom angle at J1 and tool-carrier angle at J2 [rad]; scalars broadcast.
+        max_iter : int
+            Batched Newton iterations before the per-sample fallback.
+
+        Returns
+        -------
+        q : ndarray (n, nq)
+            Full configurations (joint angles [rad], cylinder pin-to-pin lengths [m]); NaN rows
+            where ``ok`` is False.
+        ok : ndarray (n,) of bool
+            False where an angle is not finite, lies more than 1 rad beyond its joint's limits
+            (what ``solve(check_limits=False)`` refuses), or the linkage does not assemble. No
+            exception is raised for such rows.
+
+        Examples
+        --------
+        >>> lm = LoaderModel()
+        >>> q, ok = lm.solve_batch([0.0, -0.3, np.nan], [0.3, 0.4, 0.0])
+        >>> ok.tolist()
+        [True, True, False]
+        >>> bool(np.max(np.abs(q[0] - lm.solve(0.0, 0.3, check_limits=False))) < 1e-10)
+        True
+        """
+        pb, p4 = np.broadcast_arrays(np.asarray(phi_bm, dtype=float), np.asarray(phi_4, dtype=float))
+        pb, p4 = pb.ravel(), p4.ravel()
+        n, nq = pb.size, self.model.nq
+        q = np.full((n, nq), np.nan)
+        ok = np.zeros(n, dtype=bool)
+        valid = np.ones(n, dtype=bool)
+        for name, val in ((self.spec.j1, pb), (self.spec.j2, p4)):
+            lo, hi = self.limits[name]
+            valid &= np.isfinite(val) & (val >= lo - 1.0) & (val <= hi + 1.0)
+        idx = np.flatnonzero(valid)
+        if idx.size == 0:
+            return q, ok
+        i1, i2 = self.independent
+        pas = np.array(self.passive)
+        rest = []
+        for c0 in range(0, idx.size, self._CHUNK):  # chunks bound the memory of the kinematics
+            ic = idx[c0:c0 + self._CHUNK]
+            start = self._warm_starts(pb[ic], p4[ic])
+            start[:, i1], start[:, i2] = pb[ic], p4[ic]
+            sol = start.copy()
+            conv = self._newton_batch(sol, max_iter=max_iter)
+            conv &= np.max(np.abs(sol[:, pas] - start[:, pas]), axis=1, initial=0.0) <= self._BRANCH_JUMP
+            q[ic[conv]] = sol[conv]
+            ok[ic[conv]] = True
+            rest.extend(ic[~conv].tolist())
+        rest = np.array(rest, dtype=int)
+        if rest.size:
+            ga, gb, table = self._warm_table()
+            nodes = np.flatnonzero(np.all(np.isfinite(table), axis=2).ravel())
+            flat = table.reshape(-1, nq)[nodes]
+            with self._isolated():
+                for k in rest:
+                    guess = None
+                    if nodes.size:
+                        d = ((flat[:, i1] - pb[k]) / (ga[1] - ga[0])) ** 2 + ((flat[:, i2] - p4[k]) / (gb[1] - gb[0])) ** 2
+                        guess = flat[int(np.argmin(d))]
+                    try:
+                        q[k] = self.solve(float(pb[k]), float(p4[k]), q_guess=guess, check_limits=False)
+                        ok[k] = True
+                    except (UnreachablePoseError, np.linalg.LinAlgError):
+                        pass
+        return q, ok
+
+    def strokes_batch(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Cylinder stroke (pin-to-pin length) per function at n configurations [m] (thesis 3.8):
+        the vectorized :meth:`strokes` with ``q`` given (a function's cylinders averaged).
+
+        Parameters
+        ----------
+        q : ndarray (n, nq)
+            Configurations, e.g. from :meth:`solve_batch`; NaN rows give NaN.
+
+        Returns
+        -------
+        dict[str, ndarray (n,)]
+        """
+        q = np.asarray(q, dtype=float).reshape(-1, self.model.nq)
+        return {f: np.mean(q[:, [self._cyl_v[c.name] for c in self.spec.cylinders_of(f)]], axis=1)
+                for f in self.functions}
+
+    def function_levers_batch(self, q: np.ndarray) -> np.ndarray:
+        """∂stroke/∂(φ_BM, φ_4) per function at n configurations (thesis 3.8; TQ at J1/J2 per
+        newton of cylinder force by virtual work) [m/rad]: the vectorized :meth:`function_levers`.
+
+        The rows of S = −J_p⁻¹ J_i (the reduction of :meth:`reduction`) of a function's cylinder
+        joints, averaged over its cylinders, with the constraint Jacobian of every configuration
+        from the batched forward kinematics.
+
+        Parameters
+        ----------
+        q : ndarray (n, nq)
+            Configurations with the closures closed, e.g. from :meth:`solve_batch`.
+
+        Returns
+        -------
+        ndarray (n, 2, n_functions)
+            ``[:, 0, k]`` per rad of φ_BM, ``[:, 1, k]`` per rad of φ_4 for function
+            ``functions[k]``; NaN rows where q has a NaN or the linkage is at a dead point.
+        """
+        q = np.asarray(q, dtype=float).reshape(-1, self.model.nq)
+        n = q.shape[0]
+        out = np.full((n, 2, len(self.functions)), np.nan)
+        idx = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+        if idx.size == 0:
+            return out
+        pos = {v: k for k, v in enumerate(self.passive)}
+        rows = [[pos[self._cyl_v[c.name]] for c in self.spec.cylinders_of(f)] for f in self.functions]
+        for c0 in range(0, idx.size, self._CHUNK):
+            ic = idx[c0:c0 + self._CHUNK]
+            _, J = self._closure_batch(q[ic])
+            Sp, good = self._solve_passive(J, -J[:, self.independent])  # (m, n_passive, 2)
+            for k, r in enumerate(rows):
+                out[ic, :, k] = np.mean(Sp[:, r, :], axis=1)
+            out[ic[~good]] = np.nan
+        return out
+
+    BATCH_MIN_POSES = 8
+    """From this many poses on :meth:`kinematics_batch` solves them together (:meth:`solve_batch`,
+    ≈ 3 ms fixed cost and ≈ 15 µs per pose on the reference loader), below it one by one, each
+    warm-started from the last solution (≈ 0.2–0.4 ms per pose of a smooth motion)."""
+
+    def kinematics_batch(self, phi_bm, phi_4) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+        """Strokes and levers of n poses (thesis 3.8), the way that is faster for n.
+
+        Returns
+        -------
+        ok : ndarray (n,) of bool
+            Where the chain assembles and its levers are finite.
+        strokes : dict of str -> ndarray (n,)
+            Pin-to-pin length per function [m] (:meth:`strokes_batch`), NaN where not ``ok``.
+        levers : ndarray (n, 2, n_functions)
+            :meth:`function_levers_batch` [m/rad], NaN where not ``ok``.
+        """
+        pb, p4 = np.broadcast_arrays(np.asarray(phi_bm, dtype=float), np.asarray(phi_4, dtype=float))
+        pb, p4 = pb.ravel(), p4.ravel()
+        n, nf = pb.size, len(self.functions)
+        if n >= self.BATCH_MIN_POSES:
+            q, ok = self.solve_batch(pb, p4)
+            strokes, levers = self.strokes_batch(q), self.function_levers_batch(q)
+        else:
+            ok = np.zeros(n, dtype=bool)
+            strokes = {fn: np.full(n, np.nan) for fn in self.functions}
+            levers = np.full((n, 2, nf), np.nan)
+            for i in range(n):
+                try:
+                    q = self.solve(float(pb[i]), float(p4[i]), check_limits=False)
+                    st = self.strokes(0.0, 0.0, q=q)
+                    levers[i] = self.function_levers(q)
+                except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
+                    # UnreachablePoseError is a ValueError: the chain does not assemble here
+                    continue
+                ok[i] = True
+                for fn in self.functions:
+                    strokes[fn][i] = st[fn]
+        ok = ok & np.all(np.isfinite(levers), axis=(1, 2))
+        levers[~ok] = np.nan
+        for fn in self.functions:
+            strokes[fn] = np.where(ok, strokes[fn], np.nan)
+        return ok, strokes, levers
+
     # ------------------------------------------------------------------ velocity level
     def reduction(self, q: np.ndarray) -> np.ndarray:
         """The map S (nv, 2) with q̇ = S [φ̇_BM, φ̇_4] (constraint Jacobian null space).
@@ -524,14 +1015,11 @@ class LoaderModel:
         f = (np.tile([0.0, 0.0, GRAVITY], (n, 1)) if specific_force_k2 is None
              else np.asarray(specific_force_k2, dtype=float).reshape(n, 3))
         out = np.full((n, 2), np.nan)
-        for i in range(n):
-            if not (np.isfinite(pb[i]) and np.isfinite(p4[i]) and np.all(np.isfinite(f[i]))):
-                continue
-            try:
-                q = self.solve(float(pb[i]), float(p4[i]), check_limits=False)
-            except UnreachablePoseError:
-                continue
-            out[i] = self.oil_torques(q, f[i])
+        use = np.flatnonzero(np.isfinite(pb) & np.isfinite(p4) & np.all(np.isfinite(f), axis=1))
+        q, ok = self.solve_batch(pb[use], p4[use])   # the chain solved once for all poses
+        for k, i in enumerate(use):
+            if ok[k]:
+                out[i] = self.oil_torques(q[k], f[i])
         return out
 
     def static_equilibrium(self, phi_bm: float, phi_4: float, payload_mass: float = 0.0,

@@ -169,6 +169,21 @@ def test_oil_torques_equal_the_gradient_of_the_oil_weight(lm):
         assert abs(tq[0]) > 1e-3    # the boom cylinders' oil needs a torque at J1
 
 
+def test_oil_torques_batch_is_the_per_pose_oil_torque(lm):
+    """The batch form (chain solved for all poses at once) gives oil_torques at each pose's
+    per-sample solution; a NaN angle or specific force and an unreachable pose give NaN rows."""
+    poses = random_poses(lm, 5, seed=12)
+    pb = np.array([a for a, _, _ in poses] + [np.nan, 0.0, 50.0])
+    p4 = np.array([b for _, b, _ in poses] + [0.3, 0.3, 0.3])
+    f = np.tile([0.5, 0.0, GRAVITY], (len(pb), 1))
+    f[6, 2] = np.nan
+    out = lm.oil_torques_batch(pb, p4, f)
+    for i, (a, b, _) in enumerate(poses):
+        np.testing.assert_allclose(out[i], lm.oil_torques(lm.solve(a, b, check_limits=False), f[i]),
+                                   rtol=1e-9, atol=1e-9)
+    assert np.all(np.isnan(out[5:]))
+
+
 def test_static_equilibrium_balances_payload(ref):
     """Cylinder forces from the equilibrium query reproduce the needed J1/J2 torques, and a payload
     adds exactly m·[r × f]_y at J1 and J2 (hand computation in K2)."""
@@ -305,3 +320,199 @@ def test_imu_frames_and_mount_angles(ref):
         # sensor axes: v_part = R_y(−mount) v_sensor
         np.testing.assert_allclose(placement.rotation, pin.utils.rotate("y", -mount), atol=1e-9)
         assert math.isfinite(imu.mount_angle)
+
+
+# ---------------------------------------------------------------- vectorized solve (solve_batch)
+def per_sample(lm, pb, p4):
+    """``solve(check_limits=False)`` sample by sample: (q, ok), NaN rows where it raises."""
+    q = np.full((len(pb), lm.model.nq), np.nan)
+    ok = np.zeros(len(pb), dtype=bool)
+    for i, (a, b) in enumerate(zip(pb, p4, strict=True)):
+        try:
+            q[i] = lm.solve(float(a), float(b), check_limits=False)
+            ok[i] = True
+        except UnreachablePoseError:
+            pass
+    return q, ok
+
+
+def poses_in_box(lm, n, beyond, seed):
+    """n random (φ_BM, φ_4) up to ``beyond`` rad outside the J1/J2 limits, in a boustrophedon
+    order (bands of φ_BM) so that the per-sample continuation takes short walks."""
+    rng = np.random.default_rng(seed)
+    (lo1, hi1), (lo2, hi2) = lm.limits[lm.spec.j1], lm.limits[lm.spec.j2]
+    pb = rng.uniform(lo1 - beyond, hi1 + beyond, n)
+    p4 = rng.uniform(lo2 - beyond, hi2 + beyond, n)
+    band = np.floor((pb - lo1 + beyond) / 0.25).astype(int)
+    order = np.lexsort((np.where(band % 2, -p4, p4), band))
+    return pb[order], p4[order]
+
+
+def assert_closed(lm, q, tol=1e-12):
+    """Closures closed at every row (Pinocchio's forward kinematics, not the batch's own)."""
+    for x in q:
+        assert np.max(np.abs(lm.closure_residual(x))) < tol + 1e-14
+
+
+def test_solve_batch_matches_per_sample_solve(lm):
+    """300 random poses within the J1/J2 limits and up to 0.08 rad beyond: the same rows
+    assemble, every row agrees with the per-sample solve to 1e-10 in every joint (so the same
+    branch of every four-bar) and its closures are closed to 1e-12 m; a random call order of the
+    per-sample solve (long continuation walks) gives the same."""
+    pb, p4 = poses_in_box(lm, 300, 0.08, seed=21)
+    q, ok = lm.solve_batch(pb, p4)
+    q_ps, ok_ps = per_sample(lm, pb, p4)
+    np.testing.assert_array_equal(ok, ok_ps)
+    assert ok.mean() > 0.9
+    assert np.all(np.isnan(q[~ok]))
+    np.testing.assert_allclose(q[ok], q_ps[ok], rtol=0, atol=1e-10)
+    assert_closed(lm, q[ok])
+    pick = np.random.default_rng(22).permutation(np.flatnonzero(ok))[:25]
+    q_rand, _ = per_sample(lm, pb[pick], p4[pick])
+    np.testing.assert_allclose(q[pick], q_rand, rtol=0, atol=1e-10)
+
+
+def trajectory(lm, n=400):
+    """A smooth lift-and-tilt trajectory over most of the J1/J2 ranges."""
+    (lo1, hi1), (lo2, hi2) = lm.limits[lm.spec.j1], lm.limits[lm.spec.j2]
+    t = np.linspace(0.0, 1.0, n)
+    pb = lo1 + (hi1 - lo1) * (0.5 - 0.45 * np.cos(2 * np.pi * t))
+    p4 = lo2 + (hi2 - lo2) * (0.5 + 0.4 * np.sin(3 * np.pi * t))
+    return pb, p4
+
+
+def test_solve_batch_and_levers_along_a_trajectory(lm):
+    """A smooth trajectory, solved sample by sample as the position detector does (solve,
+    strokes(q=q), function_levers(q)) and in one batch: configurations to 1e-10, strokes to
+    1e-10 m, levers to 1e-9 m/rad."""
+    pb, p4 = trajectory(lm)
+    q, ok = lm.solve_batch(pb, p4)
+    assert ok.all()
+    strokes = lm.strokes_batch(q)
+    levers = lm.function_levers_batch(q)
+    assert levers.shape == (pb.size, 2, len(lm.functions))
+    for i, (a, b) in enumerate(zip(pb, p4, strict=True)):
+        qi = lm.solve(a, b, check_limits=False)
+        np.testing.assert_allclose(q[i], qi, rtol=0, atol=1e-10)
+        s = lm.strokes(a, b, q=qi)
+        for f in lm.functions:
+            assert strokes[f][i] == pytest.approx(s[f], abs=1e-10)
+        np.testing.assert_allclose(levers[i], lm.function_levers(qi), rtol=0, atol=1e-9)
+
+
+def test_strokes_and_levers_batch_equal_the_per_sample_forms(lm):
+    """On the same configurations: strokes_batch = strokes(q=q) and function_levers_batch =
+    function_levers(q) row by row."""
+    pb, p4 = poses_in_box(lm, 120, 0.0, seed=23)
+    q, ok = lm.solve_batch(pb, p4)
+    strokes = lm.strokes_batch(q)
+    levers = lm.function_levers_batch(q)
+    for i in np.flatnonzero(ok):
+        s = lm.strokes(0.0, 0.0, q=q[i])
+        for f in lm.functions:
+            assert strokes[f][i] == pytest.approx(s[f], rel=1e-15, abs=0)
+        lev = lm.function_levers(q[i])
+        np.testing.assert_allclose(levers[i], lev, rtol=1e-12, atol=1e-14 * np.max(np.abs(lev)))
+
+
+def test_levers_batch_equal_finite_differences_of_strokes_batch(lm):
+    """∂stroke/∂(φ_BM, φ_4) from the constraint Jacobian vs central differences of
+    strokes_batch(solve_batch(…)) (h = 2e-5 rad: the truncation error, 1e-7 m/rad at h = 1e-4
+    near the wheel loader's Z-bar dead point, and the 1e-12 m closure tolerance ≲ 3e-8 m/rad)."""
+    pb, p4 = poses_in_box(lm, 100, 0.0, seed=24)
+    q, ok = lm.solve_batch(pb, p4)
+    pb, p4, q = pb[ok], p4[ok], q[ok]
+    lev = lm.function_levers_batch(q)
+    h = 2e-5
+    for k, (da, db) in enumerate(((h, 0.0), (0.0, h))):
+        qp, okp = lm.solve_batch(pb + da, p4 + db)
+        qm, okm = lm.solve_batch(pb - da, p4 - db)
+        assert okp.all() and okm.all()
+        sp, sm = lm.strokes_batch(qp), lm.strokes_batch(qm)
+        for j, f in enumerate(lm.functions):
+            np.testing.assert_allclose(lev[:, k, j], (sp[f] - sm[f]) / (2 * h), rtol=0, atol=1e-7)
+
+
+def test_solve_batch_bad_rows_are_nan_and_do_not_disturb_the_others(lm, monkeypatch):
+    """Non-finite angles, angles more than 1 rad beyond the limits and poses that do not
+    assemble give ok False and NaN rows (strokes and levers NaN too), never an exception; the
+    other rows are those of a batch without the bad rows and of the per-sample solve."""
+    (lo1, hi1), (lo2, hi2) = lm.limits[lm.spec.j1], lm.limits[lm.spec.j2]
+    pb, p4 = poses_in_box(lm, 30, 0.0, seed=25)
+    bad_pb = [np.nan, 0.0, np.inf, hi1 + 1.5, lo1 - 2.0, -np.inf, np.nan, 0.0]
+    bad_p4 = [0.3, np.nan, 0.3, 0.3, p4[0], 0.3, np.nan, hi2 + 1.01]
+    at = np.random.default_rng(26).choice(len(pb) + len(bad_pb), len(bad_pb), replace=False)
+    is_bad = np.zeros(len(pb) + len(bad_pb), dtype=bool)
+    is_bad[at] = True
+    all_pb, all_p4 = np.empty(is_bad.size), np.empty(is_bad.size)
+    all_pb[is_bad], all_p4[is_bad] = bad_pb, bad_p4
+    all_pb[~is_bad], all_p4[~is_bad] = pb, p4
+    q, ok = lm.solve_batch(all_pb, all_p4)
+    assert not ok[is_bad].any() and np.all(np.isnan(q[is_bad]))
+    q_good, ok_good = lm.solve_batch(pb, p4)
+    np.testing.assert_array_equal(ok[~is_bad], ok_good)
+    np.testing.assert_allclose(q[~is_bad], q_good, rtol=0, atol=1e-13)
+    q_ps, ok_ps = per_sample(lm, pb, p4)
+    np.testing.assert_array_equal(ok_good, ok_ps)
+    np.testing.assert_allclose(q_good[ok_good], q_ps[ok_ps], rtol=0, atol=1e-10)
+    strokes, levers = lm.strokes_batch(q), lm.function_levers_batch(q)
+    for f in lm.functions:
+        assert np.all(np.isnan(strokes[f][~ok])) and np.all(np.isfinite(strokes[f][ok]))
+    assert np.all(np.isnan(levers[~ok])) and np.all(np.isfinite(levers[ok]))
+    monkeypatch.setattr(lm, "_CHUNK", 7)  # several passes of the batched kinematics
+    qc, okc = lm.solve_batch(all_pb, all_p4)
+    np.testing.assert_array_equal(okc, ok)
+    np.testing.assert_allclose(qc, q, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(lm.function_levers_batch(qc), levers, rtol=0, atol=1e-13)
+    monkeypatch.undo()
+    # a pose far beyond the tool-carrier limit (within 1 rad): solve refuses or solves it, the batch agrees
+    for a, b in ((0.0, hi2 + 0.9), (hi1 + 0.9, 0.3), (lo1 - 0.5, lo2 - 0.5)):
+        qb, okb = lm.solve_batch([a], [b])
+        qs, oks = per_sample(lm, [a], [b])
+        assert okb[0] == oks[0]
+        np.testing.assert_allclose(qb, qs, rtol=0, atol=1e-10)
+    # empty and all-bad batches
+    q0, ok0 = lm.solve_batch([], [])
+    assert q0.shape == (0, lm.model.nq) and ok0.shape == (0,)
+    assert lm.function_levers_batch(q0).shape == (0, 2, len(lm.functions))
+    qn, okn = lm.solve_batch([np.nan, np.nan], 0.0)
+    assert not okn.any() and np.all(np.isnan(qn))
+
+
+def test_solve_batch_fallback_gives_the_per_sample_solve(lm):
+    """Rows the batched Newton does not finish (here: no iteration allowed) and rows outside
+    the warm-start table are solved by the per-sample solve: the same results."""
+    pb, p4 = poses_in_box(lm, 40, 0.3, seed=27)
+    q, ok = lm.solve_batch(pb, p4, max_iter=0)
+    q_ps, ok_ps = per_sample(lm, pb, p4)
+    np.testing.assert_array_equal(ok, ok_ps)
+    np.testing.assert_allclose(q[ok], q_ps[ok], rtol=0, atol=1e-10)
+    q2, ok2 = lm.solve_batch(pb, p4)  # outside the table's margin: the fallback too
+    np.testing.assert_array_equal(ok2, ok_ps)
+    np.testing.assert_allclose(q2[ok2], q_ps[ok_ps], rtol=0, atol=1e-10)
+
+
+def test_batch_methods_leave_the_per_sample_state_and_build_the_table_once():
+    """solve_batch (with fallback rows) and the lever batch change neither the last solution,
+    the memos nor the Pinocchio data of the per-sample methods; the warm-start table is made on
+    the first batch call and kept."""
+    lm = LoaderModel()
+    assert lm._table is None
+    q0 = lm.solve(-0.2, 0.4)
+    lev0 = lm.function_levers(q0)
+    before = (lm._q_last.copy(), lm._memo, lm._s_memo, lm._j_memo,
+              [np.array(lm.data.oMi[i].translation) for i in range(lm.model.njoints)])
+    hi1 = lm.limits[lm.spec.j1][1]
+    q, ok = lm.solve_batch([0.1, hi1 + 0.5, np.nan, 0.2], [0.2, 0.3, 0.0, 0.1], max_iter=1)
+    lm.function_levers_batch(q)
+    table = lm._table
+    assert table is not None
+    lm.solve_batch([0.0], [0.0])
+    assert lm._table is table
+    assert ok.tolist() == [True, True, False, True]
+    np.testing.assert_array_equal(lm._q_last, before[0])
+    assert lm._memo is before[1] and lm._s_memo is before[2] and lm._j_memo is before[3]
+    for i in range(lm.model.njoints):
+        np.testing.assert_array_equal(lm.data.oMi[i].translation, before[4][i])
+    np.testing.assert_array_equal(lm.solve(-0.2, 0.4), q0)
+    np.testing.assert_array_equal(lm.function_levers(q0), lev0)
