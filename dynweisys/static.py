@@ -245,9 +245,9 @@ class StaticModel:
         Notes
         -----
         Eqs. 4.1–4.3, 4.7, 4.8, 4.11 (friction), A.22 (line drop), 4.1.1 (end strokes) and the
-        virtual-work reduction that generalises eqs. 4.12–4.17. The pose is solved sample by
-        sample with a warm start (the loader model's last solution), unless ``kinematics`` gives
-        its strokes and levers.
+        virtual-work reduction that generalises eqs. 4.12–4.17, on whole arrays. The poses are
+        solved together (:meth:`~dynweisys.model.LoaderModel.kinematics_batch`), unless
+        ``kinematics`` gives their strokes and levers.
         """
         phi_bm = np.atleast_1d(np.asarray(phi_bm, dtype=float))
         phi_4 = np.atleast_1d(np.asarray(phi_4, dtype=float))
@@ -317,40 +317,39 @@ class StaticModel:
 
         tq1, tq2 = nan.copy(), nan.copy()
         lm = self.loader_model
+        nf = len(lm.functions)
         if kinematics is not None:
             def given(k):
                 return series(kinematics[k], f"kinematics {k!r}")
-            kin_strokes = {fn: given(f"stroke_{fn}") for fn in lm.functions}
-            kin_levers = np.array([[given(f"lever_j{j}_{fn}") for fn in lm.functions] for j in (1, 2)])  # (2, nf, n)
-        for i in np.flatnonzero(pose_ok):
-            if kinematics is not None:
-                strokes = {fn: kin_strokes[fn][i] for fn in lm.functions}
-                levers = kin_levers[:, :, i]
-                if not np.all(np.isfinite(levers)):
-                    flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
-                    continue
-            else:
-                try:
-                    q = lm.solve(float(phi_bm[i]), float(phi_4[i]), check_limits=False)
-                    strokes = lm.strokes(0.0, 0.0, q=q)
-                except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
-                    # UnreachablePoseError is a ValueError: the chain does not assemble here
-                    flags[i] |= int(SampleFlag.POSITION_UNKNOWN)
-                    continue
-                levers = lm.function_levers(q)
-            for k, fn in enumerate(lm.functions):
-                if fn in res.lever_j1:
-                    res.lever_j1[fn][i], res.lever_j2[fn][i] = levers[0, k], levers[1, k]
-            for fn, cs in self._cyl.items():
-                s = strokes[fn]
-                if not np.isfinite(s) or any(
-                        hy.end_stroke(s, c.stroke_min, c.stroke_max, self.end_stroke_margin) for c in cs):
-                    flags[i] |= int(SampleFlag.END_STROKE)
-            if flags[i]:
-                continue
+            strokes = {fn: given(f"stroke_{fn}") for fn in lm.functions}
+            levers = np.array([[given(f"lever_j{j}_{fn}") for fn in lm.functions] for j in (1, 2)])  # (2, nf, n)
+        else:
+            strokes = {fn: nan.copy() for fn in lm.functions}
+            levers = np.full((2, nf, n), np.nan)
+            idx = np.flatnonzero(pose_ok)
+            _, sb, lev = lm.kinematics_batch(phi_bm[idx], phi_4[idx])
+            for fn in lm.functions:
+                strokes[fn][idx] = sb[fn]
+            levers[:, :, idx] = lev.transpose(1, 2, 0)
+        kin_ok = pose_ok & np.all(np.isfinite(levers), axis=(0, 1))
+        flags[pose_ok & ~kin_ok] |= int(SampleFlag.POSITION_UNKNOWN)
+        for k, fn in enumerate(lm.functions):
+            if fn in res.lever_j1:
+                res.lever_j1[fn] = np.where(kin_ok, levers[0, k], np.nan)
+                res.lever_j2[fn] = np.where(kin_ok, levers[1, k], np.nan)
+        for fn, cs in self._cyl.items():
+            s = strokes[fn]
+            at_end = ~np.isfinite(s)
+            for c in cs:
+                at_end |= np.asarray(hy.end_stroke(s, c.stroke_min, c.stroke_max, self.end_stroke_margin), dtype=bool)
+            flags[kin_ok & at_end] |= int(SampleFlag.END_STROKE)
+        go = kin_ok & (flags == 0)
+        if np.any(go):
             # = lm.cylinder_torques(q, forces): virtual work is linear in the forces, and the
             # levers are its per-newton columns
-            tq1[i], tq2[i] = levers @ np.array([float(res.f_cyl[fn][i]) for fn in lm.functions])
+            f_cyl = np.array([res.f_cyl[fn][go] for fn in lm.functions])  # (nf, m)
+            tq = np.einsum("jfm,fm->jm", levers[:, :, go], f_cyl)
+            tq1[go], tq2[go] = tq[0], tq[1]
 
         res.tq1_meas, res.tq2_meas, res.flags = tq1, tq2, flags
         return res
