@@ -589,6 +589,20 @@ def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_
 _PARTS = ("chassis", "boom", "tool_carrier")
 
 
+def _float_column(values) -> np.ndarray:
+    """A channel as float (n,): what ``float(v)`` gives per value, NaN where it cannot."""
+    a = np.asarray(values)
+    if a.dtype.kind in "fiub":
+        return a.astype(float)
+    out = np.empty(a.shape[0])
+    for i, v in enumerate(a.tolist()):
+        try:
+            out[i] = float(v)
+        except (TypeError, ValueError):
+            out[i] = math.nan
+    return out
+
+
 @dataclass(frozen=True)
 class ImuGeometry:
     """Where an IMU sits: its part (``chassis``/``boom``/``tool_carrier``), its position in that
@@ -1247,6 +1261,302 @@ class PositionDetector:
         st.status, st.flags, st.reasons = int(status), int(flags), tuple(why)
         return st
 
+    # -- blocks of samples (vectorised; same numbers as update) ------------------------------
+    def update_block(self, channels: Mapping) -> dict[str, np.ndarray]:
+        """Process a block of samples from the current state; the arrays :meth:`update` gives.
+
+        The same results as calling :meth:`update` on each row in turn (to rounding, < 1e-12
+        rad; statuses and flags identical), and the detector is left in the same state, so a
+        stream cut into blocks of any length gives the same numbers as one block or single
+        samples. The IMU corrections, the transfer of eqs. 3.1/2.24 and the closed-chain strokes
+        (3.8) are evaluated on whole arrays; only the observer of eq. 3.12 runs sample by sample,
+        with the measured angle's dependence on the predicted angle written as
+        ``a(φ) = A + B cos φ + C sin φ`` (the transfer is affine in R_y(φ) r_t).
+
+        Parameters
+        ----------
+        channels : mapping channel -> array_like (n,)
+            The channels of the class Notes (plus ``t`` [s] if known), all of length n.
+
+        Returns
+        -------
+        dict of str -> ndarray (n,)
+            As :meth:`run`.
+        """
+        arrays = {k: np.asarray(v) for k, v in channels.items()}
+        lengths = {k: v.shape for k, v in arrays.items()}
+        n_set = {s[0] if len(s) == 1 else -1 for s in lengths.values()}
+        if len(n_set) != 1 or -1 in n_set:
+            raise ValueError(f"recording channels must be 1-d arrays of equal length, got {lengths}")
+        n = n_set.pop()
+        S = PositionStatus
+        out = {k: np.full(n, math.nan) for k in _SCALAR_FIELDS}
+        out["status"] = np.zeros(n, dtype=np.int64)
+        out["flags"] = np.zeros(n, dtype=np.int64)
+        levers = self.loader_model is not None
+        for fn in self.functions:
+            for key in ("stroke", "stroke_velocity") + (("lever_j1", "lever_j2") if levers else ()):
+                out[f"{key}_{fn}"] = np.full(n, math.nan)
+        if n == 0:
+            return out
+        # time steps, as update(): t_prev is the last finite stamp before the sample
+        t = _float_column(arrays["t"]) if "t" in arrays else np.full(n, math.nan)
+        fin = np.isfinite(t)
+        prev_t = np.empty(n)
+        prev_t[0] = self._t_prev
+        if n > 1:
+            idx = np.where(fin[:-1], np.arange(n - 1), -1)
+            np.maximum.accumulate(idx, out=idx)
+            prev_t[1:] = np.where(idx >= 0, t[np.maximum(idx, 0)], self._t_prev)
+        both = fin & np.isfinite(prev_t)
+        with np.errstate(invalid="ignore"):
+            inc = both & (t > prev_t)
+            h = np.where(inc, t - prev_t, self.dt)
+        status = np.where((both & ~inc) | (inc & (h > 1.5 * self.dt)), int(S.TIME_GAP), 0).astype(np.int64)
+        if np.any(fin):
+            self._t_prev = float(t[np.flatnonzero(fin)[-1]])
+        out["t"] = t
+        rd = {p: self._read_block(arrays, p, h, n) for p in _PARTS}
+        for r in rd.values():
+            status |= r["accel_problem"] | r["gyro_problem"]
+        rc, rb, rt = rd["chassis"], rd["boom"], rd["tool_carrier"]
+        zero = np.zeros(3)
+        # boom joint: eq. 3.1 + 3.2
+        coef = self._transfer_coefficients(rc, rb, self._pos["chassis"], zero, self._pos["boom"])
+        p_bm, m_bm, w_bm, dw_bm, c_bm, s1 = self._joint_block(
+            self._joints["bm"], h, rc, rb, coef, S.COASTING_BM, S.RATE_HELD_BM, S.UNKNOWN_BM, self.start_angles[0])
+        if self.boom_rates_from_chassis:
+            rb = self._boom_rates_from_chassis_block(rc, rb, p_bm)
+        coef = self._transfer_coefficients(rb, rt, self._pos["boom"], self._r_j2, self._pos["tool_carrier"])
+        p_4, m_4, w_4, dw_4, c_4, s2 = self._joint_block(
+            self._joints["4"], h, rb, rt, coef, S.COASTING_4, S.RATE_HELD_4, S.UNKNOWN_4, self.start_angles[1])
+        status |= s1 | s2
+        out.update(phi_bm=p_bm, phi_4=p_4, phi_bu=p_bm + p_4, phi_bm_meas=m_bm, phi_4_meas=m_4,
+                   dphi_bm=w_bm, dphi_4=w_4, dphi_bu=w_bm + w_4, ddphi_bm=dw_bm, ddphi_4=dw_4,
+                   ddphi_bu=dw_bm + dw_4, coast_time_bm=c_bm, coast_time_4=c_4)
+        for part, name in (("chassis", "chassis"), ("boom", "boom"), ("tool_carrier", "tool")):
+            r = rd[part]
+            out[f"omega_{name}"] = np.where(r["w_ok"], r["w"][:, 1], math.nan)
+            out[f"domega_{name}"] = np.where(r["w_ok"], r["dw"][:, 1], math.nan)
+        out["tilt"] = np.where(rc["f_ok"], tilt_angle(rc["f"]), math.nan)
+        status |= np.where(rc["f_ok"], 0, int(S.TILT_UNKNOWN))
+        for val, (lo, hi) in ((p_bm, self.geometry.limits_bm), (p_4, self.geometry.limits_4)):
+            with np.errstate(invalid="ignore"):
+                bad = np.isfinite(val) & ~((lo - self.range_margin <= val) & (val <= hi + self.range_margin))
+            status |= np.where(bad, int(S.OUT_OF_RANGE), 0)
+        # strokes (3.8) via the closed-chain model
+        known = np.isfinite(p_bm) & np.isfinite(p_4)
+        if self.loader_model is not None:
+            solved = self._strokes_block(out, known, p_bm, p_4, w_bm, w_4)
+            status |= np.where(solved, 0, int(S.STROKES_UNKNOWN))
+        elif self.compute_strokes:
+            status |= int(S.STROKES_UNKNOWN)
+        flags = np.where(status & (S.ACCEL_MISSING | S.ACCEL_SATURATED | S.ACCEL_SHORT | S.GYRO_MISSING
+                                   | S.GYRO_SATURATED | S.TIME_GAP), int(SampleFlag.IMU_FAULT), 0)
+        unknown = status & (S.UNKNOWN_BM | S.UNKNOWN_4)
+        if self.loader_model is not None:
+            unknown = unknown | (status & S.STROKES_UNKNOWN)
+        flags = flags | np.where(unknown != 0, int(SampleFlag.POSITION_UNKNOWN), 0)
+        out["status"], out["flags"] = status.astype(np.int64), flags.astype(np.int64)
+        return out
+
+    def _read_block(self, arrays: Mapping, part: str, h: np.ndarray, n: int) -> dict:
+        """:meth:`_read` on whole arrays: corrected f, ω, ω̇ (n, 3), validity and problem bits."""
+        imu = self.geometry.imus[part]
+        corr = self.corrections[imu.name]
+        p = imu.prefix
+        declared = set(imu.axes) | {"ax", "az", "gy"}
+
+        def channel(axis):
+            key = f"{p}_{axis}"
+            v = _float_column(arrays[key]) if key in arrays else None
+            if axis in declared:
+                return (np.full(n, math.nan) if v is None else v), np.ones(n, dtype=bool)
+            if v is None:
+                return np.zeros(n), np.zeros(n, dtype=bool)
+            ok = np.isfinite(v)
+            return np.where(ok, v, 0.0), ok
+
+        S = PositionStatus
+        acc = [channel(a) for a in ("ax", "ay", "az")]
+        fa = np.column_stack([v for v, _ in acc])
+        meas = np.column_stack([m for _, m in acc])
+        missing = ~np.all(np.isfinite(fa), axis=1)
+        with np.errstate(invalid="ignore"):
+            sat = ~missing & np.any(np.abs(fa) >= self.accel_range, axis=1)
+        f = corr.rotate(np.where(meas, (fa - np.asarray(corr.offset)) * np.asarray(corr.scale), 0.0))
+        with np.errstate(invalid="ignore"):
+            short = ~missing & ~sat & (np.hypot(f[:, 0], f[:, 2]) < self.min_specific_force)
+        accel_problem = np.select([missing, sat, short], [int(S.ACCEL_MISSING), int(S.ACCEL_SATURATED),
+                                                          int(S.ACCEL_SHORT)], 0).astype(np.int64)
+        rates = [channel(a) for a in ("gx", "gy", "gz")]
+        wr = np.column_stack([v for v, _ in rates])
+        wmeas = np.column_stack([m for _, m in rates])
+        gmissing = ~np.all(np.isfinite(wr), axis=1)
+        with np.errstate(invalid="ignore"):
+            gsat = ~gmissing & np.any(np.abs(wr) >= self.gyro_range, axis=1)
+        gyro_problem = np.select([gmissing, gsat], [int(S.GYRO_MISSING), int(S.GYRO_SATURATED)], 0).astype(np.int64)
+        w_ok = gyro_problem == 0
+        ws = np.where(wmeas, wr - np.asarray(corr.gyro_offset), 0.0)
+        # the previous sample's offset-free rate, where its gyro was valid (update's _prev_rates)
+        prev = np.full((n, 3), math.nan)
+        if self._prev_rates[part] is not None:
+            prev[0] = self._prev_rates[part]
+        prev[1:] = np.where(w_ok[:-1, None], ws[:-1], math.nan)
+        has_prev = np.isfinite(prev[:, 0])
+        dws = np.zeros((n, 3))
+        for i, axis in enumerate(("dgx", "dgy", "dgz")):
+            key = f"{p}_{axis}"
+            v = _float_column(arrays[key]) if key in arrays else np.full(n, math.nan)
+            derived = wmeas[:, i] & has_prev
+            with np.errstate(invalid="ignore"):
+                d = np.where(derived, (ws[:, i] - prev[:, i]) / h, 0.0)
+            dws[:, i] = np.where(np.isfinite(v), v, d)
+        self._prev_rates[part] = ws[-1].copy() if w_ok[-1] else None
+        return {"f": f, "f_ok": accel_problem == 0, "w": corr.rotate(ws), "dw": corr.rotate(dws), "w_ok": w_ok,
+                "accel_problem": accel_problem, "gyro_problem": gyro_problem,
+                "xz_measured": wmeas[:, 0] | wmeas[:, 2]}
+
+    @staticmethod
+    def _boom_rates_from_chassis_block(rc: dict, rb: dict, phi_bm: np.ndarray) -> dict:
+        """:meth:`_boom_rates_from_chassis` on the samples where update() applies it."""
+        use = ~rb["xz_measured"] & rb["w_ok"] & rc["w_ok"] & np.isfinite(phi_bm)
+        if not np.any(use):
+            return rb
+        c, s = np.cos(np.where(use, phi_bm, 0.0)), np.sin(np.where(use, phi_bm, 0.0))
+        wc, dwc = rc["w"], rc["dw"]
+        # R_y(φ)ᵀ v = [c v_x - s v_z, v_y, s v_x + c v_z]
+        w2x, w2z = c * wc[:, 0] - s * wc[:, 2], s * wc[:, 0] + c * wc[:, 2]
+        d2x, d2z = c * dwc[:, 0] - s * dwc[:, 2], s * dwc[:, 0] + c * dwc[:, 2]
+        dphi = rb["w"][:, 1] - wc[:, 1]
+        w, dw = rb["w"].copy(), rb["dw"].copy()
+        w[use, 0], w[use, 2] = w2x[use], w2z[use]
+        dw[use, 0], dw[use, 2] = (d2x - w2z * dphi)[use], (d2z + w2x * dphi)[use]
+        return {**rb, "w": w, "dw": dw}
+
+    @staticmethod
+    def _transfer_coefficients(r1: dict, r2: dict, r_s, r_joint, r_t) -> tuple[list, ...]:
+        """A, B, C (x and z) of ``a(φ) = A + B cos φ + C sin φ``, the transfer of eq. 3.1 /
+        2.24 (:func:`transfer_across_joint`) from IMU r1 to IMU r2's point, per sample."""
+        a_s, w, dw = r1["f"], r1["w"], r1["dw"]
+        dphi, ddphi = r2["w"][:, 1] - w[:, 1], r2["dw"][:, 1] - dw[:, 1]
+        tx, ty, tz = (float(v) for v in r_t)
+
+        def at(cp, sp):
+            c = np.array([cp * tx + sp * tz, ty, -sp * tx + cp * tz])  # R_y(φ) r_t
+            d = np.asarray(r_joint, dtype=float) + c - np.asarray(r_s, dtype=float)
+            u = np.column_stack([dphi * c[2], np.zeros_like(dphi), -dphi * c[0]])  # ω_rel × c
+            rel = np.column_stack([-dphi * dphi * c[0] + ddphi * c[2], np.zeros_like(dphi),
+                                   -dphi * dphi * c[2] - ddphi * c[0]])  # ω_rel×(ω_rel×c) + ω̇_rel×c
+            return a_s + _cross(w, _cross(w, d)) + _cross(dw, d) + 2.0 * _cross(w, u) + rel
+
+        with np.errstate(invalid="ignore"):
+            a0 = at(0.0, 0.0)
+            b, c = at(1.0, 0.0) - a0, at(0.0, 1.0) - a0
+        return (a0[:, 0].tolist(), a0[:, 2].tolist(), b[:, 0].tolist(), b[:, 2].tolist(),
+                c[:, 0].tolist(), c[:, 2].tolist())
+
+    def _joint_block(self, j: _Joint, h: np.ndarray, r1: dict, r2: dict, coef, coast_bit, held_bit,
+                     unknown_bit, phi_start: float):
+        """:meth:`_step_joint` over a block: (φ, φ_meas, rate, drate, coast time, status) arrays."""
+        n = len(h)
+        accel_ok = (r1["f_ok"] & r2["f_ok"]).tolist()
+        gyro_ok = (r1["w_ok"] & r2["w_ok"]).tolist()
+        with np.errstate(invalid="ignore"):
+            rates = (r2["w"][:, 1] - r1["w"][:, 1]).tolist()
+            drates = (r2["dw"][:, 1] - r1["dw"][:, 1]).tolist()
+        fx, fz = r2["f"][:, 0].tolist(), r2["f"][:, 2].tolist()
+        ax, az, bx, bz, cx, cz = coef
+        hs = h.tolist()
+        nan = math.nan
+        phi_o, meas_o, rate_o, drate_o = [nan] * n, [nan] * n, [nan] * n, [nan] * n
+        coast_o, st_o = [0.0] * n, [0] * n
+        dt, hold_max, coast_max = self.dt, self.max_rate_hold + 1e-12, self.max_coast + 1e-12
+        gain, iters, two_pi = self.observer_gain, self.initial_iterations, _TWO_PI
+        cos, sin, atan2, remainder = math.cos, math.sin, math.atan2, math.remainder
+
+        def meas(k, phi):  # eq. 3.1/2.24 + 3.2 + 3.4 at the angle phi used in R_y
+            cp, sp = cos(phi), sin(phi)
+            px = ax[k] + bx[k] * cp + cx[k] * sp
+            pz = az[k] + bz[k] * cp + cz[k] * sp
+            ang = atan2(-(pz * fx[k] - px * fz[k]), px * fx[k] + pz * fz[k])
+            return phi_start + (ang - phi_start) % two_pi
+
+        for k in range(n):
+            hk = hs[k]
+            if j.ready and hk - dt > hold_max:
+                j.reset()
+            ok = accel_ok[k] and gyro_ok[k]
+            if not j.ready:
+                if ok:
+                    phi = 0.0
+                    for _ in range(iters):
+                        new = meas(k, phi)
+                        if abs(new - phi) < 1e-13:
+                            phi = new
+                            break
+                        phi = new
+                    j.ready, j.coast, j.hold = True, 0.0, 0.0
+                    j.phi, j.rate, j.drate = phi, rates[k], drates[k]
+                    phi_o[k] = meas_o[k] = phi
+                    rate_o[k], drate_o[k], st_o[k] = rates[k], drates[k], PositionStatus.RESTART
+                else:
+                    st_o[k] = unknown_bit
+                    coast_o[k] = j.coast
+                continue
+            status = 0
+            rate_prev, drate_prev = j.rate, j.drate
+            if gyro_ok[k]:
+                j.hold = 0.0
+                j.rate, j.drate = rates[k], drates[k]
+            else:
+                j.hold += hk
+                status |= held_bit
+                if j.hold > hold_max:
+                    j.reset()
+                    st_o[k] = unknown_bit
+                    continue
+            phi_pred = j.phi + 0.5 * hk * (rate_prev + j.rate) + hk * hk / 12.0 * (drate_prev - j.drate)
+            if ok:
+                phi_m = meas(k, phi_pred)
+                j.coast = 0.0
+                x = phi_pred  # observer_correct: no correction from a NaN measurement
+                if phi_m == phi_m:
+                    x = phi_pred + hk * min(gain, 1.0 / hk) * remainder(phi_m - phi_pred, two_pi)
+                meas_o[k] = phi_m
+            else:
+                j.coast += hk
+                status |= coast_bit
+                if j.coast > coast_max:
+                    j.reset()
+                    st_o[k] = unknown_bit
+                    continue
+                x = phi_pred
+            j.phi = phi_start + (x - phi_start) % two_pi
+            phi_o[k], rate_o[k], drate_o[k] = j.phi, j.rate, j.drate
+            coast_o[k], st_o[k] = j.coast, status
+        return (np.array(phi_o), np.array(meas_o), np.array(rate_o), np.array(drate_o), np.array(coast_o),
+                np.array(st_o, dtype=np.int64))
+
+    def _strokes_block(self, out: dict, known: np.ndarray, p_bm, p_4, w_bm, w_4) -> np.ndarray:
+        """Strokes, stroke velocities and levers (3.8) of the samples with both angles known;
+        returns where they were solved."""
+        lm = self.loader_model
+        solved = np.zeros(len(known), dtype=bool)
+        idx = np.flatnonzero(known)
+        if idx.size == 0:
+            return solved
+        ok, strokes, lev = lm.kinematics_batch(p_bm[idx], p_4[idx])  # lev (m, 2, n_functions)
+        good = idx[ok]
+        solved[good] = True
+        rates = np.column_stack([w_bm[good], w_4[good]])
+        for k, fn in enumerate(self.functions):
+            out[f"stroke_{fn}"][good] = np.asarray(strokes[fn])[ok]
+            out[f"stroke_velocity_{fn}"][good] = np.einsum("ij,ij->i", lev[ok, :, k], rates)
+            out[f"lever_j1_{fn}"][good] = lev[ok, 0, k]
+            out[f"lever_j2_{fn}"][good] = lev[ok, 1, k]
+        return solved
+
     def run(self, recording: Mapping) -> dict[str, np.ndarray]:
         """Process a whole recording; same result as calling :meth:`update` sample by sample.
 
@@ -1272,31 +1582,5 @@ class PositionDetector:
             arrays["t"] = np.asarray(recording.time)
         else:
             arrays = {k: np.asarray(v) for k, v in recording.items()}
-        lengths = {k: v.shape for k, v in arrays.items()}
-        n_set = {s[0] if len(s) == 1 else -1 for s in lengths.values()}
-        if len(n_set) != 1 or -1 in n_set:
-            raise ValueError(f"recording channels must be 1-d arrays of equal length, got {lengths}")
-        n = n_set.pop()
         self.reset()
-        out = {k: np.full(n, math.nan) for k in _SCALAR_FIELDS}
-        out["status"] = np.zeros(n, dtype=np.int64)
-        out["flags"] = np.zeros(n, dtype=np.int64)
-        levers = self.loader_model is not None
-        for fn in self.functions:
-            out[f"stroke_{fn}"] = np.full(n, math.nan)
-            out[f"stroke_velocity_{fn}"] = np.full(n, math.nan)
-            if levers:
-                out[f"lever_j1_{fn}"] = np.full(n, math.nan)
-                out[f"lever_j2_{fn}"] = np.full(n, math.nan)
-        keys = list(arrays)
-        cols = [arrays[k].tolist() for k in keys]
-        for i in range(n):
-            st = self.update({k: c[i] for k, c in zip(keys, cols, strict=True)})
-            for k in _SCALAR_FIELDS:
-                out[k][i] = getattr(st, k)
-            for fn in self.functions:
-                out[f"stroke_{fn}"][i] = st.strokes.get(fn, math.nan)
-                out[f"stroke_velocity_{fn}"][i] = st.stroke_velocities.get(fn, math.nan)
-                if levers:
-                    out[f"lever_j1_{fn}"][i], out[f"lever_j2_{fn}"][i] = st.levers.get(fn, (math.nan, math.nan))
-        return out
+        return self.update_block(arrays)

@@ -610,9 +610,24 @@ def test_streaming_equals_batch(lm, exact_rec):
     batch = det.run(rec)
     stream = PositionDetector(lm, compute_strokes=False)
     states = [stream.update(s) for s in _rows(rec)]
+    # the batch evaluates the transfer on arrays, as A + B cos φ + C sin φ: equal to rounding
     for key, arr in batch.items():
-        np.testing.assert_array_equal(arr, np.array([getattr(s, key) for s in states]), err_msg=key)
+        ref = np.array([getattr(s, key) for s in states])
+        if arr.dtype.kind == "i":
+            np.testing.assert_array_equal(arr, ref, err_msg=key)
+        else:
+            np.testing.assert_allclose(arr, ref, rtol=0, atol=1e-12, err_msg=key)
+            np.testing.assert_array_equal(np.isnan(arr), np.isnan(ref), err_msg=key)
     assert len(batch["phi_bm"]) == len(rec["t"])
+    # a stream cut into blocks of any length carries the observer state across the cuts
+    blocks = PositionDetector(lm, compute_strokes=False)
+    cuts = [0, 1, 8, 43, 44, 151, 230, len(rec["t"])]
+    parts = [blocks.update_block({k: v[a:b] for k, v in rec.items()}) for a, b in zip(cuts, cuts[1:], strict=False)]
+    for key, arr in batch.items():
+        np.testing.assert_allclose(np.concatenate([p[key] for p in parts]), arr, rtol=0, atol=1e-12, err_msg=key)
+    nxt = {k: v[:1] for k, v in rec.items()} | {"t": rec["t"][-1:] + DT}
+    np.testing.assert_allclose(blocks.update_block(nxt)["phi_bm"], [stream.update(_rows(nxt)[0]).phi_bm],
+                               rtol=0, atol=1e-12)
 
 
 def test_bad_input_coasts_then_recovers(lm, exact_rec):
