@@ -413,9 +413,12 @@ class Weigher:
 
     def _prepare_zeroed(self, time: np.ndarray, zeroed: dict):
         """:meth:`_prepare` from the time and the zero-corrected channels."""
-        n = len(time)
         ch = self._delay_channels(time, zeroed)
-        pos = self._detector().run({**ch, "t": time})
+        return self._prepared(time, ch, self._detector().run({**ch, "t": time}))
+
+    def _prepared(self, time: np.ndarray, ch: dict, pos: dict):
+        """:meth:`_prepare`'s tuple from the delayed channels and their detected pose."""
+        n = len(time)
         sv = {fn: pos[f"stroke_velocity_{fn}"] for fn in self.functions}
         temp = np.asarray(ch["oil_temp"], dtype=float) if "oil_temp" in ch else None
         return time, ch, pos, self._pressures(ch, n), sv, temp
@@ -525,12 +528,16 @@ class Weigher:
             return 0.0
         return self.derivative_delay + (self.pressure_delay if key.startswith("p_") else 0.0)
 
-    def _delay_channels(self, time: np.ndarray, ch: dict) -> dict:
+    def _delay_channels(self, time: np.ndarray, ch: dict, dt: float | None = None) -> dict:
         """The channels delayed as :meth:`_channel_delay` says (linear interpolation between samples;
-        NaN where the delayed time lies before the first sample)."""
-        if (self.pressure_delay == 0.0 and self.derivative_delay == 0.0) or len(time) < 2:
+        NaN where the delayed time lies before the first sample). The sample period is ``dt``,
+        or the median step of ``time``."""
+        if self.pressure_delay == 0.0 and self.derivative_delay == 0.0:
             return ch
-        dt = float(np.median(np.diff(time)))
+        if dt is None:
+            if len(time) < 2:
+                return ch
+            dt = float(np.median(np.diff(time)))
         out = dict(ch)
         n = len(time)
         for key in list(ch):
@@ -587,6 +594,8 @@ class WeighStream:
         self._text: set[str] = set()    # of them, the text columns (passed through undelayed)
         self._buf: deque = deque()
         self._t_prev = math.nan
+        self._mode: str | None = None   # "samples" (update) or "blocks" (update_block)
+        self._tail = None       # (time, zeroed channels) of the last rows, for the delays of the next block
 
     def update(self, sample: Mapping[str, float]) -> WeighSample:
         """Weigh one sample: a mapping of channel -> value (SI) with ``t`` [s] (or ``time``).
@@ -596,6 +605,9 @@ class WeighStream:
         taken from the first two samples; NaN until enough samples have come).
         """
         w = self.w
+        if self._mode == "blocks":
+            raise ValueError("this stream is fed in blocks (update_block); start another for single samples")
+        self._mode = "samples"
         s = dict(sample)
         t = float(s.get("t", s.get("time", math.nan)))
         s["t"] = t
@@ -633,6 +645,56 @@ class WeighStream:
                 self._buf.popleft()
         self._t_prev = t
         return self._weigh(s, t)
+
+    def update_block(self, block) -> WeighResult:
+        """Weigh the next block of samples: the numbers :meth:`update` gives row by row, on arrays.
+
+        A data logger that delivers frames in blocks (CAN bursts, a file that grows) is weighed
+        at batch speed: the position detector carries its observer state across the blocks
+        (:meth:`~dynweisys.position.PositionDetector.update_block`), the delays keep the last
+        rows of the previous block, and everything else is per sample. A stream is fed either
+        by :meth:`update` or by this method, not by both.
+
+        Parameters
+        ----------
+        block : Recording or mapping channel -> array_like (n,)
+            With the time ``t`` (or ``time``) [s]; the same channels in every block.
+
+        Returns
+        -------
+        WeighResult
+            One row per row of the block (as :meth:`Weigher.run` on the whole stream would
+            give them, to rounding, when the sample period is constant).
+        """
+        w = self.w
+        if self._mode == "samples":
+            raise ValueError("this stream is fed sample by sample (update); start another for blocks")
+        self._mode = "blocks"
+        time, raw = w._channels(block)
+        zeroed = w._zero_pressures(raw)
+        ch = zeroed
+        if w.pressure_delay > 0.0 or w.derivative_delay > 0.0:
+            tail_t, tail = self._tail if self._tail is not None else (time[:0], {k: np.asarray(v)[:0] for k, v in zeroed.items()})
+            if set(tail) != set(zeroed):
+                raise ValueError(f"a block has the channels {sorted(zeroed)}, the stream had {sorted(tail)}")
+            t_all = np.concatenate([tail_t, time])
+            ch_all = {k: np.concatenate([tail[k], np.asarray(v)]) for k, v in zeroed.items()}
+            if self._dt is None and len(t_all) >= 2 and t_all[1] > t_all[0]:
+                self._dt = float(t_all[1] - t_all[0])   # as update(): the period of the first two samples
+            if self._dt is None:   # no period yet (one sample so far): no delayed value either
+                delayed = dict(ch_all)
+                for k, v in ch_all.items():
+                    if w._channel_delay(k) > 0.0 and not _is_text_column(v):
+                        delayed[k] = np.full(len(t_all), np.nan)
+                keep = len(t_all)
+            else:
+                delayed = w._delay_channels(t_all, ch_all, self._dt)
+                keep = 2 + max(w._delay_split(w._channel_delay(k), self._dt)[0] for k in ch_all)
+            m = len(tail_t)
+            ch = {k: np.asarray(v)[m:] for k, v in delayed.items()}
+            self._tail = (t_all[-keep:], {k: v[-keep:] for k, v in ch_all.items()})
+        pos = self.detector.update_block({**ch, "t": time})
+        return w._weigh(*w._prepared(time, ch, pos))
 
     def _weigh(self, s: Mapping, t: float) -> WeighSample:
         w = self.w
@@ -678,6 +740,15 @@ def _is_text(x) -> bool:
         float(x)
     except ValueError:
         return x.strip().lower() not in ("", "nan", "none", "null", "na", "n/a")
+    return False
+
+
+def _is_text_column(values) -> bool:
+    """True for a column that is not a signal (what :meth:`Weigher._delay_channels` passes through)."""
+    try:
+        np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        return True
     return False
 
 

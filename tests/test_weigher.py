@@ -118,6 +118,37 @@ def test_delays_streaming_equals_batch(plant_lift, delays):
     assert batch.meta["derivative_delay"] == delays.get("derivative_delay", 0.0)
 
 
+@pytest.mark.parametrize("delays", [{}, {"pressure_delay": 0.025, "derivative_delay": 0.015}])
+def test_a_stream_in_blocks_weighs_as_the_stream_and_the_batch(plant_lift, delays):
+    """Blocks of 1, 2, 3, 72 … rows, cut through the faults (dropped S3 frames at 600–602, S4's
+    outage from 800): the observer state and the delays' history carry over the cuts, so the
+    blocks give the batch's and the per-sample stream's numbers and flags."""
+    rec, _ = plant_lift
+    bad = _with_faults(rec)
+    w = Weigher(**delays)
+    sl = slice(450, 950)
+    sub = Recording(bad.time[sl], {k: v[sl] for k, v in bad.channels.items()}, {})
+    batch = w.run(sub)
+    s = w.stream()
+    one = np.array([s.update({"t": t, **{k: v[i] for k, v in sub.channels.items()}}).mass
+                    for i, t in enumerate(sub.time)])
+    b = w.stream()
+    cuts = [0, 1, 3, 6, 78, 151, 152, 153, 349, 352, 500]
+    parts = [b.update_block({"t": sub.time[i:j], **{k: v[i:j] for k, v in sub.channels.items()}})
+             for i, j in zip(cuts, cuts[1:], strict=False)]
+    mass = np.concatenate([p.mass for p in parts])
+    flags = np.concatenate([p.flags for p in parts])
+    assert sum(len(p) for p in parts) == len(sub.time)
+    np.testing.assert_array_equal(flags, batch.flags)
+    np.testing.assert_allclose(mass, batch.mass, rtol=1e-9, atol=1e-9, equal_nan=True)
+    np.testing.assert_allclose(mass, one, rtol=1e-9, atol=1e-9, equal_nan=True)
+    assert np.isfinite(mass).mean() > 0.3
+    with pytest.raises(ValueError, match="blocks"):
+        b.update({"t": 99.0, **{k: v[0] for k, v in sub.channels.items()}})
+    with pytest.raises(ValueError, match="sample by sample"):
+        s.update_block({"t": sub.time[:2], **{k: v[:2] for k, v in sub.channels.items()}})
+
+
 def test_run_delays_equals_one_weigher_per_delay(plant_lift):
     """The time-lag calibration's grid: one pose detection for every pressure delay gives what a
     weigher built with that delay gives (with a derivative delay and a record's pressure offset
