@@ -1126,8 +1126,11 @@ class LoaderModel:
         description (A.13), m_BU being the mass of J2's own body.
         """
         q = self.solve(phi_bm, phi_4, check_limits=False)
-        S = self.reduction(q)  # also leaves the forward kinematics of q in self.data
-        R = self.data.oMi[self._jid[self.spec.j1]].rotation  # K3 -> K2
+        S = self.reduction(q)
+        # the reduction may come from its memo, and self.data may hold another configuration's
+        # kinematics since (frame_placement, closure_residual): K3's rotation from q itself
+        pin.forwardKinematics(self.model, self.data, q)
+        R = self.data.oMi[self._jid[self.spec.j1]].rotation.copy()  # K3 -> K2
         d = []
         for e in (np.array([1.0, 0, 0]), np.array([0, 0, 1.0])):
             t = S.T @ self.joint_torques(q, base_specific_force=R @ e)

@@ -217,6 +217,20 @@ def test_reduced_model_thesis_values(ref):
     assert rm.theta_sum == pytest.approx(339.98, abs=0.01)
 
 
+def test_reduced_model_does_not_read_another_poses_kinematics():
+    """The merged CoG of a pose is the same after the model's data held another configuration
+    (frame_placement at another q) while the pose's solve and reduction come from their memos;
+    before the fix it read K3's rotation of that other configuration (found by review)."""
+    lm = LoaderModel(reference_urdf())
+    first = lm.reduced_model(0.0, 0.3).r_cog_sum
+    q_other, _ = lm.solve_batch([-0.5], [0.1])
+    lm.frame_placement(q_other[0], lm.spec.payload_frame)
+    np.testing.assert_allclose(lm.reduced_model(0.0, 0.3).r_cog_sum, first, rtol=0, atol=1e-12)
+    # and it is the value of a fresh model (no memo at all)
+    np.testing.assert_allclose(LoaderModel(reference_urdf()).reduced_model(0.0, 0.3).r_cog_sum, first,
+                               rtol=0, atol=1e-12)
+
+
 def test_merged_cog_stays_in_thesis_area(ref):
     """4.6.6.1: over all strokes the merged CoG stays inside ≈62×35 mm and near [1.7508, 0, 0.3005]."""
     cb, cu = ref.spec.cylinders_of("boom")[0], ref.spec.cylinders_of("bucket")[0]
