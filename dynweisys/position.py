@@ -1437,24 +1437,36 @@ class PositionDetector:
     @staticmethod
     def _transfer_coefficients(r1: dict, r2: dict, r_s, r_joint, r_t) -> tuple[list, ...]:
         """A, B, C (x and z) of ``a(φ) = A + B cos φ + C sin φ``, the transfer of eq. 3.1 /
-        2.24 (:func:`transfer_across_joint`) from IMU r1 to IMU r2's point, per sample."""
-        a_s, w, dw = r1["f"], r1["w"], r1["dw"]
-        dphi, ddphi = r2["w"][:, 1] - w[:, 1], r2["dw"][:, 1] - dw[:, 1]
+        2.24 (:func:`transfer_across_joint`) from IMU r1 to IMU r2's point, per sample.
+
+        The transfer is affine in c = R_y(φ) r_t = cos φ (t_x, 0, t_z) + sin φ (t_z, 0, −t_x)
+        + (0, t_y, 0): a = K + L c with K = a_S + ω × (ω × d₀) + ω̇ × d₀, d₀ = r_joint − r_s, and
+        L v = ω × (ω × v) + ω̇ × v + 2 ω × (ω_rel × v) + ω_rel × (ω_rel × v) + ω̇_rel × v.
+        """
+        f, w, dw = r1["f"], r1["w"], r1["dw"]
+        wx, wy, wz = w[:, 0], w[:, 1], w[:, 2]
+        ex, ey, ez = dw[:, 0], dw[:, 1], dw[:, 2]
+        dp, ddp = r2["w"][:, 1] - wy, r2["dw"][:, 1] - ey
+        ww = wx * wx + wy * wy + wz * wz
         tx, ty, tz = (float(v) for v in r_t)
 
-        def at(cp, sp):
-            c = np.array([cp * tx + sp * tz, ty, -sp * tx + cp * tz])  # R_y(φ) r_t
-            d = np.asarray(r_joint, dtype=float) + c - np.asarray(r_s, dtype=float)
-            u = np.column_stack([dphi * c[2], np.zeros_like(dphi), -dphi * c[0]])  # ω_rel × c
-            rel = np.column_stack([-dphi * dphi * c[0] + ddphi * c[2], np.zeros_like(dphi),
-                                   -dphi * dphi * c[2] - ddphi * c[0]])  # ω_rel×(ω_rel×c) + ω̇_rel×c
-            return a_s + _cross(w, _cross(w, d)) + _cross(dw, d) + 2.0 * _cross(w, u) + rel
+        def rigid(vx, vy, vz):  # ω × (ω × v) + ω̇ × v, x and z
+            wv = wx * vx + wy * vy + wz * vz
+            return wx * wv - vx * ww + (ey * vz - ez * vy), wz * wv - vz * ww + (ex * vy - ey * vx)
 
-        with np.errstate(invalid="ignore"):
-            a0 = at(0.0, 0.0)
-            b, c = at(1.0, 0.0) - a0, at(0.0, 1.0) - a0
-        return (a0[:, 0].tolist(), a0[:, 2].tolist(), b[:, 0].tolist(), b[:, 2].tolist(),
-                c[:, 0].tolist(), c[:, 2].tolist())
+        def lin(vx, vy, vz):  # L v, x and z; ω_rel × v = φ̇ (v_z, 0, −v_x)
+            lx, lz = rigid(vx, vy, vz)
+            return (lx - 2.0 * wy * dp * vx - dp * dp * vx + ddp * vz,
+                    lz - 2.0 * wy * dp * vz - dp * dp * vz - ddp * vx)
+
+        with np.errstate(invalid="ignore", over="ignore"):
+            d0 = np.asarray(r_joint, dtype=float) - np.asarray(r_s, dtype=float)
+            kx, kz = rigid(*d0)
+            yx, yz = lin(0.0, ty, 0.0)
+            bx, bz = lin(tx, 0.0, tz)
+            cx, cz = lin(tz, 0.0, -tx)
+            ax, az = f[:, 0] + kx + yx, f[:, 2] + kz + yz
+        return ax.tolist(), az.tolist(), bx.tolist(), bz.tolist(), cx.tolist(), cz.tolist()
 
     def _joint_block(self, j: _Joint, h: np.ndarray, r1: dict, r2: dict, coef, coast_bit, held_bit,
                      unknown_bit, phi_start: float):

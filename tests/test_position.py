@@ -926,6 +926,18 @@ def test_every_bundled_machine(urdf):
             s |= {f"{name.lower()}_a{c}": f[i], f"{name.lower()}_g{c}": w[i], f"{name.lower()}_dg{c}": dw[i]}
     st = PositionDetector(lmx, compute_strokes=False).update(s)
     assert abs(st.phi_bm - pb) < 1e-9 and abs(st.phi_4 - p4) < 1e-9
+    _assert_block_is_update(PositionDetector(lmx), s, PositionDetector(lmx).update(s))
+
+
+def _assert_block_is_update(det, sample, st):
+    """The array path (update_block, one row) gives what update() gave for the sample."""
+    out = det.run({k: np.array([v]) for k, v in sample.items()})
+    for key in ("phi_bm", "phi_4", "phi_bm_meas", "phi_4_meas", "tilt"):
+        assert out[key][0] == pytest.approx(getattr(st, key), abs=1e-12), key
+    assert out["status"][0] == st.status
+    for fn, v in st.strokes.items():
+        assert out[f"stroke_{fn}"][0] == pytest.approx(v, abs=1e-10)
+        assert out[f"stroke_velocity_{fn}"][0] == pytest.approx(st.stroke_velocities[fn], abs=1e-10)
 
 
 def _thesis_sample(sig, spec):
@@ -953,6 +965,7 @@ def test_boom_rates_from_chassis_under_yaw(lm, plant, roll):
         for flag in (True, False):
             st = PositionDetector(lm, compute_strokes=False, boom_rates_from_chassis=flag).update(s)
             errs[flag].append(abs(st.phi_4 - phi[1]))
+            _assert_block_is_update(PositionDetector(lm, compute_strokes=False, boom_rates_from_chassis=flag), s, st)
             if roll == 0.0:
                 # S2 has gy and gz; what is left: its sensor z is pitched by the mount angle
                 # (-0.0074 rad), so 0.3 sin(0.0074) rad/s of yaw falls on the unmeasured gx
