@@ -175,6 +175,7 @@ class LoaderModel:
         self._s_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, S) of the last reduction
         self._j_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, constraint Jacobian) of the last Newton
         self._kin: tuple[list, list, list] | None = None  # joint constants of the batched kinematics
+        self._plan: tuple | None = None  # constants of the planar closure kernel
         self._table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # warm starts of solve_batch
         self._data_batch = None  # private Pinocchio data of the batch methods' per-sample solves
         jm = self.model
@@ -392,7 +393,7 @@ class LoaderModel:
             self.data, self._q_last, self._memo, self._s_memo, self._j_memo = saved
 
     def _kinematics(self) -> tuple[list[tuple], list[tuple], list[tuple]]:
-        """Constants of the batched kinematics (:meth:`_closure_batch`), made once.
+        """Constants of the batched kinematics (:meth:`_planar`), made once.
 
         Per joint i ≥ 1 of the tree: (parent, C, t_pl, R_pl a, revolute). The joint's placement
         in its parent is ``jointPlacements[i]`` (R_pl, t_pl) times the joint motion: for a
@@ -464,92 +465,158 @@ class LoaderModel:
         self._kin = (kin, frames, groups)
         return self._kin
 
-    def _fk_batch(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Forward kinematics of the tree at n configurations q (n, nq), samples last:
-        rotations R (njoints, 3, 3, n), origins o (njoints, 3, n) and joint axes z (njoints, 3, n)
-        in K2 (R_i = R_λ(i) R_loc,i, o_i = o_λ(i) + R_λ(i) t_loc,i, z_i = R_λ(i) R_pl a; the
-        components stored so that every product is elementwise over the samples)."""
-        kin = self._kinematics()[0]
+    def _planar(self):
+        """Constants of the planar closure kernel (:meth:`_closure_planar`), made once.
+
+        The mechanism is planar (checked in the constructor): every revolute axis is ±``axis``
+        in K2 at every configuration, so body i's rotation is R_i(q) = R_axis(φ_i) R_i(0) with
+        φ_i = Σ s_k q_k over the revolute joints k on its path (s_k = ±1: the joint's K2 axis is
+        s_k ``axis``), and a vector c fixed in body i has the in-plane coordinates
+        ζ(R_i c) = e^{−iφ_i} ζ(R_i(0) c), ζ(v) = E₀·v + i E₁·v (``self._E``). A closure frame's
+        position o_j + R_j t_f is the sum over the joints k on its path of R_λ(k) t_pl,k (plus
+        R_λ(k) R_pl,k a_k s_k for a prismatic joint of stroke s_k), so the in-plane closure
+        residual ζ_c = Σ_b W[b, c] x_b e^{−iφ_b} is a sum over "phasors" b = (body, prismatic
+        joint or none) with complex constants W and x_b = s_k or 1, and its derivative is
+        ∂ζ_c/∂q_j = Σ_b W[b, c] (−i A[b, j] x_b + [j = k_b]) e^{−iφ_b}.
+
+        Returns (Aᵀ (nq, n_b) with φ_b = A q, pq (n_p,) the prismatic phasors, pj (n_p,) their
+        joints' q indices, M (2 (n_b + n_p), 2m (1 + nq)) with [residual | Jacobian] =
+        [x cos φ, cos φ_p, x sin φ, sin φ_p] M (rows 2c, 2c + 1 of closure c: E₀, E₁), the blocks
+        of J_p of :meth:`_kinematics`).
+        """
+        if self._plan is not None:
+            return self._plan
         m = self.model
-        n = q.shape[0]
-        R = np.empty((m.njoints, 3, 3, n))
-        P = np.empty((m.njoints, 3, n))
-        Z = np.empty((m.njoints, 3, n))
-        R[0], P[0], Z[0] = np.eye(3)[:, :, None], 0.0, 0.0
-        ones = np.ones(n)
-        for i, (par, C, t_pl, a_pl, revolute) in enumerate(kin, start=1):
-            x = q[:, m.joints[i].idx_q]
-            if revolute:  # R_loc = R_pl + sin θ R_pl[a]× + (1 − cos θ) R_pl[a]×²
-                R_loc = (C @ np.array([ones, np.sin(x), 1.0 - np.cos(x)])).reshape(3, 3, n)
-                t_loc = t_pl[:, None]
-            else:
-                R_loc = C[:, :1].reshape(3, 3, 1)
-                t_loc = t_pl[:, None] + a_pl[:, None] * x
-            if par == 0:
-                R[i], P[i], Z[i] = R_loc, t_loc, a_pl[:, None]
-            else:
-                Rp = R[par]
-                R[i] = np.einsum("ijn,jkn->ikn", Rp, R_loc) if revolute else np.einsum("ijn,jk->ikn", Rp, R_loc[..., 0])
-                P[i] = P[par] + np.einsum("ijn,jn->in", Rp, np.broadcast_to(t_loc, (3, n)))
-                Z[i] = np.einsum("ijn,j->in", Rp, a_pl)
-        return R, P, Z
-
-    def _residual_batch(self, fk) -> tuple[np.ndarray, list[np.ndarray]]:
-        """Closure residual (2m, n) [m] from :meth:`_fk_batch`, and the closure frames'
-        positions p = o_j + R_j t_f (3, n) in K2."""
-        R, P, _ = fk
-        frames = self._kinematics()[1]
-        res = np.zeros((2 * len(self._fa), P.shape[-1]))
-        pfs = []
-        for rows, sign, j, t, *_ in frames:
-            pf = P[j] + np.einsum("ijn,j->in", R[j], t)
-            res[rows] += sign * (self._E @ pf)
-            pfs.append(pf)
-        return res, pfs
-
-    def _jacobian_batch(self, fk, pfs) -> np.ndarray:
-        """Constraint Jacobian (2m, nv, n): columns z_k × (p − o_k) (revolute) or z_k
-        (prismatic) of every joint k that supports a closure frame, projected on the plane of
-        motion (``self._E``)."""
-        _, P, Z = fk
-        frames = self._kinematics()[1]
+        kin, frames, groups = self._kinematics()
+        nq, nc = m.nq, len(self._fa)
+        R0 = [np.eye(3)]
+        A = [np.zeros(nq)]
+        for i, (par, C, _t, a_pl, revolute) in enumerate(kin, start=1):
+            R0.append(R0[par] @ C[:, 0].reshape(3, 3))
+            row = A[par].copy()
+            if revolute:
+                s = float(np.sign((R0[par] @ a_pl) @ self.axis))
+                row[m.joints[i].idx_q] += s
+            A.append(row)
         E = self._E
-        J = np.zeros((2 * len(self._fa), self.model.nv, P.shape[-1]))
-        for (rows, sign, _j, _t, anc, vcols, prism), pf in zip(frames, pfs, strict=True):
-            if not anc.size:
-                continue
-            z, d = Z[anc], pf[None] - P[anc]
-            col = np.stack([z[:, 1] * d[:, 2] - z[:, 2] * d[:, 1], z[:, 2] * d[:, 0] - z[:, 0] * d[:, 2],
-                            z[:, 0] * d[:, 1] - z[:, 1] * d[:, 0]], axis=1)  # z × (p − o)
-            col[prism] = z[prism]
-            J[rows, vcols] += sign * np.einsum("ij,ajn->ian", E, col)
-        return J
 
-    def _closure_batch(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Closure residual (2m, n) [m] and constraint Jacobian (2m, nv, n) at n configurations
-        q (n, nq), samples along the last axis: the vectorized :meth:`closure_residual` and
-        :meth:`constraint_jacobian` (NumPy forward kinematics from the Pinocchio model's data)."""
-        fk = self._fk_batch(q)
-        res, pfs = self._residual_batch(fk)
-        return res, self._jacobian_batch(fk, pfs)
+        def zeta(v):
+            w = E @ v
+            return complex(w[0], w[1])
 
-    def _solve_passive(self, J: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """X (n, n_passive, c) with J_p X = B for the Jacobian J (2m, nv, n) and B (2m, c, n),
-        block by block (:meth:`_kinematics`); ok (n,) False (X NaN) where J_p is singular."""
-        groups = self._kinematics()[2]
-        n, c = J.shape[-1], B.shape[1]
-        pas = np.array(self.passive)
-        X = np.empty((n, pas.size, c))
-        ok = np.ones(n, dtype=bool)
-        for rows, cols in groups:  # (g, k): g blocks of size k
-            g, k = rows.shape
-            A = J[rows[:, :, None], pas[cols][:, None, :]]  # (g, k, k, n)
-            x, good = self._solve_stack(A.transpose(3, 0, 1, 2).reshape(n * g, k, k),
-                                        B[rows].transpose(3, 0, 1, 2).reshape(n * g, k, c))
-            X[:, cols.ravel()] = x.reshape(n, g * k, c)
-            ok &= good.reshape(n, g).all(axis=1)
-        X[~ok] = np.nan
+        keys: dict[tuple[int, int], int] = {}
+        W: list[np.ndarray] = []
+
+        def add(body, prism, c, value):
+            b = keys.setdefault((body, prism), len(keys))
+            if b == len(W):
+                W.append(np.zeros(nc, dtype=complex))
+            W[b][c] += value
+
+        for rows, sign, j, t_f, anc, _v, _p in frames:
+            c = rows.start // 2
+            for k in anc.tolist():
+                par, _C, t_pl, a_pl, revolute = kin[k - 1]
+                add(par, -1, c, sign * zeta(R0[par] @ t_pl))
+                if not revolute:
+                    add(par, m.joints[k].idx_q, c, sign * zeta(R0[par] @ a_pl))
+            add(j, -1, c, sign * zeta(R0[j] @ t_f))
+        kl = list(keys)
+        Ab = np.array([A[body] for body, _ in kl])
+        W = np.array(W)
+        pq = np.array([b for b, (_, p) in enumerate(kl) if p >= 0], dtype=int)
+        pj = np.array([kl[b][1] for b in pq], dtype=int)
+        Ma = -1j * W[:, :, None] * Ab[:, None, :]  # (n_b, n_c, nq): ∂/∂q of the phasors' angles
+        Mp = np.zeros((pq.size, nc, nq), dtype=complex)  # ∂/∂s of the prismatic phasors
+        for r, (b, jq) in enumerate(zip(pq, pj, strict=True)):
+            Mp[r, :, jq] = W[b]
+        # real form: with T = x (cos φ − i sin φ) and a complex row z M, Re = x cos·Re M + x sin·Im M,
+        # Im = x cos·Im M − x sin·Re M; columns [residual (n_c, 2) | Jacobian (n_c, 2, nq)]
+        K = len(kl) + pq.size
+        Mc = np.zeros((K, nc, 1 + nq), dtype=complex)
+        Mc[:len(kl), :, 0] = W
+        Mc[:, :, 1:] = np.concatenate([Ma, Mp])
+        Mr = np.zeros((2, K, nc, 2, 1 + nq))
+        Mr[0, :, :, 0], Mr[0, :, :, 1] = Mc.real, Mc.imag
+        Mr[1, :, :, 0], Mr[1, :, :, 1] = Mc.imag, -Mc.real
+        Mres = Mr[..., 0].reshape(2 * K, 2 * nc)
+        Mjac = Mr[..., 1:].reshape(2 * K, 2 * nc * nq)
+        M = np.hstack([Mres, Mjac])  # [residual | Jacobian (row-major (2m, nv); nq == nv)]
+        # the rows Newton and the levers need (samples last): J_p's blocks, each padded to the
+        # largest with the identity, so that one stacked solve takes them all; the residual and
+        # J_i's rows in the same order (slot i of block b: row (i, b))
+        nr, pas, ind = 2 * nc, np.array(self.passive), np.array(self.independent)
+        blocks = [(rw, cl) for rows, cols in groups for rw, cl in zip(rows, cols, strict=True)]
+        nb, kmax = len(blocks), max(rw.size for rw, _ in blocks)
+        zero = M.shape[1]  # a zero column
+        res = np.full((kmax, nb), zero)
+        jac = np.full((kmax, kmax, nb), zero)
+        lev = np.full((kmax, 2, nb), zero)
+        pos = np.full((kmax, nb), -1)
+        for b, (rw, cl) in enumerate(blocks):
+            k = rw.size
+            res[:k, b] = rw
+            jac[:k, :k, b] = nr + rw[:, None] * nq + pas[cl][None, :]
+            lev[:k, :, b] = nr + rw[:, None] * nq + ind[None, :]
+            pos[:k, b] = cl
+        Mz = np.hstack([M, np.zeros((M.shape[0], 1))]).T
+        self._plan = {
+            "A": Ab, "pq": pq, "pj": pj, "M": M,
+            "newton": np.ascontiguousarray(Mz[np.concatenate([res.ravel(), jac.ravel()])]),
+            "levers": np.ascontiguousarray(Mz[lev.ravel()]),
+            "nb": nb, "k": kmax, "pad": [np.flatnonzero(pos[i] < 0) for i in range(kmax)],
+            "valid": np.flatnonzero(pos.ravel() >= 0), "pos": pos.ravel()[pos.ravel() >= 0],
+        }
+        return self._plan
+
+    def _phasors(self, qt: np.ndarray) -> np.ndarray:
+        """[x cos φ, cos φ_p, x sin φ, sin φ_p] (2 (n_b + n_p), n) of :meth:`_planar` at the
+        configurations qt (nq, n), samples last."""
+        pl = self._planar()
+        pq = pl["pq"]
+        phi = pl["A"] @ qt
+        c, s = np.cos(phi), np.sin(phi)
+        cp, sp = c[pq], s[pq]
+        x = qt[pl["pj"]]
+        c[pq] *= x
+        s[pq] *= x
+        return np.concatenate([c, cp, s, sp])
+
+    def _closure_planar(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Closure residual (n, 2m) [m] and constraint Jacobian (n, 2m, nv) at n configurations
+        q (n, nq), samples first: the vectorized :meth:`closure_residual` and
+        :meth:`constraint_jacobian` (:meth:`_planar`)."""
+        out = self._phasors(q.T).T @ self._planar()["M"]
+        nr = 2 * len(self._fa)
+        return out[:, :nr], out[:, nr:].reshape(q.shape[0], nr, self.model.nv)
+
+    def _solve_blocks(self, out: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """X (n_passive, c, n) with J_p X = B, all blocks of J_p (:meth:`_planar`) in one stacked
+        solve, from out = plan["newton"] @ y (J_p's padded blocks after the residual; changed)
+        and B's padded rows b (k, c, n_blocks n; changed); ok (n,) False (X NaN) where J_p is
+        singular."""
+        pl = self._planar()
+        nb, k = pl["nb"], pl["k"]
+        n = out.shape[1]
+        a = out[nb * k:].reshape(k, k, nb, n)
+        for i, pad in enumerate(pl["pad"]):  # the padding's identity
+            if pad.size:
+                a[i, i, pad] = 1.0
+        c = b.shape[1]
+        x = self._solve_stack(a.reshape(k, k, nb * n).transpose(2, 0, 1), b.transpose(2, 0, 1))[0]
+        x = x.transpose(1, 2, 0)  # (k, c, nb n)
+        X = np.empty((len(self.passive), c, n))
+        X[pl["pos"]] = x.reshape(k, c, nb, n).transpose(0, 2, 1, 3).reshape(k * nb, c, n)[pl["valid"]]
+        ok = np.all(np.isfinite(X), axis=(0, 1))
+        X[:, :, ~ok] = np.nan
         return X, ok
+
+    def _levers_rows(self, y: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """S_p = −J_p⁻¹ J_i (n, n_passive, 2) from the phasors y and out = plan["newton"] @ y
+        (NaN where J_p is singular)."""
+        pl = self._planar()
+        b = -(pl["levers"] @ y).reshape(pl["k"], 2, -1)
+        return self._solve_blocks(out, b)[0].transpose(2, 0, 1)
 
     @staticmethod
     def _solve_stack(A: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -568,33 +635,47 @@ class LoaderModel:
         x[~ok] = np.nan
         return x, ok
 
-    def _newton_batch(self, q: np.ndarray, max_iter: int = 20, tol: float = 1e-12) -> np.ndarray:
+    def _newton_batch(self, q: np.ndarray, max_iter: int = 20, tol: float = 1e-12,
+                      levers: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
         """Newton on the passive joints of every row of q (n, nq), in place, like :meth:`_newton`
         (same step cap: max |Δq| 0.5); a row leaves the iteration when max |r| < ``tol``.
-        Returns (n,) bool: converged."""
+        Returns (n,) bool: converged, and with ``levers`` S_p = −J_p⁻¹ J_i (n, n_passive, 2) at
+        the converged rows from the Jacobian of their final check (NaN elsewhere)."""
         pas = np.array(self.passive)
+        pl = self._planar()
+        k, nr = pl["k"], pl["nb"] * pl["k"]  # padded residual rows
         conv = np.zeros(q.shape[0], dtype=bool)
+        sp = np.full((q.shape[0], pas.size, 2), np.nan) if levers else None
         act = np.flatnonzero(np.all(np.isfinite(q), axis=1))
+        qt = q[act].T.copy()  # (nq, n_active), samples last
         for it in range(max_iter + 1):
             if act.size == 0:
                 break
-            fk = self._fk_batch(q[act])
-            r, pfs = self._residual_batch(fk)
+            y = self._phasors(qt)
+            out = pl["newton"] @ y
+            r = out[:nr]
             done = np.max(np.abs(r), axis=0) < tol  # NaN: not done
-            conv[act[done]] = True
+            if done.any():
+                conv[act[done]] = True
+                if levers:
+                    sp[act[done]] = (self._levers_rows(y, out) if done.all()
+                                     else self._levers_rows(y[:, done], out[:, done]))
             keep = ~done
             if it == max_iter or not keep.any():
                 break
-            J = self._jacobian_batch(fk, pfs)
             if not keep.all():
-                J, r = J[..., keep], r[:, keep]
-            act = act[keep]
-            dq, good = self._solve_passive(J, -r[:, None, :])
-            act, dq = act[good], dq[good, :, 0]
-            big = np.max(np.abs(dq), axis=1, initial=0.0)
-            step = np.where(big > 0.5, 0.5 / np.maximum(big, 1e-300), 1.0)
-            q[np.ix_(act, pas)] += step[:, None] * dq
-        return conv
+                q[act[done]] = qt[:, done].T
+                out, r, qt, act = out[:, keep], r[:, keep], qt[:, keep], act[keep]
+            dq, good = self._solve_blocks(out, -r.reshape(k, 1, -1))
+            if not good.all():
+                q[act[~good]] = qt[:, ~good].T
+                act, dq, qt = act[good], dq[..., good], qt[:, good]
+            dq = dq[:, 0]
+            big = np.max(np.abs(dq), axis=0, initial=0.0)
+            qt[pas] += np.where(big > 0.5, 0.5 / np.maximum(big, 1e-300), 1.0) * dq
+        if act.size:
+            q[act] = qt.T
+        return conv, sp
 
     def _warm_table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(φ_BM grid, φ_4 grid, configurations (n_a, n_b, nq)) of the warm-start table, NaN
@@ -664,6 +745,9 @@ class LoaderModel:
         weights = [(1 - tu) * (1 - tw), tu * (1 - tw), (1 - tu) * tw, tu * tw]
         q = sum(wk * ck for wk, ck in zip(weights, c, strict=True))
         full = np.all(np.isfinite(q), axis=1)
+        if full.all():
+            out[idx] = q
+            return out
         wgt = np.column_stack([np.where(np.isfinite(ck[:, 0]), wk[:, 0], -1.0)
                                for wk, ck in zip(weights, c, strict=True)])
         near = np.argmax(wgt, axis=1)  # the assembling corner of largest weight (NaN if none)
@@ -714,18 +798,26 @@ class LoaderModel:
         >>> bool(np.max(np.abs(q[0] - lm.solve(0.0, 0.3, check_limits=False))) < 1e-10)
         True
         """
+        return self._solve_batch(phi_bm, phi_4, max_iter)[:2]
+
+    def _solve_batch(self, phi_bm, phi_4, max_iter: int = 20,
+                     levers: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """:meth:`solve_batch`, with ``levers`` also S_p = −J_p⁻¹ J_i (n, n_passive, 2) of every
+        row (from the batched Newton's final check, or :meth:`_tangent_batch` for the rows of
+        the per-sample fallback; NaN where not ok)."""
         pb, p4 = np.broadcast_arrays(np.asarray(phi_bm, dtype=float), np.asarray(phi_4, dtype=float))
         pb, p4 = pb.ravel(), p4.ravel()
         n, nq = pb.size, self.model.nq
         q = np.full((n, nq), np.nan)
         ok = np.zeros(n, dtype=bool)
+        sp = np.full((n, len(self.passive), 2), np.nan) if levers else None
         valid = np.ones(n, dtype=bool)
         for name, val in ((self.spec.j1, pb), (self.spec.j2, p4)):
             lo, hi = self.limits[name]
             valid &= np.isfinite(val) & (val >= lo - 1.0) & (val <= hi + 1.0)
         idx = np.flatnonzero(valid)
         if idx.size == 0:
-            return q, ok
+            return q, ok, sp
         i1, i2 = self.independent
         pas = np.array(self.passive)
         rest = []
@@ -734,10 +826,12 @@ class LoaderModel:
             start = self._warm_starts(pb[ic], p4[ic])
             start[:, i1], start[:, i2] = pb[ic], p4[ic]
             sol = start.copy()
-            conv = self._newton_batch(sol, max_iter=max_iter)
+            conv, sp_c = self._newton_batch(sol, max_iter=max_iter, levers=levers)
             conv &= np.max(np.abs(sol[:, pas] - start[:, pas]), axis=1, initial=0.0) <= self._BRANCH_JUMP
             q[ic[conv]] = sol[conv]
             ok[ic[conv]] = True
+            if levers:
+                sp[ic[conv]] = sp_c[conv]
             rest.extend(ic[~conv].tolist())
         rest = np.array(rest, dtype=int)
         if rest.size:
@@ -755,7 +849,9 @@ class LoaderModel:
                         ok[k] = True
                     except (UnreachablePoseError, np.linalg.LinAlgError):
                         pass
-        return q, ok
+            if levers:
+                sp[rest] = self._tangent_batch(q[rest])
+        return q, ok, sp
 
     def strokes_batch(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Cylinder stroke (pin-to-pin length) per function at n configurations [m] (thesis 3.8):
@@ -793,26 +889,32 @@ class LoaderModel:
             ``[:, 0, k]`` per rad of φ_BM, ``[:, 1, k]`` per rad of φ_4 for function
             ``functions[k]``; NaN rows where q has a NaN or the linkage is at a dead point.
         """
-        q = np.asarray(q, dtype=float).reshape(-1, self.model.nq)
-        n = q.shape[0]
-        out = np.full((n, 2, len(self.functions)), np.nan)
+        return self._levers_of(self._tangent_batch(np.asarray(q, dtype=float).reshape(-1, self.model.nq)))
+
+    def _tangent_batch(self, q: np.ndarray) -> np.ndarray:
+        """S_p = −J_p⁻¹ J_i (n, n_passive, 2) at configurations q (n, nq) (:meth:`_planar`);
+        NaN rows where q has a NaN or J_p is singular."""
+        sp = np.full((q.shape[0], len(self.passive), 2), np.nan)
         idx = np.flatnonzero(np.all(np.isfinite(q), axis=1))
-        if idx.size == 0:
-            return out
-        pos = {v: k for k, v in enumerate(self.passive)}
-        rows = [[pos[self._cyl_v[c.name]] for c in self.spec.cylinders_of(f)] for f in self.functions]
+        m_newton = self._planar()["newton"]
         for c0 in range(0, idx.size, self._CHUNK):
             ic = idx[c0:c0 + self._CHUNK]
-            _, J = self._closure_batch(q[ic])
-            Sp, good = self._solve_passive(J, -J[:, self.independent])  # (m, n_passive, 2)
-            for k, r in enumerate(rows):
-                out[ic, :, k] = np.mean(Sp[:, r, :], axis=1)
-            out[ic[~good]] = np.nan
+            y = self._phasors(q[ic].T)
+            sp[ic] = self._levers_rows(y, m_newton @ y)
+        return sp
+
+    def _levers_of(self, sp: np.ndarray) -> np.ndarray:
+        """Function levers (n, 2, n_functions) from S_p (n, n_passive, 2): a function's cylinder
+        rows averaged."""
+        pos = {v: k for k, v in enumerate(self.passive)}
+        out = np.empty((sp.shape[0], 2, len(self.functions)))
+        for k, f in enumerate(self.functions):
+            out[:, :, k] = np.mean(sp[:, [pos[self._cyl_v[c.name]] for c in self.spec.cylinders_of(f)], :], axis=1)
         return out
 
     BATCH_MIN_POSES = 8
     """From this many poses on :meth:`kinematics_batch` solves them together (:meth:`solve_batch`,
-    ≈ 3 ms fixed cost and ≈ 15 µs per pose on the reference loader), below it one by one, each
+    ≈ 1 ms fixed cost and ≈ 8 µs per pose on the reference loader), below it one by one, each
     warm-started from the last solution (≈ 0.2–0.4 ms per pose of a smooth motion)."""
 
     def kinematics_batch(self, phi_bm, phi_4) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
@@ -831,8 +933,8 @@ class LoaderModel:
         pb, p4 = pb.ravel(), p4.ravel()
         n, nf = pb.size, len(self.functions)
         if n >= self.BATCH_MIN_POSES:
-            q, ok = self.solve_batch(pb, p4)
-            strokes, levers = self.strokes_batch(q), self.function_levers_batch(q)
+            q, ok, sp = self._solve_batch(pb, p4, levers=True)  # levers from Newton's last Jacobian
+            strokes, levers = self.strokes_batch(q), self._levers_of(sp)
         else:
             ok = np.zeros(n, dtype=bool)
             strokes = {fn: np.full(n, np.nan) for fn in self.functions}

@@ -368,6 +368,30 @@ def assert_closed(lm, q, tol=1e-12):
         assert np.max(np.abs(lm.closure_residual(x))) < tol + 1e-14
 
 
+def test_planar_closure_kernel_equals_pinocchio(lm):
+    """The batched closure residual and constraint Jacobian (phasor form of the planar chain)
+    equal Pinocchio's closure_residual and constraint_jacobian at closed and at perturbed
+    (not closed) configurations."""
+    q, ok = lm.solve_batch(*trajectory(lm, 40))
+    q = q[ok]
+    for qq in (q, q + np.random.default_rng(5).normal(0.0, 0.05, q.shape)):
+        r, J = lm._closure_planar(qq)
+        np.testing.assert_allclose(r, [lm.closure_residual(x) for x in qq], rtol=0, atol=1e-13)
+        np.testing.assert_allclose(J, [lm.constraint_jacobian(x) for x in qq], rtol=0, atol=1e-13)
+
+
+def test_kinematics_batch_levers_equal_function_levers_batch(lm):
+    """kinematics_batch takes the levers from the batched Newton's last Jacobian: the same as
+    function_levers_batch on its configurations, and as the per-sample function_levers."""
+    pb, p4 = trajectory(lm, 120)
+    ok, strokes, lev = lm.kinematics_batch(pb, p4)
+    q, okq = lm.solve_batch(pb, p4)
+    np.testing.assert_array_equal(ok, okq)
+    np.testing.assert_allclose(lev, lm.function_levers_batch(q), rtol=0, atol=1e-12)
+    for i in np.flatnonzero(ok)[::10]:
+        np.testing.assert_allclose(lev[i], lm.function_levers(q[i]), rtol=0, atol=1e-10)
+
+
 def test_solve_batch_matches_per_sample_solve(lm):
     """300 random poses within the J1/J2 limits and up to 0.08 rad beyond: the same rows
     assemble, every row agrees with the per-sample solve to 1e-10 in every joint (so the same
