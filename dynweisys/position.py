@@ -1377,41 +1377,39 @@ class PositionDetector:
             ok = np.isfinite(v)
             return np.where(ok, v, 0.0), ok
 
-        S = PositionStatus
-        acc = [channel(a) for a in ("ax", "ay", "az")]
-        fa = np.column_stack([v for v, _ in acc])
-        meas = np.column_stack([m for _, m in acc])
-        missing = ~np.all(np.isfinite(fa), axis=1)
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"):   # NaN readings are flagged, not warned about
+            S = PositionStatus
+            acc = [channel(a) for a in ("ax", "ay", "az")]
+            fa = np.column_stack([v for v, _ in acc])
+            meas = np.column_stack([m for _, m in acc])
+            missing = ~np.all(np.isfinite(fa), axis=1)
             sat = ~missing & np.any(np.abs(fa) >= self.accel_range, axis=1)
-        f = corr.rotate(np.where(meas, (fa - np.asarray(corr.offset)) * np.asarray(corr.scale), 0.0))
-        with np.errstate(invalid="ignore"):
+            f = corr.rotate(np.where(meas, (fa - np.asarray(corr.offset)) * np.asarray(corr.scale), 0.0))
             short = ~missing & ~sat & (np.hypot(f[:, 0], f[:, 2]) < self.min_specific_force)
-        accel_problem = np.select([missing, sat, short], [int(S.ACCEL_MISSING), int(S.ACCEL_SATURATED),
-                                                          int(S.ACCEL_SHORT)], 0).astype(np.int64)
-        rates = [channel(a) for a in ("gx", "gy", "gz")]
-        wr = np.column_stack([v for v, _ in rates])
-        wmeas = np.column_stack([m for _, m in rates])
-        gmissing = ~np.all(np.isfinite(wr), axis=1)
-        with np.errstate(invalid="ignore"):
+            accel_problem = np.where(missing, int(S.ACCEL_MISSING), np.where(sat, int(S.ACCEL_SATURATED), np.where(
+                short, int(S.ACCEL_SHORT), 0))).astype(np.int64)
+            rates = [channel(a) for a in ("gx", "gy", "gz")]
+            wr = np.column_stack([v for v, _ in rates])
+            wmeas = np.column_stack([m for _, m in rates])
+            gmissing = ~np.all(np.isfinite(wr), axis=1)
             gsat = ~gmissing & np.any(np.abs(wr) >= self.gyro_range, axis=1)
-        gyro_problem = np.select([gmissing, gsat], [int(S.GYRO_MISSING), int(S.GYRO_SATURATED)], 0).astype(np.int64)
-        w_ok = gyro_problem == 0
-        ws = np.where(wmeas, wr - np.asarray(corr.gyro_offset), 0.0)
-        # the previous sample's offset-free rate, where its gyro was valid (update's _prev_rates)
-        prev = np.full((n, 3), math.nan)
-        if self._prev_rates[part] is not None:
-            prev[0] = self._prev_rates[part]
-        prev[1:] = np.where(w_ok[:-1, None], ws[:-1], math.nan)
-        has_prev = np.isfinite(prev[:, 0])
-        dws = np.zeros((n, 3))
-        for i, axis in enumerate(("dgx", "dgy", "dgz")):
-            key = f"{p}_{axis}"
-            v = _float_column(arrays[key]) if key in arrays else np.full(n, math.nan)
-            derived = wmeas[:, i] & has_prev
-            with np.errstate(invalid="ignore"):
-                d = np.where(derived, (ws[:, i] - prev[:, i]) / h, 0.0)
-            dws[:, i] = np.where(np.isfinite(v), v, d)
+            gyro_problem = np.where(gmissing, int(S.GYRO_MISSING), np.where(gsat, int(S.GYRO_SATURATED), 0)).astype(np.int64)
+            w_ok = gyro_problem == 0
+            ws = np.where(wmeas, wr - np.asarray(corr.gyro_offset), 0.0)
+            # the previous sample's offset-free rate, where its gyro was valid (update's _prev_rates)
+            prev = np.full((n, 3), math.nan)
+            if self._prev_rates[part] is not None:
+                prev[0] = self._prev_rates[part]
+            prev[1:] = np.where(w_ok[:-1, None], ws[:-1], math.nan)
+            has_prev = np.isfinite(prev[:, 0])
+            dws = np.zeros((n, 3))
+            for i, axis in enumerate(("dgx", "dgy", "dgz")):
+                key = f"{p}_{axis}"
+                d = np.where(wmeas[:, i] & has_prev, (ws[:, i] - prev[:, i]) / h, 0.0)
+                if key in arrays:
+                    v = _float_column(arrays[key])
+                    d = np.where(np.isfinite(v), v, d)
+                dws[:, i] = d
         self._prev_rates[part] = ws[-1].copy() if w_ok[-1] else None
         return {"f": f, "f_ok": accel_problem == 0, "w": corr.rotate(ws), "dw": corr.rotate(dws), "w_ok": w_ok,
                 "accel_problem": accel_problem, "gyro_problem": gyro_problem,
@@ -1494,12 +1492,15 @@ class PositionDetector:
             ang = atan2(-(pz * fx[k] - px * fz[k]), px * fx[k] + pz * fz[k])
             return phi_start + (ang - phi_start) % two_pi
 
+        hl = (h * np.minimum(gain, 1.0 / h)).tolist()   # the correction weight h L, capped at 1
+        # the joint's state in locals while the block runs (written back below)
+        ready, phi, rate, drate, coast, hold = j.ready, j.phi, j.rate, j.drate, j.coast, j.hold
         for k in range(n):
             hk = hs[k]
-            if j.ready and hk - dt > hold_max:
-                j.reset()
+            if ready and hk - dt > hold_max:   # j.reset()
+                ready, phi, rate, drate, coast, hold = False, nan, nan, nan, 0.0, 0.0
             ok = accel_ok[k] and gyro_ok[k]
-            if not j.ready:
+            if not ready:
                 if ok:
                     phi = 0.0
                     for _ in range(iters):
@@ -1508,45 +1509,46 @@ class PositionDetector:
                             phi = new
                             break
                         phi = new
-                    j.ready, j.coast, j.hold = True, 0.0, 0.0
-                    j.phi, j.rate, j.drate = phi, rates[k], drates[k]
+                    ready, coast, hold = True, 0.0, 0.0
+                    rate, drate = rates[k], drates[k]
                     phi_o[k] = meas_o[k] = phi
-                    rate_o[k], drate_o[k], st_o[k] = rates[k], drates[k], PositionStatus.RESTART
+                    rate_o[k], drate_o[k], st_o[k] = rate, drate, PositionStatus.RESTART
                 else:
                     st_o[k] = unknown_bit
-                    coast_o[k] = j.coast
+                    coast_o[k] = coast
                 continue
             status = 0
-            rate_prev, drate_prev = j.rate, j.drate
+            rate_prev, drate_prev = rate, drate
             if gyro_ok[k]:
-                j.hold = 0.0
-                j.rate, j.drate = rates[k], drates[k]
+                hold = 0.0
+                rate, drate = rates[k], drates[k]
             else:
-                j.hold += hk
+                hold += hk
                 status |= held_bit
-                if j.hold > hold_max:
-                    j.reset()
+                if hold > hold_max:
+                    ready, phi, rate, drate, coast, hold = False, nan, nan, nan, 0.0, 0.0
                     st_o[k] = unknown_bit
                     continue
-            phi_pred = j.phi + 0.5 * hk * (rate_prev + j.rate) + hk * hk / 12.0 * (drate_prev - j.drate)
+            phi_pred = phi + 0.5 * hk * (rate_prev + rate) + hk * hk / 12.0 * (drate_prev - drate)
             if ok:
                 phi_m = meas(k, phi_pred)
-                j.coast = 0.0
+                coast = 0.0
                 x = phi_pred  # observer_correct: no correction from a NaN measurement
                 if phi_m == phi_m:
-                    x = phi_pred + hk * min(gain, 1.0 / hk) * remainder(phi_m - phi_pred, two_pi)
+                    x = phi_pred + hl[k] * remainder(phi_m - phi_pred, two_pi)
                 meas_o[k] = phi_m
             else:
-                j.coast += hk
+                coast += hk
                 status |= coast_bit
-                if j.coast > coast_max:
-                    j.reset()
+                if coast > coast_max:
+                    ready, phi, rate, drate, coast, hold = False, nan, nan, nan, 0.0, 0.0
                     st_o[k] = unknown_bit
                     continue
                 x = phi_pred
-            j.phi = phi_start + (x - phi_start) % two_pi
-            phi_o[k], rate_o[k], drate_o[k] = j.phi, j.rate, j.drate
-            coast_o[k], st_o[k] = j.coast, status
+            phi = phi_start + (x - phi_start) % two_pi
+            phi_o[k], rate_o[k], drate_o[k] = phi, rate, drate
+            coast_o[k], st_o[k] = coast, status
+        j.ready, j.phi, j.rate, j.drate, j.coast, j.hold = ready, phi, rate, drate, coast, hold
         return (np.array(phi_o), np.array(meas_o), np.array(rate_o), np.array(drate_o), np.array(coast_o),
                 np.array(st_o, dtype=np.int64))
 
