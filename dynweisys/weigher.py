@@ -540,6 +540,7 @@ class Weigher:
             dt = float(np.median(np.diff(time)))
         out = dict(ch)
         n = len(time)
+        groups: dict[tuple[int, float], list] = {}   # the channels of one delay, shifted together
         for key in list(ch):
             delay = self._channel_delay(key)
             if delay == 0.0:
@@ -548,16 +549,19 @@ class Weigher:
                 p = np.asarray(ch[key], dtype=float)
             except (TypeError, ValueError):
                 continue     # not a signal (e.g. a text column): passed through as it is
-            k, a = self._delay_split(delay, dt)
-            d = np.full(n, np.nan)
+            groups.setdefault(self._delay_split(delay, dt), []).append((key, p))
+        for (k, a), items in groups.items():
+            p = np.vstack([v for _, v in items])
+            d = np.full(p.shape, np.nan)
             if k < n:
-                d[k:] = p[: n - k]
+                d[:, k:] = p[:, : n - k]
             if a:
-                d2 = np.full(n, np.nan)
+                d2 = np.full(p.shape, np.nan)
                 if k + 1 < n:
-                    d2[k + 1:] = p[: n - k - 1]
+                    d2[:, k + 1:] = p[:, : n - k - 1]
                 d = (1.0 - a) * d + a * d2
-            out[key] = d
+            for row, (key, _) in zip(d, items, strict=True):
+                out[key] = row
         return out
 
     def _base_motion_batch(self, ch: Mapping, pos: Mapping, n: int) -> BaseMotion:
