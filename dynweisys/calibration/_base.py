@@ -218,16 +218,10 @@ def _analyse(name, recording, loader_model, corrections, step, smooth_time) -> R
     phi_bm, phi_4 = out["phi_bm"][idx], out["phi_4"][idx]
     fns = list(loader_model.functions)
     strokes = {fn: np.full(idx.size, np.nan) for fn in fns}
-    for j in range(idx.size):
-        if not (math.isfinite(phi_bm[j]) and math.isfinite(phi_4[j])):
-            continue
-        try:
-            q = loader_model.solve(float(phi_bm[j]), float(phi_4[j]), check_limits=False)
-            s = loader_model.strokes(0.0, 0.0, q=q)
-        except (ValueError, ArithmeticError, np.linalg.LinAlgError, RuntimeError):
-            continue
-        for fn in fns:
-            strokes[fn][j] = s[fn]
+    known = np.flatnonzero(np.isfinite(phi_bm) & np.isfinite(phi_4))
+    _, solved, _ = loader_model.kinematics_batch(phi_bm[known], phi_4[known])   # NaN where it does not assemble
+    for fn in fns:
+        strokes[fn][known] = solved[fn]
     rate = 1.0 / float(np.median(np.diff(t))) if t.size > 1 else float("nan")
     nsm = max(1, int(round(smooth_time * rate))) if math.isfinite(rate) else 1
     vel = {}
