@@ -605,6 +605,10 @@ def _noisy(rec, seed=2):
 
 def test_streaming_equals_batch(lm, exact_rec):
     rec = _noisy(exact_rec[0])
+    rec["t"] = rec["t"].copy()
+    rec["t"][120] = np.nan               # a sample without a time stamp
+    rec["t"][250] = rec["t"][249]        # one that does not increase
+    rec["t"][270:] += 0.05               # five dropped frames
     det = PositionDetector(lm, compute_strokes=False)
     det.run({k: v[:50] for k, v in rec.items()})  # used before: run() must start fresh
     batch = det.run(rec)
@@ -621,11 +625,14 @@ def test_streaming_equals_batch(lm, exact_rec):
     assert len(batch["phi_bm"]) == len(rec["t"])
     # a stream cut into blocks of any length carries the observer state across the cuts
     blocks = PositionDetector(lm, compute_strokes=False)
-    cuts = [0, 1, 8, 43, 44, 151, 230, len(rec["t"])]
+    cuts = [0, 1, 8, 43, 44, 120, 121, 151, 230, 250, 270, len(rec["t"])]
     parts = [blocks.update_block({k: v[a:b] for k, v in rec.items()}) for a, b in zip(cuts, cuts[1:], strict=False)]
     for key, arr in batch.items():
         np.testing.assert_allclose(np.concatenate([p[key] for p in parts]), arr, rtol=0, atol=1e-12, err_msg=key)
     nxt = {k: v[:1] for k, v in rec.items()} | {"t": rec["t"][-1:] + DT}
+    # the step after the unstamped sample is measured from the last stamp (two periods: a gap)
+    for k in (121, 250, 270):
+        assert batch["status"][k] & PositionStatus.TIME_GAP, k
     np.testing.assert_allclose(blocks.update_block(nxt)["phi_bm"], [stream.update(_rows(nxt)[0]).phi_bm],
                                rtol=0, atol=1e-12)
 
