@@ -12,7 +12,9 @@ Pure functions carry the physics (:func:`transfer_acceleration`, :func:`transfer
 :func:`signed_angle_xz`, :func:`continuous_angle`, :func:`tilt_angle`,
 :func:`mount_angle_from_gravity`, :func:`observer_step`, :func:`luenberger_filter`);
 :class:`PositionDetector` is the streaming wrapper that holds the observer state, handles bad
-input and adds the cylinder strokes from the closed-chain model.
+input and adds the cylinder strokes from the closed-chain model, sample by sample
+(:meth:`~PositionDetector.update`) or on blocks of samples with the same numbers
+(:meth:`~PositionDetector.update_block`, :meth:`~PositionDetector.run`).
 
 Conventions (see the package README): SI units; rotations about +y with
 R_y(φ) = [[c, 0, s], [0, 1, 0], [-s, 0, c]] mapping child to parent coordinates, so that a

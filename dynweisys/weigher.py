@@ -587,7 +587,8 @@ class Weigher:
 
 
 class WeighStream:
-    """Per-sample form of :class:`Weigher` (see :meth:`update`)."""
+    """Streaming form of :class:`Weigher`: sample by sample (:meth:`update`) or in blocks of
+    samples (:meth:`update_block`, at batch speed), with the numbers of :meth:`Weigher.run`."""
 
     def __init__(self, weigher: Weigher):
         self.w = weigher
