@@ -702,6 +702,12 @@ class WeighStream:
         return w._weigh(*w._prepared(time, ch, pos))
 
     def _weigh(self, s: Mapping, t: float) -> WeighSample:
+        # a non-finite or infinite reading is flagged below (IMU fault, pressure range): no
+        # RuntimeWarning per bad sample in a logger's loop
+        with np.errstate(invalid="ignore", over="ignore"):
+            return self._weigh_sample(s, t)
+
+    def _weigh_sample(self, s: Mapping, t: float) -> WeighSample:
         w = self.w
         pst = self.detector.update(s)
         pressures = {f"{fn}_{x}": s.get(f"p_{fn}_{x}", math.nan) for fn in w.functions for x in ("a", "b")}
