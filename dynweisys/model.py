@@ -175,7 +175,7 @@ class LoaderModel:
         self._s_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, S) of the last reduction
         self._j_memo: tuple[bytes, np.ndarray] | None = None  # (q bytes, constraint Jacobian) of the last Newton
         self._kin: tuple[list, list, list] | None = None  # joint constants of the batched kinematics
-        self._plan: tuple | None = None  # constants of the planar closure kernel
+        self._plan: dict | None = None  # constants of the planar closure kernel
         self._table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None  # warm starts of solve_batch
         self._data_batch = None  # private Pinocchio data of the batch methods' per-sample solves
         jm = self.model
@@ -395,15 +395,11 @@ class LoaderModel:
     def _kinematics(self) -> tuple[list[tuple], list[tuple], list[tuple]]:
         """Constants of the batched kinematics (:meth:`_planar`), made once.
 
-        Per joint i ≥ 1 of the tree: (parent, C, t_pl, R_pl a, revolute). The joint's placement
-        in its parent is ``jointPlacements[i]`` (R_pl, t_pl) times the joint motion: for a
-        revolute joint about the local unit axis a, R_a(θ) = I + sin θ [a]× + (1 − cos θ) [a]×²
-        (Rodrigues), so R_loc(θ) = C [1, sin θ, 1 − cos θ]ᵀ with C (9, 3) the flattened R_pl,
-        R_pl[a]×, R_pl[a]×²; for a prismatic joint (C = R_pl) the translation t_pl + R_pl a s.
-        The axis a comes from the LOCAL joint Jacobian column (the joint's motion subspace,
+        Per joint i ≥ 1 of the tree: (parent, R_pl, t_pl, R_pl a, revolute), its placement in
+        its parent ``jointPlacements[i]`` (R_pl, t_pl) and its local unit axis a (rotation or
+        translation), from the LOCAL joint Jacobian column (the joint's motion subspace,
         constant for a 1-dof joint). Per closure frame: (residual rows, sign, parent joint,
-        placement translation, supporting joints, their velocity indices, prismatic mask).
-        Blocks: the passive constraint Jacobian J_p is block diagonal after a permutation (rows
+        placement translation, supporting joints). Blocks: the passive constraint Jacobian J_p is block diagonal after a permutation (rows
         of a closure depend only on the joints supporting its frames; e.g. the left and right
         linkages are independent); (rows (g, k), passive positions (g, k)) per block size k
         with the g blocks of that size, or one block of all rows when the structure is not
@@ -422,9 +418,7 @@ class LoaderModel:
             a /= np.linalg.norm(a)
             pl = m.jointPlacements[i]
             R_pl = np.array(pl.rotation)
-            K = pin.skew(a)
-            C = np.column_stack([R_pl.ravel(), (R_pl @ K).ravel(), (R_pl @ K @ K).ravel()])
-            kin.append((m.parents[i], C, np.array(pl.translation), R_pl @ a, revolute))
+            kin.append((m.parents[i], R_pl, np.array(pl.translation), R_pl @ a, revolute))
         frames = []
         nrows = 2 * len(self._fa)
         pattern = np.zeros((nrows, m.nv), dtype=bool)
@@ -435,8 +429,7 @@ class LoaderModel:
                 anc = [int(k) for k in list(m.supports[j])[1:]]
                 vcols = np.array([m.joints[k].idx_v for k in anc], dtype=int)
                 frames.append((slice(2 * c, 2 * c + 2), sign, j, np.array(fr.placement.translation),
-                               np.array(anc, dtype=int), vcols,
-                               np.array([not kin[k - 1][4] for k in anc], dtype=bool)))
+                               np.array(anc, dtype=int)))
                 pattern[2 * c:2 * c + 2, vcols] = True
         # connected components of the rows/passive-columns graph of J_p's structure
         pat = pattern[:, self.passive]
@@ -479,10 +472,12 @@ class LoaderModel:
         joint or none) with complex constants W and x_b = s_k or 1, and its derivative is
         ∂ζ_c/∂q_j = Σ_b W[b, c] (−i A[b, j] x_b + [j = k_b]) e^{−iφ_b}.
 
-        Returns (Aᵀ (nq, n_b) with φ_b = A q, pq (n_p,) the prismatic phasors, pj (n_p,) their
-        joints' q indices, M (2 (n_b + n_p), 2m (1 + nq)) with [residual | Jacobian] =
-        [x cos φ, cos φ_p, x sin φ, sin φ_p] M (rows 2c, 2c + 1 of closure c: E₀, E₁), the blocks
-        of J_p of :meth:`_kinematics`).
+        Returns a dict: ``A`` (n_b, nq) with φ_b = A q, ``pq`` (n_p,) the prismatic phasors,
+        ``pj`` (n_p,) their joints' q indices, ``M`` (2 (n_b + n_p), 2m (1 + nq)) with
+        [residual | Jacobian] = [x cos φ, cos φ_p, x sin φ, sin φ_p] M (rows 2c, 2c + 1 of
+        closure c: E₀, E₁); ``newton`` and ``levers``, the columns of M that Newton and the
+        levers need, J_p's blocks of :meth:`_kinematics` padded to one size ``k`` (``nb``
+        blocks; ``pad``, ``valid``, ``pos`` place the padding and the passive joints).
         """
         if self._plan is not None:
             return self._plan
@@ -491,8 +486,8 @@ class LoaderModel:
         nq, nc = m.nq, len(self._fa)
         R0 = [np.eye(3)]
         A = [np.zeros(nq)]
-        for i, (par, C, _t, a_pl, revolute) in enumerate(kin, start=1):
-            R0.append(R0[par] @ C[:, 0].reshape(3, 3))
+        for i, (par, R_pl, _t, a_pl, revolute) in enumerate(kin, start=1):
+            R0.append(R0[par] @ R_pl)
             row = A[par].copy()
             if revolute:
                 s = float(np.sign((R0[par] @ a_pl) @ self.axis))
@@ -513,10 +508,10 @@ class LoaderModel:
                 W.append(np.zeros(nc, dtype=complex))
             W[b][c] += value
 
-        for rows, sign, j, t_f, anc, _v, _p in frames:
+        for rows, sign, j, t_f, anc in frames:
             c = rows.start // 2
             for k in anc.tolist():
-                par, _C, t_pl, a_pl, revolute = kin[k - 1]
+                par, _R, t_pl, a_pl, revolute = kin[k - 1]
                 add(par, -1, c, sign * zeta(R0[par] @ t_pl))
                 if not revolute:
                     add(par, m.joints[k].idx_q, c, sign * zeta(R0[par] @ a_pl))
