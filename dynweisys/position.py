@@ -591,6 +591,21 @@ def luenberger_filter(phi_meas, rate, dt: float, gain: float = DEFAULT_OBSERVER_
 _PARTS = ("chassis", "boom", "tool_carrier")
 
 
+def _boom_rates(w_c, dw_c, w_b, dw_b, phi_bm):
+    """Boom rate and angular acceleration (..., 3) in K3 with their x/z components from the
+    chassis IMU's (w_c, dw_c) through J1 and the boom IMU's own y components (w_b, dw_b):
+    ω_3 = R_y(φ)ᵀ ω_2 + ω_rel, ω̇_3 = R_y(φ)ᵀ ω̇_2 + (R_y(φ)ᵀ ω_2) × ω_rel + ω̇_rel, ω_rel = [0, φ̇_BM, 0]."""
+    w_c, dw_c, w_b, dw_b = (np.asarray(v, dtype=float) for v in (w_c, dw_c, w_b, dw_b))
+    c, s = np.cos(phi_bm), np.sin(phi_bm)
+    # R_y(φ)ᵀ v = [c v_x - s v_z, v_y, s v_x + c v_z]
+    w2x, w2z = c * w_c[..., 0] - s * w_c[..., 2], s * w_c[..., 0] + c * w_c[..., 2]
+    d2x, d2z = c * dw_c[..., 0] - s * dw_c[..., 2], s * dw_c[..., 0] + c * dw_c[..., 2]
+    dphi = w_b[..., 1] - w_c[..., 1]
+    w = np.stack([w2x, w_b[..., 1], w2z], axis=-1)
+    dw = np.stack([d2x - w2z * dphi, dw_b[..., 1], d2z + w2x * dphi], axis=-1)
+    return w, dw
+
+
 def _float_column(values) -> np.ndarray:
     """A channel as float (n,): what ``float(v)`` gives per value, NaN where it cannot."""
     a = np.asarray(values)
@@ -1102,11 +1117,7 @@ class PositionDetector:
         ω_3 = R_y(φ)ᵀ ω_2 + ω_rel, ω̇_3 = R_y(φ)ᵀ ω̇_2 + (R_y(φ)ᵀ ω_2) × ω_rel + ω̇_rel (K3 axes),
         ω_rel = [0, φ̇_BM, 0]; the boom IMU's own y components are kept.
         """
-        rt_ = rot_y(phi_bm).T
-        w2, dw2 = rt_ @ rc.w, rt_ @ rc.dw
-        dphi = float(rb.w[1] - rc.w[1])
-        w = np.array([w2[0], rb.w[1], w2[2]])
-        dw = np.array([dw2[0] - w2[2] * dphi, rb.dw[1], dw2[2] + w2[0] * dphi])
+        w, dw = _boom_rates(rc.w, rc.dw, rb.w, rb.dw, phi_bm)
         return _ImuReading(rb.f, w, dw, rb.accel_problem, rb.gyro_problem, rb.why,
                            xz_rates_measured=True)
 
@@ -1253,15 +1264,16 @@ class PositionDetector:
         if self.loader_model is not None and not st.strokes:
             st.strokes = {fn: math.nan for fn in self.functions}
             st.stroke_velocities = {fn: math.nan for fn in self.functions}
-        flags = SampleFlag.OK
-        if status & (S.ACCEL_MISSING | S.ACCEL_SATURATED | S.ACCEL_SHORT | S.GYRO_MISSING
-                     | S.GYRO_SATURATED | S.TIME_GAP):
-            flags |= SampleFlag.IMU_FAULT
-        if status & (S.UNKNOWN_BM | S.UNKNOWN_4) or (
-                self.loader_model is not None and status & S.STROKES_UNKNOWN):
-            flags |= SampleFlag.POSITION_UNKNOWN
-        st.status, st.flags, st.reasons = int(status), int(flags), tuple(why)
+        st.status, st.flags, st.reasons = int(status), int(self._flags_of(status)), tuple(why)
         return st
+
+    def _flags_of(self, status):
+        """The shared :class:`~dynweisys.flags.SampleFlag` of status bits (an int or an array)."""
+        S = PositionStatus
+        imu = S.ACCEL_MISSING | S.ACCEL_SATURATED | S.ACCEL_SHORT | S.GYRO_MISSING | S.GYRO_SATURATED | S.TIME_GAP
+        unknown = S.UNKNOWN_BM | S.UNKNOWN_4 | (S.STROKES_UNKNOWN if self.loader_model is not None else 0)
+        return (np.where(status & imu, int(SampleFlag.IMU_FAULT), 0)
+                | np.where(status & unknown, int(SampleFlag.POSITION_UNKNOWN), 0))
 
     # -- blocks of samples (vectorised; same numbers as update) ------------------------------
     def update_block(self, channels: Mapping) -> dict[str, np.ndarray]:
@@ -1353,13 +1365,7 @@ class PositionDetector:
             status |= np.where(solved, 0, int(S.STROKES_UNKNOWN))
         elif self.compute_strokes:
             status |= int(S.STROKES_UNKNOWN)
-        flags = np.where(status & (S.ACCEL_MISSING | S.ACCEL_SATURATED | S.ACCEL_SHORT | S.GYRO_MISSING
-                                   | S.GYRO_SATURATED | S.TIME_GAP), int(SampleFlag.IMU_FAULT), 0)
-        unknown = status & (S.UNKNOWN_BM | S.UNKNOWN_4)
-        if self.loader_model is not None:
-            unknown = unknown | (status & S.STROKES_UNKNOWN)
-        flags = flags | np.where(unknown != 0, int(SampleFlag.POSITION_UNKNOWN), 0)
-        out["status"], out["flags"] = status.astype(np.int64), flags.astype(np.int64)
+        out["status"], out["flags"] = status.astype(np.int64), self._flags_of(status).astype(np.int64)
         return out
 
     def _read_block(self, arrays: Mapping, part: str, h: np.ndarray, n: int) -> dict:
@@ -1423,15 +1429,8 @@ class PositionDetector:
         use = ~rb["xz_measured"] & rb["w_ok"] & rc["w_ok"] & np.isfinite(phi_bm)
         if not np.any(use):
             return rb
-        c, s = np.cos(np.where(use, phi_bm, 0.0)), np.sin(np.where(use, phi_bm, 0.0))
-        wc, dwc = rc["w"], rc["dw"]
-        # R_y(φ)ᵀ v = [c v_x - s v_z, v_y, s v_x + c v_z]
-        w2x, w2z = c * wc[:, 0] - s * wc[:, 2], s * wc[:, 0] + c * wc[:, 2]
-        d2x, d2z = c * dwc[:, 0] - s * dwc[:, 2], s * dwc[:, 0] + c * dwc[:, 2]
-        dphi = rb["w"][:, 1] - wc[:, 1]
         w, dw = rb["w"].copy(), rb["dw"].copy()
-        w[use, 0], w[use, 2] = w2x[use], w2z[use]
-        dw[use, 0], dw[use, 2] = (d2x - w2z * dphi)[use], (d2z + w2x * dphi)[use]
+        w[use], dw[use] = _boom_rates(rc["w"][use], rc["dw"][use], w[use], dw[use], phi_bm[use])
         return {**rb, "w": w, "dw": dw}
 
     @staticmethod
@@ -1527,26 +1526,21 @@ class PositionDetector:
             else:
                 hold += hk
                 status |= held_bit
-                if hold > hold_max:
+            if not ok:   # (a gyro outage is also an outage of the measured angle)
+                coast += hk
+                status |= coast_bit
+                if hold > hold_max or coast > coast_max:   # outage too long: j.reset()
                     ready, phi, rate, drate, coast, hold = False, nan, nan, nan, 0.0, 0.0
                     st_o[k] = unknown_bit
                     continue
             phi_pred = phi + 0.5 * hk * (rate_prev + rate) + hk * hk / 12.0 * (drate_prev - drate)
+            x = phi_pred  # observer_correct: no correction from a NaN (or no) measurement
             if ok:
                 phi_m = meas(k, phi_pred)
                 coast = 0.0
-                x = phi_pred  # observer_correct: no correction from a NaN measurement
                 if phi_m == phi_m:
                     x = phi_pred + hl[k] * remainder(phi_m - phi_pred, two_pi)
                 meas_o[k] = phi_m
-            else:
-                coast += hk
-                status |= coast_bit
-                if coast > coast_max:
-                    ready, phi, rate, drate, coast, hold = False, nan, nan, nan, 0.0, 0.0
-                    st_o[k] = unknown_bit
-                    continue
-                x = phi_pred
             phi = phi_start + (x - phi_start) % two_pi
             phi_o[k], rate_o[k], drate_o[k] = phi, rate, drate
             coast_o[k], st_o[k] = coast, status
